@@ -1,0 +1,1 @@
+"""The `taskverify` command line."""

@@ -1,0 +1,69 @@
+"""The ``taskverify`` command: one thin module per verb (each parses, then calls the library).
+
+Exit codes: 0 done; 2 bad usage or bad input (one line on stderr naming the file and the
+problem); 1 an internal error (a bug: the traceback is printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+
+from taskverify.errors import InputError
+
+# Verb modules in the order `--help` lists them; each defines `register(subparsers)`.
+VERBS = ("demo", "record", "validate", "tasks")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit code 2."""
+
+    def error(self, message: str):  # noqa: D102 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="taskverify",
+        description="Learn from a few demonstrations to verify manipulation tasks from camera "
+        "images, and guide a robot arm to finish them.",
+    )
+    from taskverify import __version__
+
+    parser.add_argument("--version", action="version", version=f"taskverify {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+    for name in VERBS:
+        importlib.import_module(f"taskverify.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.verb is None:
+        parser.print_help()
+        return 2
+    try:
+        rc = args.func(args)
+    except InputError as exc:
+        print(f"taskverify {args.verb}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into `head` and closed: not an error
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print(f"taskverify {args.verb}: interrupted (finished work is kept; re-run to resume)",
+              file=sys.stderr)
+        return 130
+    except Exception:  # a bug: say so, with the traceback for the report
+        traceback.print_exc()
+        print(f"taskverify {args.verb}: internal error (this is a bug in taskverify)",
+              file=sys.stderr)
+        return 1
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

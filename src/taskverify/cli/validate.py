@@ -1,0 +1,53 @@
+"""``taskverify validate PATH...``: check task specs, cameras.json, episodes, COCO files
+and workspaces, and say what is wrong (exit code 2) or print a one-line summary each."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from taskverify.dataset import Episode, Workspace, read_cameras, read_coco, read_json
+from taskverify.errors import InputError
+from taskverify.tasks import load_task
+
+
+def register(sub) -> None:
+    p = sub.add_parser("validate", help="check task specs, cameras.json, episodes, COCO "
+                       "annotation files or workspaces", description=__doc__)
+    p.add_argument("paths", nargs="+", metavar="PATH")
+    p.set_defaults(func=run)
+
+
+def validate_path(path: Path) -> str:
+    """Validate one file or folder by its kind; returns a summary, raises InputError."""
+    if path.is_dir():
+        if (path / "episode.json").is_file():
+            ep = Episode.load(path)
+            return f"episode {ep.task}/{ep.instance} ({ep.kind}), {len(ep)} frames"
+        if (path / "workspace.json").is_file():
+            Workspace(path).check()
+            return "workspace"
+        raise InputError(path, "folder is neither an episode nor a workspace "
+                         "(no episode.json or workspace.json)")
+    if not path.exists():
+        raise InputError(path, "not found")
+    if path.suffix == ".toml":
+        spec = load_task(path)
+        return f"task spec {spec.name!r}, {len(spec.instances)} instances"
+    if path.name == "cameras.json":
+        cams = read_cameras(path)
+        return f"cameras {sorted(cams)}"
+    if path.name == "episode.json":
+        return validate_path(path.parent)
+    doc = read_json(path)
+    if isinstance(doc, dict) and "annotations" in doc:
+        coco = read_coco(path)
+        return f"COCO: {len(coco['images'])} images, {len(coco['annotations'])} annotations"
+    raise InputError(path, "unknown kind of file (expected a .toml spec, cameras.json, "
+                     "episode.json or a COCO annotation file)")
+
+
+def run(args: argparse.Namespace) -> int:
+    for p in args.paths:
+        print(f"{p}: ok: {validate_path(Path(p))}")
+    return 0

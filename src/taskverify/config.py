@@ -1,0 +1,253 @@
+"""Typed configuration of every stage, two named profiles, TOML loading, CLI overrides.
+
+``Config.profile("quick")`` is sized so that the whole demo runs in minutes on two CPU
+cores; ``Config.profile("paper")`` follows the paper's sizes (section II-III). A TOML file
+may override any field, by section::
+
+    profile = "quick"
+    [train]
+    detector_iterations = 3000
+    [guide]
+    max_steps = 40
+
+and so may the CLI: ``--set train.detector_iterations=3000``. There is no global config:
+each stage receives its dataclass. :func:`config_hash` gives a stable hash of a stage's
+config, used to skip work already done with the same settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from taskverify.errors import InputError
+
+PROFILES = ("quick", "paper")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Simulated recording (DESIGN 4)."""
+
+    demos_per_instance: int = 1
+    demo_frames: int = 40  # frames per demonstration episode
+    success_captures: int = 12  # completed-assembly captures per instance
+    eval_episodes_per_instance: int = 1
+    eval_frames: int = 60  # frames per evaluation episode
+    width: int = 400
+    height: int = 320
+    workers: int = 2  # processes
+    condition: str = "same"
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Trajectory extraction (appearance model + probabilistic pose tracking)."""
+
+    particles: int = 200
+    proposals: int = 200
+    scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
+    reseed_fraction: float = 0.2
+    lost_score: float = 0.3  # normalised detection score below which a frame is "lost"
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Compositing of training images around the demonstrated trajectories."""
+
+    count: int = 1500
+    position_spread_px: float = 25.0
+    scale_jitter: float = 0.15
+    rotation_jitter_rad: float = 0.35
+    distractors: int = 2
+    occlusion_probability: float = 0.3
+    success_fraction: float = 0.35
+    image_format: str = ".jpg"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Detector (Faster R-CNN) and pose-regressor training (paper II-A)."""
+
+    detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
+    detector_min_size: int = 320  # internal resolution (shorter side)
+    detector_max_size: int = 400
+    detector_iterations: int = 1500
+    detector_batch: int = 4
+    detector_lr: float = 0.01
+    regressor_backbone: str = "small"  # "small" or "alexnet"
+    regressor_crop: int = 64  # crop side, pixels (227 in the paper)
+    regressor_iterations: int = 1500
+    regressor_batch: int = 32
+    regressor_lr: float = 0.01
+    angle_weight: float = 20.0  # lambda of eq. (1)
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    init_std: float = 0.01  # N(0, 0.01) for new layers
+    device: str = "auto"  # "auto", "cpu" or "cuda"
+
+
+@dataclass(frozen=True)
+class StatusConfig:
+    """Runtime status estimation."""
+
+    success_threshold: float = 0.7
+    detection_threshold: float = 0.5
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    """Closed-loop guidance (paper II-B)."""
+
+    dk: float = 0.1
+    observation_variance: float = 1e-4
+    max_steps: int = 30
+    random_motion_m: float = 0.002
+    calibration_error_m: float = 0.008
+    calibration_error_rad: float = 0.05
+    trials: int = 20
+    max_step_m: float = 0.05
+
+
+@dataclass(frozen=True)
+class Config:
+    """All stages' settings; build with :meth:`profile`, :meth:`from_toml`."""
+
+    profile_name: str = "quick"
+    seed: int = 0
+    record: RecordConfig = field(default_factory=RecordConfig)
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    status: StatusConfig = field(default_factory=StatusConfig)
+    guide: GuideConfig = field(default_factory=GuideConfig)
+
+    @classmethod
+    def profile(cls, name: str = "quick", seed: int = 0) -> Config:
+        """The named profile: ``quick`` (minutes on a CPU) or ``paper`` (the paper's sizes)."""
+        if name == "quick":
+            return cls(profile_name="quick", seed=seed)
+        if name == "paper":
+            return cls(
+                profile_name="paper",
+                seed=seed,
+                record=RecordConfig(demos_per_instance=1, demo_frames=60, success_captures=60,
+                                    eval_episodes_per_instance=10, eval_frames=170),
+                extract=ExtractConfig(particles=400, proposals=400),
+                synth=SynthConfig(count=11000),
+                train=TrainConfig(detector_backbone="zf", detector_min_size=320,
+                                  detector_max_size=400, detector_iterations=20000,
+                                  detector_batch=2, detector_lr=0.001,
+                                  regressor_backbone="alexnet", regressor_crop=227,
+                                  regressor_iterations=20000, regressor_batch=64,
+                                  regressor_lr=1e-3),
+                guide=GuideConfig(trials=20),
+            )
+        raise InputError(None, f"unknown profile {name!r}; profiles are {PROFILES}", "profile")
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike, profile: str | None = None,
+                  seed: int | None = None) -> Config:
+        """Load a TOML file of overrides on top of its ``profile`` (or the given one)."""
+        path = Path(path)
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError as exc:
+            raise InputError(path, "config file not found") from exc
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(path, f"not valid TOML: {exc}") from exc
+        prof = profile or raw.pop("profile", "quick")
+        raw.pop("profile", None)
+        base = cls.profile(prof, seed if seed is not None else int(raw.pop("seed", 0)))
+        raw.pop("seed", None)
+        try:
+            return base.with_overrides(_flatten(raw))
+        except InputError as exc:
+            raise InputError(path, exc.problem, exc.field) from exc
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Config:
+        """A copy with ``{"section.field": value}`` overrides applied and type-checked."""
+        cfg = self
+        for dotted, value in overrides.items():
+            section, _, name = dotted.partition(".")
+            sub = getattr(cfg, section, None)
+            if not name or not dataclasses.is_dataclass(sub):
+                raise InputError(None, "unknown config section (sections: record, extract, "
+                                 "synth, train, status, guide)", dotted)
+            fields = {f.name: f for f in dataclasses.fields(sub)}
+            if name not in fields:
+                raise InputError(None, f"unknown field (fields: {sorted(fields)})", dotted)
+            hint = typing.get_type_hints(type(sub))[name]
+            sub = dataclasses.replace(sub, **{name: _coerce(value, hint, dotted)})
+            cfg = dataclasses.replace(cfg, **{section: sub})
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def parse_set_options(items: list[str] | None) -> dict[str, Any]:
+    """``["train.detector_iterations=300", ...]`` -> overrides (values parsed as TOML)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise InputError("--set", f"expected SECTION.FIELD=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = text.strip()  # a bare word is a string
+    return out
+
+
+def config_hash(section: Any, *extra: Any) -> str:
+    """Stable 16-hex-digit hash of a stage's config (and any extra JSON-able inputs)."""
+    payload = dataclasses.asdict(section) if dataclasses.is_dataclass(section) else section
+    text = json.dumps([payload, *extra], sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _flatten(raw: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for section, table in raw.items():
+        if not isinstance(table, dict):
+            raise InputError(None, "expected a [section] table", section)
+        for k, v in table.items():
+            out[f"{section}.{k}"] = v
+    return out
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise InputError(None, f"expected true or false, got {value!r}", where)
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(None, f"expected an integer, got {value!r}", where)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(None, f"expected a number, got {value!r}", where)
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise InputError(None, f"expected a string, got {value!r}", where)
+        return value
+    if origin is tuple:
+        (inner, _) = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise InputError(None, f"expected a list, got {value!r}", where)
+        return tuple(_coerce(v, inner, where) for v in value)
+    if origin in (typing.Union, types.UnionType):
+        return value
+    return value

@@ -1,0 +1,25 @@
+"""Pure-NumPy geometry: pinhole cameras, triangulation, angle conventions."""
+
+from taskverify.geometry.angles import (
+    angular_difference,
+    angular_distance,
+    circular_mean,
+    symmetry_period,
+    wrap_angle,
+    wrap_to_symmetry,
+)
+from taskverify.geometry.camera import PinholeCamera
+from taskverify.geometry.triangulate import reprojection_error, triangulate, triangulate_dlt
+
+__all__ = [
+    "PinholeCamera",
+    "angular_difference",
+    "angular_distance",
+    "circular_mean",
+    "reprojection_error",
+    "symmetry_period",
+    "triangulate",
+    "triangulate_dlt",
+    "wrap_angle",
+    "wrap_to_symmetry",
+]

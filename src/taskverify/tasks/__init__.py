@@ -1,0 +1,32 @@
+"""Task specs (built-in TOML files beside this module), their loader and success predicate."""
+
+from taskverify.tasks.spec import (
+    BUILTIN_TASKS,
+    CameraSpec,
+    Instance,
+    Part,
+    TaskSpec,
+    Tolerance,
+    builtin_task_names,
+    load_task,
+    parse_task,
+    resolve_task_path,
+)
+from taskverify.tasks.success import GoalError, goal_error, is_success, relative_pose
+
+__all__ = [
+    "BUILTIN_TASKS",
+    "CameraSpec",
+    "GoalError",
+    "Instance",
+    "Part",
+    "TaskSpec",
+    "Tolerance",
+    "builtin_task_names",
+    "goal_error",
+    "is_success",
+    "load_task",
+    "parse_task",
+    "relative_pose",
+    "resolve_task_path",
+]

@@ -1,0 +1,392 @@
+"""Task specs: the TOML format, its loader and validator.
+
+A task spec is one TOML file (the built-in ones live beside this module; the README
+documents the format). Any place that takes a task name also takes a path to a user's
+``.toml`` file. Every error names the file and the exact key, e.g.
+``my_task.toml: instances[2].object.size: expected 3 positive numbers, got [0.1, 0.2]``.
+
+Shape vocabulary (``shape`` key of an instance's ``object`` / ``target`` table; sizes in
+metres, angles in radians, colours RGB in [0, 1]):
+
+=============  =============================================================================
+``box``        ``size = [x, y, z]``: a cuboid centred on its origin.
+``cylinder``   ``radius``, ``height``: axis along the part's z.
+``hole_block`` ``size = [x, y, z]``, ``hole = "square" | "round"``, ``hole_depth``: a block
+               with a vertical hole from its top face; the hole's width is the object's
+               width plus ``2 * parameters.clearance``.
+``tray``       ``size = [x, y, z]``, ``wall``: an open box (one half of a toolbox).
+``plier``      ``jaw_length``, ``handle_length``, ``width``, ``thickness``, ``opening``
+               (angle between the jaws): jaws along the part's +x.
+``strip``      ``size = [x, y, z]``: a flat strip resting on two small supports.
+=============  =============================================================================
+
+Part frames (what a pose of the part means): ``box`` and ``cylinder``: centre of the bottom
+face; ``hole_block``: centre of the bottom of the hole; ``tray``: centre of the rim (the
+open face), z toward the open side; ``plier``: midway between the jaw tips, x along the
+jaws, jaws opening along y; ``strip``: centre of the strip's top face, x along it.
+
+Every part also takes ``color = [r, g, b]`` (required), ``color2`` (secondary colour, e.g.
+plier handles; optional) and ``texture = "plain" | "stripes" | "speckle"`` (optional).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from taskverify.errors import InputError
+
+SPLITS = ("learned", "novel")
+TEXTURES = ("plain", "stripes", "speckle")
+HOLE_KINDS = ("square", "round")
+
+# shape -> {key: kind}; kinds: "pos" positive number, "vec3" three positive numbers,
+# "angle" number in [0, pi], "hole" one of HOLE_KINDS.
+SHAPES: dict[str, dict[str, str]] = {
+    "box": {"size": "vec3"},
+    "cylinder": {"radius": "pos", "height": "pos"},
+    "hole_block": {"size": "vec3", "hole": "hole", "hole_depth": "pos"},
+    "tray": {"size": "vec3", "wall": "pos"},
+    "plier": {"jaw_length": "pos", "handle_length": "pos", "width": "pos", "thickness": "pos",
+              "opening": "angle"},
+    "strip": {"size": "vec3"},
+}
+PART_COMMON = {"shape", "color", "color2", "texture"}
+
+
+@dataclass(frozen=True)
+class Part:
+    """One rigid part of a task instance: a shape from the vocabulary and its parameters."""
+
+    shape: str
+    params: dict[str, Any]
+    color: tuple[float, float, float]
+    color2: tuple[float, float, float] | None = None
+    texture: str = "plain"
+
+    @property
+    def width(self) -> float:
+        """Extent across the part's x axis, metres (the peg width used for hole sizing)."""
+        p = self.params
+        if "size" in p:
+            return float(p["size"][0])
+        if "radius" in p:
+            return 2.0 * float(p["radius"])
+        return float(p["width"])
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One instance of a task: an object, a target and which split it belongs to."""
+
+    name: str
+    split: str
+    object: Part
+    target: Part
+    yaw_symmetry: int = 1  # 0: any yaw about the target's z is the same (round peg)
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """Success tolerance on the true relative pose (object vs goal, in the target frame)."""
+
+    position: float  # lateral (x, y) distance, metres
+    depth: float  # |z| distance along the target's z, metres
+    angle: float  # yaw difference (symmetry-aware) and tilt, radians
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """A camera of the set-up: pose by eye / look-at point, vertical field of view."""
+
+    name: str
+    mount: str  # "robot_base" or "world"
+    eye: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    fov_y_deg: float
+    width: int = 400
+    height: int = 320
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A validated task spec (see the module docstring and the README for the format)."""
+
+    name: str
+    description: str
+    classes: dict[str, str]  # role ("object", "target", "success") -> class name
+    symmetry_order: int  # of the object's image-plane angle theta
+    parameters: dict[str, float]
+    success: Tolerance
+    goal_offset: tuple[float, float, float]  # object origin in the target frame when done
+    goal_rpy: tuple[float, float, float]  # object orientation in the target frame when done
+    target_position: tuple[float, float]  # nominal (x, y) on the table, metres
+    target_jitter: tuple[float, float, float]  # uniform +- (x m, y m, yaw rad)
+    cameras: tuple[CameraSpec, ...]
+    instances: tuple[Instance, ...]
+    source: str = field(default="", compare=False)
+
+    @property
+    def merged(self) -> bool:
+        """True when object and target share one detector class (the toolbox)."""
+        return self.classes["object"] == self.classes["target"]
+
+    @property
+    def detector_classes(self) -> list[str]:
+        """Unique class names of this task, in role order object, target, success."""
+        out: list[str] = []
+        for role in ("object", "target", "success"):
+            if self.classes[role] not in out:
+                out.append(self.classes[role])
+        return out
+
+    def instances_in(self, split: str) -> list[Instance]:
+        return [i for i in self.instances if i.split == split]
+
+    def instance(self, name: str) -> Instance:
+        for inst in self.instances:
+            if inst.name == name:
+                return inst
+        raise InputError(self.source or self.name, f"no instance named {name!r}; have "
+                         f"{[i.name for i in self.instances]}", "instances")
+
+    def camera(self, name: str) -> CameraSpec:
+        for cam in self.cameras:
+            if cam.name == name:
+                return cam
+        raise KeyError(name)
+
+
+# ------------------------------------------------------------------------------ loading
+def builtin_task_names() -> list[str]:
+    """Names of the specs shipped with the package, sorted."""
+    files = resources.files("taskverify.tasks")
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+BUILTIN_TASKS = ("insertion", "toolbox", "plier_strip")
+
+
+def resolve_task_path(name_or_path: str | os.PathLike) -> Path:
+    """A built-in task name or a path to a ``.toml`` file -> the spec's path."""
+    s = os.fspath(name_or_path)
+    if s.endswith(".toml") or os.sep in s or Path(s).exists():
+        p = Path(s)
+        if not p.is_file():
+            raise InputError(s, "task spec file not found")
+        return p
+    if s in builtin_task_names():
+        return Path(str(resources.files("taskverify.tasks") / f"{s}.toml"))
+    raise InputError(s, f"unknown task; built-in tasks are {builtin_task_names()} "
+                     "(or give a path to a .toml spec)")
+
+
+def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
+    """Load and validate a task spec by built-in name or file path."""
+    path = resolve_task_path(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, f"not valid TOML: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"cannot read: {exc}") from exc
+    return parse_task(raw, str(path))
+
+
+def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
+    """Validate a parsed TOML document and build the :class:`TaskSpec`."""
+    v = _Validator(source)
+    v.known(raw, "", {"name", "description", "symmetry_order", "classes", "parameters",
+                      "success", "goal", "scene", "cameras", "instances"})
+    name = v.string(raw, "name")
+    classes_raw = v.table(raw, "classes")
+    v.known(classes_raw, "classes", {"object", "target", "success"})
+    classes = {r: v.string(classes_raw, r, "classes.") for r in ("object", "target", "success")}
+    if classes["success"] in (classes["object"], classes["target"]):
+        raise InputError(source, "the success class must differ from object and target",
+                         "classes.success")
+    params_raw = raw.get("parameters", {})
+    if not isinstance(params_raw, dict):
+        raise InputError(source, "expected a table", "parameters")
+    params = {k: v.number(params_raw, k, "parameters.", minimum=0.0) for k in params_raw}
+    if "clearance" in params and params["clearance"] > 0.002:
+        raise InputError(source, f"hole clearance must be at most 0.002 m, got "
+                         f"{params['clearance']}", "parameters.clearance")
+    succ = v.table(raw, "success")
+    v.known(succ, "success", {"position", "depth", "angle"})
+    tol = Tolerance(*(v.number(succ, k, "success.", minimum=0.0, strict=True)
+                      for k in ("position", "depth", "angle")))
+    goal = v.table(raw, "goal")
+    v.known(goal, "goal", {"offset", "rpy"})
+    scene = v.table(raw, "scene")
+    v.known(scene, "scene", {"target_position", "target_jitter"})
+    cams_raw = raw.get("cameras")
+    if not isinstance(cams_raw, list) or len(cams_raw) < 2:
+        raise InputError(source, "need at least two [[cameras]] (for triangulation)", "cameras")
+    cameras = tuple(v.camera(c, f"cameras[{i}]") for i, c in enumerate(cams_raw))
+    if len({c.name for c in cameras}) != len(cameras):
+        raise InputError(source, "camera names must be unique", "cameras")
+    inst_raw = raw.get("instances")
+    if not isinstance(inst_raw, list) or not inst_raw:
+        raise InputError(source, "need at least one [[instances]]", "instances")
+    instances = tuple(v.instance(d, f"instances[{i}]") for i, d in enumerate(inst_raw))
+    if len({i.name for i in instances}) != len(instances):
+        raise InputError(source, "instance names must be unique", "instances")
+    if not any(i.split == "learned" for i in instances):
+        raise InputError(source, "need at least one instance with split = \"learned\"",
+                         "instances")
+    order = raw.get("symmetry_order", 1)
+    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
+        raise InputError(source, f"expected an integer >= 1, got {order!r}", "symmetry_order")
+    return TaskSpec(
+        name=name,
+        description=str(raw.get("description", "")),
+        classes=classes,
+        symmetry_order=order,
+        parameters=params,
+        success=tol,
+        goal_offset=v.vector(goal, "offset", 3, "goal."),
+        goal_rpy=v.vector(goal, "rpy", 3, "goal.") if "rpy" in goal else (0.0, 0.0, 0.0),
+        target_position=v.vector(scene, "target_position", 2, "scene."),
+        target_jitter=v.vector(scene, "target_jitter", 3, "scene.", minimum=0.0),
+        cameras=cameras,
+        instances=instances,
+        source=source,
+    )
+
+
+class _Validator:
+    """Small typed getters that raise InputError naming the file and the dotted key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, problem: str):
+        raise InputError(self.source, problem, key)
+
+    def known(self, d: dict, prefix: str, allowed: set[str]) -> None:
+        for k in d:
+            if k not in allowed:
+                key = f"{prefix}.{k}" if prefix else k
+                self.fail(key, f"unknown key (allowed: {sorted(allowed)})")
+
+    def table(self, d: dict, key: str, prefix: str = "") -> dict:
+        if key not in d:
+            self.fail(prefix + key, "missing")
+        if not isinstance(d[key], dict):
+            self.fail(prefix + key, f"expected a table, got {type(d[key]).__name__}")
+        return d[key]
+
+    def string(self, d: dict, key: str, prefix: str = "") -> str:
+        if key not in d:
+            self.fail(prefix + key, "missing")
+        s = d[key]
+        if not isinstance(s, str) or not s.strip():
+            self.fail(prefix + key, f"expected a non-empty string, got {s!r}")
+        return s
+
+    def number(self, d: dict, key: str, prefix: str = "", minimum: float | None = None,
+               strict: bool = False, maximum: float | None = None) -> float:
+        if key not in d:
+            self.fail(prefix + key, "missing")
+        x = d[key]
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            self.fail(prefix + key, f"expected a finite number, got {x!r}")
+        if minimum is not None and (x < minimum or (strict and x == minimum)):
+            self.fail(prefix + key, f"expected a number {'>' if strict else '>='} {minimum}, "
+                      f"got {x!r}")
+        if maximum is not None and x > maximum:
+            self.fail(prefix + key, f"expected a number <= {maximum}, got {x!r}")
+        return float(x)
+
+    def vector(self, d: dict, key: str, n: int, prefix: str = "",
+               minimum: float | None = None, strict: bool = False) -> tuple[float, ...]:
+        if key not in d:
+            self.fail(prefix + key, "missing")
+        x = d[key]
+        ok = isinstance(x, list) and len(x) == n and all(
+            isinstance(e, int | float) and not isinstance(e, bool) and math.isfinite(e)
+            and (minimum is None or (e > minimum if strict else e >= minimum)) for e in x)
+        if not ok:
+            bound = "" if minimum is None else (" positive" if strict else " non-negative")
+            self.fail(prefix + key, f"expected {n}{bound} numbers, got {x!r}")
+        return tuple(float(e) for e in x)
+
+    def camera(self, d: Any, key: str) -> CameraSpec:
+        if not isinstance(d, dict):
+            self.fail(key, "expected a table")
+        self.known(d, key, {"name", "mount", "eye", "look_at", "fov_y_deg", "width", "height"})
+        mount = d.get("mount", "world")
+        if mount not in ("robot_base", "world"):
+            self.fail(f"{key}.mount", f"expected \"robot_base\" or \"world\", got {mount!r}")
+        size = []
+        for k in ("width", "height"):
+            s = d.get(k, 400 if k == "width" else 320)
+            if isinstance(s, bool) or not isinstance(s, int) or s < 16:
+                self.fail(f"{key}.{k}", f"expected an integer >= 16, got {s!r}")
+            size.append(s)
+        return CameraSpec(
+            name=self.string(d, "name", key + "."),
+            mount=mount,
+            eye=self.vector(d, "eye", 3, key + "."),
+            look_at=self.vector(d, "look_at", 3, key + "."),
+            fov_y_deg=self.number(d, "fov_y_deg", key + ".", minimum=1.0, maximum=170.0),
+            width=size[0],
+            height=size[1],
+        )
+
+    def color(self, d: dict, key: str, prefix: str) -> tuple[float, float, float]:
+        c = self.vector(d, key, 3, prefix, minimum=0.0)
+        if max(c) > 1.0:
+            self.fail(prefix + key, f"colour components must be in [0, 1], got {list(c)}")
+        return c  # type: ignore[return-value]
+
+    def part(self, d: Any, key: str) -> Part:
+        if not isinstance(d, dict):
+            self.fail(key, "expected a table")
+        shape = self.string(d, "shape", key + ".")
+        if shape not in SHAPES:
+            self.fail(f"{key}.shape", f"unknown shape {shape!r} (known: {sorted(SHAPES)})")
+        self.known(d, key, PART_COMMON | set(SHAPES[shape]))
+        params: dict[str, Any] = {}
+        for pk, kind in SHAPES[shape].items():
+            if kind == "vec3":
+                params[pk] = self.vector(d, pk, 3, key + ".", minimum=0.0, strict=True)
+            elif kind == "pos":
+                params[pk] = self.number(d, pk, key + ".", minimum=0.0, strict=True)
+            elif kind == "angle":
+                params[pk] = self.number(d, pk, key + ".", minimum=0.0, maximum=math.pi)
+            elif kind == "hole":
+                h = self.string(d, pk, key + ".")
+                if h not in HOLE_KINDS:
+                    self.fail(f"{key}.{pk}", f"expected one of {HOLE_KINDS}, got {h!r}")
+                params[pk] = h
+        texture = d.get("texture", "plain")
+        if texture not in TEXTURES:
+            self.fail(f"{key}.texture", f"expected one of {TEXTURES}, got {texture!r}")
+        return Part(
+            shape=shape,
+            params=params,
+            color=self.color(d, "color", key + "."),
+            color2=self.color(d, "color2", key + ".") if "color2" in d else None,
+            texture=texture,
+        )
+
+    def instance(self, d: Any, key: str) -> Instance:
+        if not isinstance(d, dict):
+            self.fail(key, "expected a table")
+        self.known(d, key, {"name", "split", "object", "target", "yaw_symmetry"})
+        split = self.string(d, "split", key + ".")
+        if split not in SPLITS:
+            self.fail(f"{key}.split", f"expected one of {SPLITS}, got {split!r}")
+        ys = d.get("yaw_symmetry", 1)
+        if isinstance(ys, bool) or not isinstance(ys, int) or ys < 0:
+            self.fail(f"{key}.yaw_symmetry", f"expected an integer >= 0, got {ys!r}")
+        obj = self.part(self.table(d, "object", key + "."), f"{key}.object")
+        tgt = self.part(self.table(d, "target", key + "."), f"{key}.target")
+        return Instance(self.string(d, "name", key + "."), split, obj, tgt, ys)

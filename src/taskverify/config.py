@@ -139,23 +139,36 @@ class Config:
             return cls(
                 profile_name="paper",
                 seed=seed,
-                record=RecordConfig(demos_per_instance=1, demo_frames=60, success_captures=60,
-                                    eval_episodes_per_instance=10, eval_frames=170),
+                record=RecordConfig(
+                    demos_per_instance=1,
+                    demo_frames=60,
+                    success_captures=60,
+                    eval_episodes_per_instance=10,
+                    eval_frames=170,
+                ),
                 extract=ExtractConfig(particles=400, proposals=400),
                 synth=SynthConfig(count=11000),
-                train=TrainConfig(detector_backbone="zf", detector_min_size=320,
-                                  detector_max_size=400, detector_iterations=20000,
-                                  detector_batch=2, detector_lr=0.001,
-                                  regressor_backbone="alexnet", regressor_crop=227,
-                                  regressor_iterations=20000, regressor_batch=64,
-                                  regressor_lr=1e-3),
+                train=TrainConfig(
+                    detector_backbone="zf",
+                    detector_min_size=320,
+                    detector_max_size=400,
+                    detector_iterations=20000,
+                    detector_batch=2,
+                    detector_lr=0.001,
+                    regressor_backbone="alexnet",
+                    regressor_crop=227,
+                    regressor_iterations=20000,
+                    regressor_batch=64,
+                    regressor_lr=1e-3,
+                ),
                 guide=GuideConfig(trials=20),
             )
         raise InputError(None, f"unknown profile {name!r}; profiles are {PROFILES}", "profile")
 
     @classmethod
-    def from_toml(cls, path: str | os.PathLike, profile: str | None = None,
-                  seed: int | None = None) -> Config:
+    def from_toml(
+        cls, path: str | os.PathLike, profile: str | None = None, seed: int | None = None
+    ) -> Config:
         """Load a TOML file of overrides on top of its ``profile`` (or the given one)."""
         path = Path(path)
         try:
@@ -180,8 +193,12 @@ class Config:
             section, _, name = dotted.partition(".")
             sub = getattr(cfg, section, None)
             if not name or not dataclasses.is_dataclass(sub):
-                raise InputError(None, "unknown config section (sections: record, extract, "
-                                 "synth, train, status, guide)", dotted)
+                raise InputError(
+                    None,
+                    "unknown config section (sections: record, extract, "
+                    "synth, train, status, guide)",
+                    dotted,
+                )
             fields = {f.name: f for f in dataclasses.fields(sub)}
             if name not in fields:
                 raise InputError(None, f"unknown field (fields: {sorted(fields)})", dotted)

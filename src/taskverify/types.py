@@ -71,7 +71,9 @@ def check_finite(value: Any, name: str, shape: tuple[int | None, ...] | None = N
     except (TypeError, ValueError) as exc:
         raise InputError(None, f"expected numbers, got {value!r}", field=name) from exc
     if shape is not None:
-        ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+        ok = arr.ndim == len(shape) and all(
+            s is None or s == a for s, a in zip(shape, arr.shape, strict=True)
+        )
         if not ok:
             want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
             raise InputError(None, f"expected shape {want}, got {arr.shape}", field=name)
@@ -84,8 +86,9 @@ def check_box(box: Any, name: str = "box") -> np.ndarray:
     """Return ``box`` as a float64 ``(4,)`` xyxy array with ``x0 <= x1`` and ``y0 <= y1``."""
     arr = check_finite(box, name, (4,))
     if arr[0] > arr[2] or arr[1] > arr[3]:
-        raise InputError(None, f"box must be xyxy with x0 <= x1 and y0 <= y1, got {arr.tolist()}",
-                         field=name)
+        raise InputError(
+            None, f"box must be xyxy with x0 <= x1 and y0 <= y1, got {arr.tolist()}", field=name
+        )
     return arr
 
 
@@ -94,8 +97,9 @@ def check_quaternion(q: Any, name: str = "quaternion", tol: float = 1e-3) -> np.
     arr = check_finite(q, name, (4,))
     norm = float(np.linalg.norm(arr))
     if abs(norm - 1.0) > tol:
-        raise InputError(None, f"quaternion (x, y, z, w) must have unit norm, got norm {norm:.6g}",
-                         field=name)
+        raise InputError(
+            None, f"quaternion (x, y, z, w) must have unit norm, got norm {norm:.6g}", field=name
+        )
     return arr / norm
 
 
@@ -169,8 +173,10 @@ class Pose3D:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Pose3D):
             return NotImplemented
-        return bool(np.array_equal(self.position, other.position)
-                    and np.array_equal(self.quaternion, other.quaternion))
+        return bool(
+            np.array_equal(self.position, other.position)
+            and np.array_equal(self.quaternion, other.quaternion)
+        )
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -191,8 +197,11 @@ class Detection:
 
     def __post_init__(self) -> None:
         if self.label not in CLASS_ROLES:
-            raise InputError(None, f"label must be one of {CLASS_ROLES}, got {self.label!r}",
-                             field="Detection.label")
+            raise InputError(
+                None,
+                f"label must be one of {CLASS_ROLES}, got {self.label!r}",
+                field="Detection.label",
+            )
         object.__setattr__(self, "box", check_box(self.box, "Detection.box"))
         object.__setattr__(self, "score", check_probability(self.score, "Detection.score"))
 
@@ -202,8 +211,12 @@ class Detection:
         return np.array([(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0])
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"task": self.task, "label": self.label,
-                             "box": [float(v) for v in self.box], "score": float(self.score)}
+        d: dict[str, Any] = {
+            "task": self.task,
+            "label": self.label,
+            "box": [float(v) for v in self.box],
+            "score": float(self.score),
+        }
         if self.pose is not None:
             d["pose"] = self.pose.to_dict()
         return d
@@ -249,11 +262,15 @@ class TaskStatus:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", Status(self.status))
-        object.__setattr__(self, "confidence",
-                           check_probability(self.confidence, "TaskStatus.confidence"))
+        object.__setattr__(
+            self, "confidence", check_probability(self.confidence, "TaskStatus.confidence")
+        )
         if self.relative_position is not None:
-            object.__setattr__(self, "relative_position", check_finite(
-                self.relative_position, "TaskStatus.relative_position", (3,)))
+            object.__setattr__(
+                self,
+                "relative_position",
+                check_finite(self.relative_position, "TaskStatus.relative_position", (3,)),
+            )
         if self.phase is not None:
             object.__setattr__(self, "phase", check_probability(self.phase, "TaskStatus.phase"))
 
@@ -265,7 +282,8 @@ class TaskStatus:
             "task": self.task,
             "object_pose": {c: p.to_dict() for c, p in self.object_pose.items()},
             "target_pose": {c: p.to_dict() for c, p in self.target_pose.items()},
-            "relative_position": None if self.relative_position is None
+            "relative_position": None
+            if self.relative_position is None
             else [float(v) for v in self.relative_position],
             "phase": None if self.phase is None else float(self.phase),
             "detections": {c: [d.to_dict() for d in ds] for c, ds in self.detections.items()},

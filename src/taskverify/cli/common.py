@@ -9,11 +9,20 @@ from taskverify.config import PROFILES, Config, parse_set_options
 
 def add_config_args(p: argparse.ArgumentParser, default_profile: str = "quick") -> None:
     """``--profile``, ``--config FILE`` and ``--set SECTION.FIELD=VALUE`` (repeatable)."""
-    p.add_argument("--profile", choices=PROFILES, default=None,
-                   help=f"named settings profile (default: {default_profile})")
+    p.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=None,
+        help=f"named settings profile (default: {default_profile})",
+    )
     p.add_argument("--config", metavar="FILE", help="TOML file of config overrides")
-    p.add_argument("--set", metavar="SECTION.FIELD=VALUE", action="append", dest="overrides",
-                   help="override one config field, e.g. --set train.detector_iterations=300")
+    p.add_argument(
+        "--set",
+        metavar="SECTION.FIELD=VALUE",
+        action="append",
+        dest="overrides",
+        help="override one config field, e.g. --set train.detector_iterations=300",
+    )
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.set_defaults(default_profile=default_profile)
 

@@ -20,7 +20,7 @@ VERBS = ("demo", "record", "validate", "tasks")
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit code 2."""
 
-    def error(self, message: str):  # noqa: D102 - argparse API
+    def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
@@ -54,13 +54,16 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except KeyboardInterrupt:
-        print(f"taskverify {args.verb}: interrupted (finished work is kept; re-run to resume)",
-              file=sys.stderr)
+        print(
+            f"taskverify {args.verb}: interrupted (finished work is kept; re-run to resume)",
+            file=sys.stderr,
+        )
         return 130
     except Exception:  # a bug: say so, with the traceback for the report
         traceback.print_exc()
-        print(f"taskverify {args.verb}: internal error (this is a bug in taskverify)",
-              file=sys.stderr)
+        print(
+            f"taskverify {args.verb}: internal error (this is a bug in taskverify)", file=sys.stderr
+        )
         return 1
     return int(rc or 0)
 

@@ -8,8 +8,9 @@ from taskverify.tasks import builtin_task_names, load_task
 
 
 def register(sub) -> None:
-    p = sub.add_parser("tasks", help="list built-in tasks, or describe a task spec",
-                       description=__doc__)
+    p = sub.add_parser(
+        "tasks", help="list built-in tasks, or describe a task spec", description=__doc__
+    )
     p.add_argument("task", nargs="?", help="a built-in task name or a .toml spec file")
     p.set_defaults(func=run)
 
@@ -22,6 +23,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  classes: {', '.join(f'{r}={c}' for r, c in spec.classes.items())}")
         print(f"  cameras: {', '.join(c.name for c in spec.cameras)}")
         for inst in spec.instances:
-            print(f"  - {inst.name} [{inst.split}] object={inst.object.shape} "
-                  f"target={inst.target.shape}")
+            print(
+                f"  - {inst.name} [{inst.split}] object={inst.object.shape} "
+                f"target={inst.target.shape}"
+            )
     return 0

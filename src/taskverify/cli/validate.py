@@ -12,8 +12,11 @@ from taskverify.tasks import load_task
 
 
 def register(sub) -> None:
-    p = sub.add_parser("validate", help="check task specs, cameras.json, episodes, COCO "
-                       "annotation files or workspaces", description=__doc__)
+    p = sub.add_parser(
+        "validate",
+        help="check task specs, cameras.json, episodes, COCO annotation files or workspaces",
+        description=__doc__,
+    )
     p.add_argument("paths", nargs="+", metavar="PATH")
     p.set_defaults(func=run)
 
@@ -27,8 +30,9 @@ def validate_path(path: Path) -> str:
         if (path / "workspace.json").is_file():
             Workspace(path).check()
             return "workspace"
-        raise InputError(path, "folder is neither an episode nor a workspace "
-                         "(no episode.json or workspace.json)")
+        raise InputError(
+            path, "folder is neither an episode nor a workspace (no episode.json or workspace.json)"
+        )
     if not path.exists():
         raise InputError(path, "not found")
     if path.suffix == ".toml":
@@ -43,8 +47,11 @@ def validate_path(path: Path) -> str:
     if isinstance(doc, dict) and "annotations" in doc:
         coco = read_coco(path)
         return f"COCO: {len(coco['images'])} images, {len(coco['annotations'])} annotations"
-    raise InputError(path, "unknown kind of file (expected a .toml spec, cameras.json, "
-                     "episode.json or a COCO annotation file)")
+    raise InputError(
+        path,
+        "unknown kind of file (expected a .toml spec, cameras.json, "
+        "episode.json or a COCO annotation file)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -26,20 +26,24 @@ CAMERAS_VERSION = 1
 
 
 def write_cameras(path: str | os.PathLike, cameras: Mapping[str, PinholeCamera]) -> None:
-    write_json(path, {"version": CAMERAS_VERSION,
-                      "cameras": {n: c.to_dict() for n, c in cameras.items()}})
+    write_json(
+        path, {"version": CAMERAS_VERSION, "cameras": {n: c.to_dict() for n, c in cameras.items()}}
+    )
 
 
-def read_cameras(path: str | os.PathLike,
-                 required: Iterable[str] = ()) -> dict[str, PinholeCamera]:
+def read_cameras(path: str | os.PathLike, required: Iterable[str] = ()) -> dict[str, PinholeCamera]:
     """Read and validate ``cameras.json``; ``required`` names cameras that must be there."""
     path = Path(path)
     doc = read_json(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), dict):
-        raise InputError(path, "expected an object with a \"cameras\" object", "cameras")
+        raise InputError(path, 'expected an object with a "cameras" object', "cameras")
     if doc.get("version") != CAMERAS_VERSION:
-        raise InputError(path, f"unsupported version {doc.get('version')!r} "
-                         f"(this taskverify reads version {CAMERAS_VERSION})", "version")
+        raise InputError(
+            path,
+            f"unsupported version {doc.get('version')!r} "
+            f"(this taskverify reads version {CAMERAS_VERSION})",
+            "version",
+        )
     out: dict[str, PinholeCamera] = {}
     for name, entry in doc["cameras"].items():
         try:

@@ -35,11 +35,20 @@ def xyxy(bbox_xywh) -> list[float]:
     return [x, y, x + w, y + h]
 
 
-def write_coco(path: str | os.PathLike, images: list[dict], annotations: list[dict],
-               categories: list[dict], info: dict | None = None) -> None:
+def write_coco(
+    path: str | os.PathLike,
+    images: list[dict],
+    annotations: list[dict],
+    categories: list[dict],
+    info: dict | None = None,
+) -> None:
     """Write a COCO file atomically after validating it (raises ValueError on bad data)."""
-    doc = {"info": info or {"description": "taskverify annotations"}, "images": images,
-           "annotations": annotations, "categories": categories}
+    doc = {
+        "info": info or {"description": "taskverify annotations"},
+        "images": images,
+        "annotations": annotations,
+        "categories": categories,
+    }
     validate_coco(doc, path)
     write_json(path, doc, indent=None)
 
@@ -64,19 +73,24 @@ def validate_coco(doc: Any, path: str | os.PathLike) -> None:
             raise InputError(path, "missing or not a list", key)
     cat_ids = set()
     for i, c in enumerate(doc["categories"]):
-        if not isinstance(c, dict) or not isinstance(c.get("id"), int) \
-                or not isinstance(c.get("name"), str):
-            raise InputError(path, "expected {\"id\": int, \"name\": str}", f"categories[{i}]")
+        if (
+            not isinstance(c, dict)
+            or not isinstance(c.get("id"), int)
+            or not isinstance(c.get("name"), str)
+        ):
+            raise InputError(path, 'expected {"id": int, "name": str}', f"categories[{i}]")
         cat_ids.add(c["id"])
     img_ids = set()
     for i, im in enumerate(doc["images"]):
         where = f"images[{i}]"
         if not isinstance(im, dict):
             raise InputError(path, "expected an object", where)
-        for key, ok in (("id", isinstance(im.get("id"), int)),
-                        ("file_name", isinstance(im.get("file_name"), str)),
-                        ("width", isinstance(im.get("width"), int) and im.get("width", 0) > 0),
-                        ("height", isinstance(im.get("height"), int) and im.get("height", 0) > 0)):
+        for key, ok in (
+            ("id", isinstance(im.get("id"), int)),
+            ("file_name", isinstance(im.get("file_name"), str)),
+            ("width", isinstance(im.get("width"), int) and im.get("width", 0) > 0),
+            ("height", isinstance(im.get("height"), int) and im.get("height", 0) > 0),
+        ):
             if not ok:
                 raise InputError(path, f"missing or invalid: {im.get(key)!r}", f"{where}.{key}")
         img_ids.add(im["id"])
@@ -85,24 +99,37 @@ def validate_coco(doc: Any, path: str | os.PathLike) -> None:
         if not isinstance(a, dict):
             raise InputError(path, "expected an object", where)
         if a.get("image_id") not in img_ids:
-            raise InputError(path, f"refers to unknown image {a.get('image_id')!r}",
-                             f"{where}.image_id")
+            raise InputError(
+                path, f"refers to unknown image {a.get('image_id')!r}", f"{where}.image_id"
+            )
         if a.get("category_id") not in cat_ids:
-            raise InputError(path, f"refers to unknown category {a.get('category_id')!r}",
-                             f"{where}.category_id")
+            raise InputError(
+                path, f"refers to unknown category {a.get('category_id')!r}", f"{where}.category_id"
+            )
         bb = a.get("bbox")
-        if not (isinstance(bb, list) and len(bb) == 4 and all(_num(v) for v in bb)
-                and bb[2] >= 0 and bb[3] >= 0):
-            raise InputError(path, f"expected [x, y, w, h] with w, h >= 0, got {bb!r}",
-                             f"{where}.bbox")
-        if "center" in a and not (isinstance(a["center"], list) and len(a["center"]) == 2
-                                  and all(_num(v) for v in a["center"])):
+        if not (
+            isinstance(bb, list)
+            and len(bb) == 4
+            and all(_num(v) for v in bb)
+            and bb[2] >= 0
+            and bb[3] >= 0
+        ):
+            raise InputError(
+                path, f"expected [x, y, w, h] with w, h >= 0, got {bb!r}", f"{where}.bbox"
+            )
+        if "center" in a and not (
+            isinstance(a["center"], list)
+            and len(a["center"]) == 2
+            and all(_num(v) for v in a["center"])
+        ):
             raise InputError(path, f"expected [x, y], got {a['center']!r}", f"{where}.center")
         if "theta" in a and a["theta"] is not None and not _num(a["theta"]):
-            raise InputError(path, f"expected a finite number, got {a['theta']!r}",
-                             f"{where}.theta")
+            raise InputError(
+                path, f"expected a finite number, got {a['theta']!r}", f"{where}.theta"
+            )
         if a.get("phase") is not None and not (_num(a["phase"]) and 0 <= a["phase"] <= 1):
-            raise InputError(path, f"expected a number in [0, 1] or null, got {a['phase']!r}",
-                             f"{where}.phase")
+            raise InputError(
+                path, f"expected a number in [0, 1] or null, got {a['phase']!r}", f"{where}.phase"
+            )
         if "role" in a and a["role"] not in ROLES:
             raise InputError(path, f"expected one of {ROLES}, got {a['role']!r}", f"{where}.role")

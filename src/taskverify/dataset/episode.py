@@ -115,8 +115,12 @@ def validate_episode(meta: Any, path: str | os.PathLike) -> None:
     if not isinstance(meta, dict):
         raise InputError(path, "expected a JSON object")
     if meta.get("version") != EPISODE_VERSION:
-        raise InputError(path, f"unsupported version {meta.get('version')!r} "
-                         f"(this taskverify reads version {EPISODE_VERSION})", "version")
+        raise InputError(
+            path,
+            f"unsupported version {meta.get('version')!r} "
+            f"(this taskverify reads version {EPISODE_VERSION})",
+            "version",
+        )
     for key in ("task", "instance", "split", "kind"):
         if not isinstance(meta.get(key), str):
             raise InputError(path, f"expected a string, got {meta.get(key)!r}", key)
@@ -141,8 +145,9 @@ def validate_episode(meta: Any, path: str | os.PathLike) -> None:
         for c in cams:
             if c not in imgs:
                 raise InputError(path, "missing camera", f"{where}.images.{c}")
-            safe_relpath(path.parent if isinstance(path, Path) else Path(path).parent,
-                         imgs[c], path)
+            safe_relpath(
+                path.parent if isinstance(path, Path) else Path(path).parent, imgs[c], path
+            )
 
 
 class EpisodeWriter:
@@ -152,23 +157,46 @@ class EpisodeWriter:
     stays unfinished and is redone by a resumed run.
     """
 
-    def __init__(self, folder: str | os.PathLike, *, task: str, instance: str, split: str,
-                 kind: str, cameras: list[str], condition: str = "same", seed: int = 0,
-                 mask_labels: dict[str, int] | None = None, image_ext: str = ".png",
-                 extra: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        folder: str | os.PathLike,
+        *,
+        task: str,
+        instance: str,
+        split: str,
+        kind: str,
+        cameras: list[str],
+        condition: str = "same",
+        seed: int = 0,
+        mask_labels: dict[str, int] | None = None,
+        image_ext: str = ".png",
+        extra: dict[str, Any] | None = None,
+    ):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         self.root = Path(folder)
         self.ext = image_ext
         self.meta: dict[str, Any] = {
-            "version": EPISODE_VERSION, "task": task, "instance": instance, "split": split,
-            "kind": kind, "condition": condition, "seed": int(seed), "cameras": list(cameras),
-            "mask_labels": dict(mask_labels or {}), "frames": [], **(extra or {}),
+            "version": EPISODE_VERSION,
+            "task": task,
+            "instance": instance,
+            "split": split,
+            "kind": kind,
+            "condition": condition,
+            "seed": int(seed),
+            "cameras": list(cameras),
+            "mask_labels": dict(mask_labels or {}),
+            "frames": [],
+            **(extra or {}),
         }
 
-    def add_frame(self, time: float, images: dict[str, np.ndarray],
-                  masks: dict[str, np.ndarray] | None = None,
-                  truth: dict[str, Any] | None = None) -> int:
+    def add_frame(
+        self,
+        time: float,
+        images: dict[str, np.ndarray],
+        masks: dict[str, np.ndarray] | None = None,
+        truth: dict[str, Any] | None = None,
+    ) -> int:
         """Write one frame's images (and masks) now; returns its index."""
         index = len(self.meta["frames"])
         frame: dict[str, Any] = {"index": index, "time": float(time), "images": {}}

@@ -86,8 +86,9 @@ def read_json(path: str | os.PathLike) -> Any:
         return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
         what = "truncated" if exc.pos >= len(text.rstrip()) else "malformed"
-        raise InputError(path, f"{what} JSON at line {exc.lineno} column {exc.colno}: "
-                         f"{exc.msg}") from exc
+        raise InputError(
+            path, f"{what} JSON at line {exc.lineno} column {exc.colno}: {exc.msg}"
+        ) from exc
     except ValueError as exc:
         raise InputError(path, str(exc)) from exc
 
@@ -98,19 +99,24 @@ def write_image(path: str | os.PathLike, image: np.ndarray, quality: int = 95) -
 
     path = Path(path)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise ValueError(f"{path}: expected a uint8 (H, W) or (H, W, 3) image, got "
-                         f"{image.dtype} {image.shape}")
+        raise ValueError(
+            f"{path}: expected a uint8 (H, W) or (H, W, 3) image, got {image.dtype} {image.shape}"
+        )
     arr = image[..., ::-1] if image.ndim == 3 else image  # RGB -> BGR for OpenCV
-    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") \
+    params = (
+        [cv2.IMWRITE_JPEG_QUALITY, quality]
+        if path.suffix.lower() in (".jpg", ".jpeg")
         else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    )
     ok, buf = cv2.imencode(path.suffix, np.ascontiguousarray(arr), params)
     if not ok:
         raise ValueError(f"{path}: OpenCV could not encode the image")
     write_bytes(path, buf.tobytes())
 
 
-def read_image(path: str | os.PathLike, grayscale: bool = False,
-               size: tuple[int, int] | None = None) -> np.ndarray:
+def read_image(
+    path: str | os.PathLike, grayscale: bool = False, size: tuple[int, int] | None = None
+) -> np.ndarray:
     """Read an image as RGB uint8 (H, W, 3), or (H, W) with ``grayscale``.
 
     Truncated or corrupt files, files that are not images, and images over
@@ -130,8 +136,9 @@ def read_image(path: str | os.PathLike, grayscale: bool = False,
     data = path.read_bytes()
     dims = _header_size(data)
     if dims is not None and dims[0] * dims[1] > MAX_IMAGE_PIXELS:
-        raise InputError(path, f"image is {dims[0]} x {dims[1]} pixels, over the "
-                         f"{MAX_IMAGE_PIXELS}-pixel limit")
+        raise InputError(
+            path, f"image is {dims[0]} x {dims[1]} pixels, over the {MAX_IMAGE_PIXELS}-pixel limit"
+        )
     if not _complete(data):
         raise InputError(path, "image file is truncated or corrupt")
     flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
@@ -141,8 +148,9 @@ def read_image(path: str | os.PathLike, grayscale: bool = False,
     if not grayscale:
         img = np.ascontiguousarray(img[..., ::-1])
     if size is not None and (img.shape[1], img.shape[0]) != tuple(size):
-        raise InputError(path, f"expected {size[0]} x {size[1]} pixels, got "
-                         f"{img.shape[1]} x {img.shape[0]}")
+        raise InputError(
+            path, f"expected {size[0]} x {size[1]} pixels, got {img.shape[1]} x {img.shape[0]}"
+        )
     return img
 
 
@@ -156,10 +164,10 @@ def _header_size(data: bytes) -> tuple[int, int] | None:
             if data[i] != 0xFF:
                 return None
             marker = data[i + 1]
-            seg = int.from_bytes(data[i + 2:i + 4], "big")
+            seg = int.from_bytes(data[i + 2 : i + 4], "big")
             if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-                h = int.from_bytes(data[i + 5:i + 7], "big")
-                w = int.from_bytes(data[i + 7:i + 9], "big")
+                h = int.from_bytes(data[i + 5 : i + 7], "big")
+                w = int.from_bytes(data[i + 7 : i + 9], "big")
                 return w, h
             i += 2 + seg
     return None

@@ -92,16 +92,22 @@ class Workspace:
             raise InputError(self.root, "workspace folder not found")
         doc = read_json(self.manifest_path)
         if not isinstance(doc, dict) or doc.get("version") != WORKSPACE_VERSION:
-            raise InputError(self.manifest_path, f"workspace version "
-                             f"{doc.get('version') if isinstance(doc, dict) else doc!r} is not "
-                             f"{WORKSPACE_VERSION} (made by another taskverify version)",
-                             "version")
+            raise InputError(
+                self.manifest_path,
+                f"workspace version "
+                f"{doc.get('version') if isinstance(doc, dict) else doc!r} is not "
+                f"{WORKSPACE_VERSION} (made by another taskverify version)",
+                "version",
+            )
         return doc
 
     # ------------------------------------------------------------------ resumability
     def _done_path(self, stage: str, key: str) -> Path:
-        return self.stage_dir(stage) / f"done-{key}.json" if key else \
-            self.stage_dir(stage) / "done.json"
+        return (
+            self.stage_dir(stage) / f"done-{key}.json"
+            if key
+            else self.stage_dir(stage) / "done.json"
+        )
 
     def is_done(self, stage: str, config_hash: str, key: str = "") -> bool:
         """True if ``stage`` (optionally one ``key`` of it, e.g. a task) finished with this

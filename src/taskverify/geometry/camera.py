@@ -64,24 +64,45 @@ class PinholeCamera:
         object.__setattr__(self, "R", _as_matrix(self.R, (3, 3), f"{self.name}.R"))
         object.__setattr__(self, "t", _as_matrix(self.t, (3,), f"{self.name}.t"))
         K, R = self.K, self.R
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 \
-                or K[2, 2] != 1:
-            raise InputError(None, f"K must be upper triangular with fx, fy > 0 and K[2, 2] = 1, "
-                             f"got {K.tolist()}", f"{self.name}.K")
+        if (
+            K[0, 0] <= 0
+            or K[1, 1] <= 0
+            or K[1, 0] != 0
+            or K[2, 0] != 0
+            or K[2, 1] != 0
+            or K[2, 2] != 1
+        ):
+            raise InputError(
+                None,
+                f"K must be upper triangular with fx, fy > 0 and K[2, 2] = 1, got {K.tolist()}",
+                f"{self.name}.K",
+            )
         if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-            raise InputError(None, f"R must be a rotation (orthonormal, det +1), got {R.tolist()}",
-                             f"{self.name}.R")
+            raise InputError(
+                None,
+                f"R must be a rotation (orthonormal, det +1), got {R.tolist()}",
+                f"{self.name}.R",
+            )
         for attr in ("width", "height"):
             v = getattr(self, attr)
             if isinstance(v, bool) or int(v) != v or v <= 0:
-                raise InputError(None, f"must be a positive integer, got {v!r}",
-                                 f"{self.name}.{attr}")
+                raise InputError(
+                    None, f"must be a positive integer, got {v!r}", f"{self.name}.{attr}"
+                )
             object.__setattr__(self, attr, int(v))
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def look_at(cls, name: str, eye, target, up=(0.0, 0.0, 1.0), fov_y_deg: float = 50.0,
-                width: int = 400, height: int = 320) -> PinholeCamera:
+    def look_at(
+        cls,
+        name: str,
+        eye,
+        target,
+        up=(0.0, 0.0, 1.0),
+        fov_y_deg: float = 50.0,
+        width: int = 400,
+        height: int = 320,
+    ) -> PinholeCamera:
         """Camera at ``eye`` looking at ``target``, image-up as close to ``up`` as possible.
 
         ``fov_y_deg`` is the vertical field of view; pixels are square and the principal
@@ -144,7 +165,7 @@ class PinholeCamera:
         """Pixels ``(N, 2)`` at camera depths ``depth`` (metres, ``(N,)`` or scalar) to world."""
         uv = np.asarray(pixels, float)
         d = np.asarray(depth, float)
-        ones = np.ones(uv.shape[:-1] + (1,))
+        ones = np.ones((*uv.shape[:-1], 1))
         rays = np.concatenate([uv, ones], axis=-1) @ np.linalg.inv(self.K).T  # z = 1
         pc = rays * d[..., None] if d.ndim else rays * d
         return (pc - self.t) @ self.R
@@ -152,7 +173,7 @@ class PinholeCamera:
     def ray_directions(self, pixels) -> np.ndarray:
         """Unit viewing-ray directions in the world for pixels ``(N, 2)``."""
         uv = np.asarray(pixels, float)
-        ones = np.ones(uv.shape[:-1] + (1,))
+        ones = np.ones((*uv.shape[:-1], 1))
         d = (np.concatenate([uv, ones], axis=-1) @ np.linalg.inv(self.K).T) @ self.R
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -161,8 +182,12 @@ class PinholeCamera:
         uv = np.asarray(pixels, float)
         lo = -0.5 + margin
         with np.errstate(invalid="ignore"):
-            return ((uv[..., 0] >= lo) & (uv[..., 0] <= self.width - 0.5 - margin)
-                    & (uv[..., 1] >= lo) & (uv[..., 1] <= self.height - 0.5 - margin))
+            return (
+                (uv[..., 0] >= lo)
+                & (uv[..., 0] <= self.width - 0.5 - margin)
+                & (uv[..., 1] >= lo)
+                & (uv[..., 1] <= self.height - 0.5 - margin)
+            )
 
     def inplane_angle(self, origin, direction) -> np.ndarray:
         """Image angle (radians, from +x toward +y) of a 3-D direction through ``origin``.
@@ -211,8 +236,13 @@ class PinholeCamera:
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
-        return {"K": self.K.tolist(), "R": self.R.tolist(), "t": self.t.tolist(),
-                "width": self.width, "height": self.height}
+        return {
+            "K": self.K.tolist(),
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
+            "width": self.width,
+            "height": self.height,
+        }
 
     @classmethod
     def from_dict(cls, name: str, d: Mapping[str, Any]) -> PinholeCamera:

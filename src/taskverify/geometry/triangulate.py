@@ -40,7 +40,7 @@ def triangulate_dlt(cameras: Sequence[PinholeCamera], pixels) -> np.ndarray:
         xn = np.where(seen[:, None], xn, 0.0)
         rows[:, 2 * c] = xn[:, :1] * Rt[2] - Rt[0]
         rows[:, 2 * c + 1] = xn[:, 1:2] * Rt[2] - Rt[1]
-        rows[~seen, 2 * c: 2 * c + 2] = 0.0
+        rows[~seen, 2 * c : 2 * c + 2] = 0.0
     _, _, vt = np.linalg.svd(rows)
     X = vt[:, -1, :]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -61,8 +61,9 @@ def reprojection_error(cameras: Sequence[PinholeCamera], points, pixels) -> np.n
     return err[0] if single else err
 
 
-def triangulate(cameras: Sequence[PinholeCamera], pixels, iterations: int = 10,
-                return_error: bool = False):
+def triangulate(
+    cameras: Sequence[PinholeCamera], pixels, iterations: int = 10, return_error: bool = False
+):
     """Triangulate: DLT, then Levenberg-Marquardt on the pixel reprojection error.
 
     Parameters
@@ -105,8 +106,9 @@ def triangulate(cameras: Sequence[PinholeCamera], pixels, iterations: int = 10,
         J = np.where(seen[..., None, None], J, 0.0)
         JtJ = np.einsum("cnik,cnil->nkl", J, J)
         Jtr = np.einsum("cnik,cni->nk", J, res)
-        A = JtJ + lam[:, None, None] * (np.eye(3) * np.diagonal(JtJ, axis1=1, axis2=2)[:, None]
-                                         + 1e-12 * np.eye(3))
+        A = JtJ + lam[:, None, None] * (
+            np.eye(3) * np.diagonal(JtJ, axis1=1, axis2=2)[:, None] + 1e-12 * np.eye(3)
+        )
         A[~ok] = np.eye(3)
         Jtr[~ok] = 0.0
         step = -np.linalg.solve(A, Jtr[..., None])[..., 0]
@@ -121,8 +123,9 @@ def triangulate(cameras: Sequence[PinholeCamera], pixels, iterations: int = 10,
     X[~ok] = np.nan
     out = X[0] if single else X
     if return_error:
-        return out, reprojection_error(cameras, X, uv) if not single else \
-            float(reprojection_error(cameras, X, uv)[0])
+        return out, reprojection_error(cameras, X, uv) if not single else float(
+            reprojection_error(cameras, X, uv)[0]
+        )
     return out
 
 
@@ -138,6 +141,7 @@ def _check(cameras, pixels) -> tuple[np.ndarray, bool]:
     if single:
         uv = uv[:, None, :]
     if uv.ndim != 3 or uv.shape[0] != len(cameras) or uv.shape[2] != 2:
-        raise ValueError(f"pixels must have shape (C={len(cameras)}, N, 2) or (C, 2), "
-                         f"got {np.shape(pixels)}")
+        raise ValueError(
+            f"pixels must have shape (C={len(cameras)}, N, 2) or (C, 2), got {np.shape(pixels)}"
+        )
     return uv, single

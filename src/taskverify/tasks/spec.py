@@ -52,8 +52,13 @@ SHAPES: dict[str, dict[str, str]] = {
     "cylinder": {"radius": "pos", "height": "pos"},
     "hole_block": {"size": "vec3", "hole": "hole", "hole_depth": "pos"},
     "tray": {"size": "vec3", "wall": "pos"},
-    "plier": {"jaw_length": "pos", "handle_length": "pos", "width": "pos", "thickness": "pos",
-              "opening": "angle"},
+    "plier": {
+        "jaw_length": "pos",
+        "handle_length": "pos",
+        "width": "pos",
+        "thickness": "pos",
+        "opening": "angle",
+    },
     "strip": {"size": "vec3"},
 }
 PART_COMMON = {"shape", "color", "color2", "texture"}
@@ -152,8 +157,11 @@ class TaskSpec:
         for inst in self.instances:
             if inst.name == name:
                 return inst
-        raise InputError(self.source or self.name, f"no instance named {name!r}; have "
-                         f"{[i.name for i in self.instances]}", "instances")
+        raise InputError(
+            self.source or self.name,
+            f"no instance named {name!r}; have {[i.name for i in self.instances]}",
+            "instances",
+        )
 
     def camera(self, name: str) -> CameraSpec:
         for cam in self.cameras:
@@ -182,8 +190,10 @@ def resolve_task_path(name_or_path: str | os.PathLike) -> Path:
         return p
     if s in builtin_task_names():
         return Path(str(resources.files("taskverify.tasks") / f"{s}.toml"))
-    raise InputError(s, f"unknown task; built-in tasks are {builtin_task_names()} "
-                     "(or give a path to a .toml spec)")
+    raise InputError(
+        s,
+        f"unknown task; built-in tasks are {builtin_task_names()} (or give a path to a .toml spec)",
+    )
 
 
 def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
@@ -201,26 +211,48 @@ def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
 def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
     """Validate a parsed TOML document and build the :class:`TaskSpec`."""
     v = _Validator(source)
-    v.known(raw, "", {"name", "description", "symmetry_order", "classes", "parameters",
-                      "success", "goal", "scene", "cameras", "instances"})
+    v.known(
+        raw,
+        "",
+        {
+            "name",
+            "description",
+            "symmetry_order",
+            "classes",
+            "parameters",
+            "success",
+            "goal",
+            "scene",
+            "cameras",
+            "instances",
+        },
+    )
     name = v.string(raw, "name")
     classes_raw = v.table(raw, "classes")
     v.known(classes_raw, "classes", {"object", "target", "success"})
     classes = {r: v.string(classes_raw, r, "classes.") for r in ("object", "target", "success")}
     if classes["success"] in (classes["object"], classes["target"]):
-        raise InputError(source, "the success class must differ from object and target",
-                         "classes.success")
+        raise InputError(
+            source, "the success class must differ from object and target", "classes.success"
+        )
     params_raw = raw.get("parameters", {})
     if not isinstance(params_raw, dict):
         raise InputError(source, "expected a table", "parameters")
     params = {k: v.number(params_raw, k, "parameters.", minimum=0.0) for k in params_raw}
     if "clearance" in params and params["clearance"] > 0.002:
-        raise InputError(source, f"hole clearance must be at most 0.002 m, got "
-                         f"{params['clearance']}", "parameters.clearance")
+        raise InputError(
+            source,
+            f"hole clearance must be at most 0.002 m, got {params['clearance']}",
+            "parameters.clearance",
+        )
     succ = v.table(raw, "success")
     v.known(succ, "success", {"position", "depth", "angle"})
-    tol = Tolerance(*(v.number(succ, k, "success.", minimum=0.0, strict=True)
-                      for k in ("position", "depth", "angle")))
+    tol = Tolerance(
+        *(
+            v.number(succ, k, "success.", minimum=0.0, strict=True)
+            for k in ("position", "depth", "angle")
+        )
+    )
     goal = v.table(raw, "goal")
     v.known(goal, "goal", {"offset", "rpy"})
     scene = v.table(raw, "scene")
@@ -238,8 +270,7 @@ def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
     if len({i.name for i in instances}) != len(instances):
         raise InputError(source, "instance names must be unique", "instances")
     if not any(i.split == "learned" for i in instances):
-        raise InputError(source, "need at least one instance with split = \"learned\"",
-                         "instances")
+        raise InputError(source, 'need at least one instance with split = "learned"', "instances")
     order = raw.get("symmetry_order", 1)
     if isinstance(order, bool) or not isinstance(order, int) or order < 1:
         raise InputError(source, f"expected an integer >= 1, got {order!r}", "symmetry_order")
@@ -290,28 +321,51 @@ class _Validator:
             self.fail(prefix + key, f"expected a non-empty string, got {s!r}")
         return s
 
-    def number(self, d: dict, key: str, prefix: str = "", minimum: float | None = None,
-               strict: bool = False, maximum: float | None = None) -> float:
+    def number(
+        self,
+        d: dict,
+        key: str,
+        prefix: str = "",
+        minimum: float | None = None,
+        strict: bool = False,
+        maximum: float | None = None,
+    ) -> float:
         if key not in d:
             self.fail(prefix + key, "missing")
         x = d[key]
         if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
             self.fail(prefix + key, f"expected a finite number, got {x!r}")
         if minimum is not None and (x < minimum or (strict and x == minimum)):
-            self.fail(prefix + key, f"expected a number {'>' if strict else '>='} {minimum}, "
-                      f"got {x!r}")
+            self.fail(
+                prefix + key, f"expected a number {'>' if strict else '>='} {minimum}, got {x!r}"
+            )
         if maximum is not None and x > maximum:
             self.fail(prefix + key, f"expected a number <= {maximum}, got {x!r}")
         return float(x)
 
-    def vector(self, d: dict, key: str, n: int, prefix: str = "",
-               minimum: float | None = None, strict: bool = False) -> tuple[float, ...]:
+    def vector(
+        self,
+        d: dict,
+        key: str,
+        n: int,
+        prefix: str = "",
+        minimum: float | None = None,
+        strict: bool = False,
+    ) -> tuple[float, ...]:
         if key not in d:
             self.fail(prefix + key, "missing")
         x = d[key]
-        ok = isinstance(x, list) and len(x) == n and all(
-            isinstance(e, int | float) and not isinstance(e, bool) and math.isfinite(e)
-            and (minimum is None or (e > minimum if strict else e >= minimum)) for e in x)
+        ok = (
+            isinstance(x, list)
+            and len(x) == n
+            and all(
+                isinstance(e, int | float)
+                and not isinstance(e, bool)
+                and math.isfinite(e)
+                and (minimum is None or (e > minimum if strict else e >= minimum))
+                for e in x
+            )
+        )
         if not ok:
             bound = "" if minimum is None else (" positive" if strict else " non-negative")
             self.fail(prefix + key, f"expected {n}{bound} numbers, got {x!r}")
@@ -323,7 +377,7 @@ class _Validator:
         self.known(d, key, {"name", "mount", "eye", "look_at", "fov_y_deg", "width", "height"})
         mount = d.get("mount", "world")
         if mount not in ("robot_base", "world"):
-            self.fail(f"{key}.mount", f"expected \"robot_base\" or \"world\", got {mount!r}")
+            self.fail(f"{key}.mount", f'expected "robot_base" or "world", got {mount!r}')
         size = []
         for k in ("width", "height"):
             s = d.get(k, 400 if k == "width" else 320)

@@ -28,8 +28,12 @@ class GoalError:
     tilt: float
 
     def within(self, position: float, depth: float, angle: float) -> bool:
-        return bool(self.lateral <= position and self.depth <= depth and self.yaw <= angle
-                    and self.tilt <= angle)
+        return bool(
+            self.lateral <= position
+            and self.depth <= depth
+            and self.yaw <= angle
+            and self.tilt <= angle
+        )
 
 
 def relative_pose(object_pose: Pose3D, target_pose: Pose3D) -> tuple[np.ndarray, Rotation]:
@@ -40,8 +44,9 @@ def relative_pose(object_pose: Pose3D, target_pose: Pose3D) -> tuple[np.ndarray,
     return p, rt.inv() * ro
 
 
-def goal_error(spec: TaskSpec, instance: Instance, object_pose: Pose3D,
-               target_pose: Pose3D) -> GoalError:
+def goal_error(
+    spec: TaskSpec, instance: Instance, object_pose: Pose3D, target_pose: Pose3D
+) -> GoalError:
     """Distance of the object's true pose from its goal relative to the target."""
     p, r = relative_pose(object_pose, target_pose)
     d = p - np.asarray(spec.goal_offset)
@@ -50,14 +55,19 @@ def goal_error(spec: TaskSpec, instance: Instance, object_pose: Pose3D,
     tilt = float(np.arccos(np.clip(z_axis[2], -1.0, 1.0)))
     x_axis = r_err.apply([1.0, 0.0, 0.0])
     yaw = float(np.arctan2(x_axis[1], x_axis[0]))
-    yaw_err = 0.0 if instance.yaw_symmetry == 0 else float(
-        angular_distance(yaw, 0.0, instance.yaw_symmetry))
+    yaw_err = (
+        0.0
+        if instance.yaw_symmetry == 0
+        else float(angular_distance(yaw, 0.0, instance.yaw_symmetry))
+    )
     return GoalError(float(np.hypot(d[0], d[1])), float(abs(d[2])), yaw_err, tilt)
 
 
-def is_success(spec: TaskSpec, instance: Instance, object_pose: Pose3D,
-               target_pose: Pose3D) -> bool:
+def is_success(
+    spec: TaskSpec, instance: Instance, object_pose: Pose3D, target_pose: Pose3D
+) -> bool:
     """True when the object is at its goal relative to the target within the tolerance."""
     tol = spec.success
     return goal_error(spec, instance, object_pose, target_pose).within(
-        tol.position, tol.depth, tol.angle)
+        tol.position, tol.depth, tol.angle
+    )

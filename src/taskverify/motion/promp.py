@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.optimize import minimize_scalar
 
 from taskverify.errors import InputError
@@ -111,10 +112,12 @@ def rbf_basis(phases: ArrayLike, centers: ArrayLike, width: float) -> np.ndarray
     """
     z = np.asarray(phases, dtype=float).reshape(-1, 1)
     c = np.asarray(centers, dtype=float).reshape(1, -1)
-    exponent = -((z - c) ** 2) / (2.0 * width**2)
-    exponent = exponent - exponent.max(axis=1, keepdims=True)
-    b = np.exp(exponent)
-    return b / b.sum(axis=1, keepdims=True)
+    scaled = (z - c) / width
+    exponent = -0.5 * scaled * scaled
+    exponent -= exponent.max(axis=1, keepdims=True)
+    b = np.exp(exponent, out=exponent)
+    b /= b.sum(axis=1, keepdims=True)
+    return b
 
 
 def rbf_basis_derivative(phases: ArrayLike, centers: ArrayLike, width: float) -> np.ndarray:
@@ -184,7 +187,7 @@ def _as_float_array(value: ArrayLike, name: str) -> np.ndarray:
     if array.dtype.kind not in "biuf":
         raise InputError(None, f"must be real numbers, got dtype {array.dtype}", name)
     array = array.astype(np.float64, copy=True)
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         bad = np.argwhere(~np.isfinite(array))[0]
         raise InputError(
             None, f"has a non-finite value at index {tuple(int(i) for i in bad)}", name
@@ -199,14 +202,18 @@ def _as_phases(value: ArrayLike, name: str = "phases") -> np.ndarray:
         z = z.reshape(1)
     if z.ndim != 1:
         raise InputError(None, f"has shape {z.shape}, expected a scalar or shape (n,)", name)
-    if z.size and (z.min() < -_PHASE_TOLERANCE or z.max() > 1.0 + _PHASE_TOLERANCE):
-        bad = z[(z < -_PHASE_TOLERANCE) | (z > 1.0 + _PHASE_TOLERANCE)][0]
-        raise InputError(
-            None,
-            f"must lie in [0, 1], got {bad!r} (divide times by the duration: time_to_phase)",
-            name,
-        )
-    return np.clip(z, 0.0, 1.0)
+    outside = (z < 0.0) | (z > 1.0)
+    if outside.any():
+        bad = z[outside]
+        if np.abs(bad - np.clip(bad, 0.0, 1.0)).max() > _PHASE_TOLERANCE:
+            raise InputError(
+                None,
+                f"must lie in [0, 1], got {bad[np.argmax(np.abs(bad - 0.5))]!r} "
+                "(divide times by the duration: time_to_phase)",
+                name,
+            )
+        z = np.clip(z, 0.0, 1.0)
+    return z
 
 
 def _positive_float(value: float, name: str, allow_zero: bool = False) -> float:
@@ -534,8 +541,7 @@ class ProMP:
         -------
         conditioned : ProMP
         """
-        z = _as_phases(phase, "phase")
-        return self.condition_many(z, y, cov, dims=dims)
+        return self._condition(_as_phases(phase, "phase"), y, cov, dims)
 
     def condition_many(
         self,
@@ -575,8 +581,17 @@ class ProMP:
         -------
         conditioned : ProMP
         """
+        return self._condition(_as_phases(phases, "phases"), ys, covs, dims)
+
+    def _condition(
+        self,
+        z: np.ndarray,
+        ys: ArrayLike,
+        covs: float | ArrayLike,
+        dims: Sequence[int] | None,
+    ) -> ProMP:
+        """:meth:`condition_many` for validated phases ``z``, shape (m,)."""
         mu, sigma = self._require_fitted()
-        z = _as_phases(phases, "phases")
         m = z.size
         observed = self._check_dims(dims)
         d = observed.size
@@ -584,27 +599,29 @@ class ProMP:
         noise = self._check_noise(covs, m, d)
 
         phi = rbf_basis(z, self.centers, self.width)  # (m, B)
-        big_d, b = self.n_dims, self.n_basis
-        # Sigma_w Psi^T for every phase and every dimension: (n_weights, m, D).
-        gain_all = np.einsum("kdb,mb->kmd", sigma.reshape(self.n_weights, big_d, b), phi)
-        gain = gain_all[:, :, observed].reshape(self.n_weights, m * d)
-        # H Sigma_w H^T: rows of Sigma_w Psi^T picked by the observed blocks, (m, d, m, d).
-        hsh = np.einsum("jb,ebkf->jekf", phi, gain_all.reshape(big_d, b, m, big_d))
-        hsh = hsh[:, observed][:, :, :, observed].reshape(m * d, m * d)
-        innovation_cov = hsh + _block_diag(noise)
-        innovation_cov = 0.5 * (innovation_cov + innovation_cov.T)
-        try:
-            chol = cholesky(innovation_cov, lower=True)
-        except LinAlgError:
+        n_w, big_d, b = self.n_weights, self.n_dims, self.n_basis
+        if dims is None:
+            observed = slice(None)  # a view instead of a gather: the common case
+        # G = Sigma_w H^T, column (j, e) for phase j and observed dimension e: (n_w, m d).
+        gain = (sigma.reshape(n_w * big_d, b) @ phi.T).reshape(n_w, big_d, m)
+        gain = gain[:, observed, :].transpose(0, 2, 1).reshape(n_w, m * d)
+        # H G: the rows of G in the observed blocks, weighted by phi of each phase: (m d, m d).
+        rows = gain.reshape(big_d, b, m * d)[observed]  # (d, B, m d)
+        innovation_cov = (phi @ rows).transpose(1, 0, 2).reshape(m * d, m * d)
+        innovation_cov = innovation_cov + _block_diag(noise)
+        chol, info = dpotrf(innovation_cov, lower=1, clean=1)  # reads the lower triangle only
+        if info != 0:
             raise InputError(
                 None,
                 "the predicted observation covariance is singular; use a positive "
                 "observation variance or cov_reg > 0",
                 "cov",
-            ) from None
+            )
         predicted = (phi @ mu.reshape(big_d, b).T)[:, observed]  # (m, d)
-        whitened = solve_triangular(chol, (y - predicted).ravel(), lower=True)
-        v = solve_triangular(chol, gain.T, lower=True)  # (m d, n_weights)
+        # One forward substitution L^-1 [G^T | y - H mu] (a solve, never an inverse).
+        rhs = np.concatenate([gain.T, (y - predicted).reshape(m * d, 1)], axis=1)
+        solved = _forward_substitution(chol, rhs)
+        v, whitened = solved[:, :-1], solved[:, -1]  # (m d, n_w), (m d,)
         new_mean = mu + v.T @ whitened
         new_cov = sigma - v.T @ v
         new_cov = 0.5 * (new_cov + new_cov.T)
@@ -834,24 +851,17 @@ class ProMP:
             raise RuntimeError("this ProMP has no distribution yet; call fit(trajectories)")
         return self._weight_mean, self._weight_cov
 
-    def _set_weights(self, mean: np.ndarray, cov: np.ndarray) -> None:
-        mean = np.array(mean, dtype=float)
-        cov = np.array(cov, dtype=float)
+    def _set_weights(self, mean: np.ndarray, cov: np.ndarray, copy: bool = True) -> None:
+        mean = np.array(mean, dtype=float, copy=copy)
+        cov = np.array(cov, dtype=float, copy=copy)
         mean.flags.writeable = False
         cov.flags.writeable = False
         self._weight_mean, self._weight_cov = mean, cov
 
     def _with_weights(self, mean: np.ndarray, cov: np.ndarray) -> ProMP:
-        new = ProMP(
-            self.n_dims,
-            self.n_basis,
-            self.ridge,
-            width=self.width,
-            centers=self.centers,
-            cov_reg=self.cov_reg,
-        )
-        new._set_weights(mean, cov)
-        new.n_demos = self.n_demos
+        new = object.__new__(ProMP)
+        new.__dict__.update(self.__dict__)  # the configuration is immutable (centres read-only)
+        new._set_weights(mean, cov, copy=False)  # freshly computed arrays, owned by `new`
         return new
 
     def _basis(self, phases: ArrayLike) -> np.ndarray:
@@ -968,29 +978,44 @@ class ProMP:
 
     def _check_noise(self, cov: float | ArrayLike, m: int, d: int) -> np.ndarray:
         """Observation noise as ``(m, d, d)`` symmetric PSD matrices."""
+        if isinstance(cov, float | int) and not isinstance(cov, bool) and 0.0 <= cov < np.inf:
+            return np.repeat(cov * np.eye(d)[None], m, axis=0)  # the common case, fast
         r = _as_float_array(cov, "cov")
-        if r.ndim == 0:
-            r = np.broadcast_to(r * np.eye(d), (m, d, d))
-        elif r.shape == (d,):
-            r = np.broadcast_to(np.diag(r), (m, d, d))
-        elif r.shape == (d, d):
-            r = np.broadcast_to(r, (m, d, d))
+        if r.ndim == 0 or r.shape == (d,):
+            if np.any(r < 0.0):
+                raise InputError(
+                    None, f"must be positive semi-definite (variances >= 0), got {cov!r}", "cov"
+                )
+            return np.repeat((r * np.eye(d))[None], m, axis=0)
+        if r.shape == (d, d):
+            r = np.repeat(r[None], m, axis=0)
         elif r.shape != (m, d, d):
             raise InputError(
                 None,
                 f"has shape {r.shape}, expected a scalar, ({d},), ({d}, {d}) or ({m}, {d}, {d})",
                 "cov",
             )
-        if not np.allclose(r, r.transpose(0, 2, 1), rtol=1e-10, atol=1e-15):
+        scale = max(1.0, float(np.abs(r).max()))
+        if np.abs(r - r.transpose(0, 2, 1)).max() > 1e-12 * scale:
             raise InputError(None, "must be symmetric", "cov")
-        if np.linalg.eigvalsh(r).min() < -1e-12 * max(1.0, float(np.abs(r).max())):
+        if np.linalg.eigvalsh(r).min() < -1e-12 * scale:
             raise InputError(None, "must be positive semi-definite (variances >= 0)", "cov")
         return r
+
+
+def _forward_substitution(lower: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``lower^-1 rhs`` for a lower-triangular, non-singular ``lower`` (LAPACK ``trtrs``)."""
+    solution, info = dtrtrs(lower, rhs, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"triangular solve failed (LAPACK info {info})")
+    return solution
 
 
 def _block_diag(blocks: np.ndarray) -> np.ndarray:
     """Block-diagonal matrix from ``(m, d, d)`` blocks."""
     m, d, _ = blocks.shape
+    if m == 1:
+        return blocks[0]
     out = np.zeros((m * d, m * d))
     for j in range(m):
         out[j * d : (j + 1) * d, j * d : (j + 1) * d] = blocks[j]

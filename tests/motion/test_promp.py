@@ -476,3 +476,14 @@ def test_load_rejects_a_file_that_is_not_npz(tmp_path):
         ProMP.load(path)
     with pytest.raises(InputError, match="no such file"):
         ProMP.load(tmp_path / "missing.npz")
+
+
+def test_exact_observation_of_a_rank_deficient_model_is_refused(demos):
+    model = ProMP(3, n_basis=N_BASIS, cov_reg=0.0).fit(demos[:1])  # one demo: zero covariance
+    with pytest.raises(InputError, match="singular"):
+        model.condition(0.5, [0.1, 0.0, 0.1], 0.0)
+    with pytest.raises(InputError, match="singular"):
+        model.log_likelihood(0.5, [0.1, 0.0, 0.1], 0.0)
+    # With observation noise it is well defined: the mean stays the demo's.
+    kept = model.condition(0.5, [0.1, 0.0, 0.1], 1e-4)
+    np.testing.assert_allclose(kept.weight_mean, model.weight_mean)

@@ -657,7 +657,7 @@ class ProMP:
         point = self._check_point(y, z.size)
         noise = self._check_noise(cov, 1, self.n_dims)[0]
         total = self.cov(z) + noise
-        chol = np.linalg.cholesky(total)
+        chol = _stacked_cholesky(total)
         residual = point - self.mean(z)
         white = np.linalg.solve(chol, residual[..., None])[..., 0]
         log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
@@ -691,8 +691,9 @@ class ProMP:
             is pulled toward phases of small variance (the conditioned start and goal, or
             where the demonstrations agree): a point on the mean at ``z = 0.1`` of spread-out
             starts can score best near ``z = 0.3``. The Mahalanobis criterion returns the
-            phase of any point on the mean trajectory exactly, which is what progress ``k``
-            along the trajectory needs.
+            phase of a point on the mean trajectory (distance zero there), which is what
+            progress ``k`` along the trajectory needs; it is ambiguous only where the mean
+            passes the same point twice or stands still.
 
         Returns
         -------
@@ -713,7 +714,7 @@ class ProMP:
 
         def score(z: np.ndarray) -> np.ndarray:
             total = self.cov(z) + noise
-            chol = np.linalg.cholesky(total)
+            chol = _stacked_cholesky(total)
             white = np.linalg.solve(chol, (point - self.mean(z))[..., None])[..., 0]
             value = 0.5 * (white**2).sum(axis=1)
             if criterion == "likelihood":
@@ -1001,6 +1002,19 @@ class ProMP:
         if np.linalg.eigvalsh(r).min() < -1e-12 * scale:
             raise InputError(None, "must be positive semi-definite (variances >= 0)", "cov")
         return r
+
+
+def _stacked_cholesky(covariances: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of ``(n, D, D)`` covariances, with a usable error if singular."""
+    try:
+        return np.linalg.cholesky(covariances)
+    except np.linalg.LinAlgError:
+        raise InputError(
+            None,
+            "the trajectory covariance plus observation noise is singular at some phase; "
+            "use a positive observation variance",
+            "cov",
+        ) from None
 
 
 def _forward_substitution(lower: np.ndarray, rhs: np.ndarray) -> np.ndarray:

@@ -75,23 +75,51 @@ class SynthConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Detector (Faster R-CNN) and pose-regressor training (paper II-A)."""
+    """Detector (Faster R-CNN) and pose-regressor training (paper II-A).
+
+    Iterations count SGD steps; ``*_batch`` is images (detector) or crops (regressor) per
+    step. ``*_lr_steps`` are fractions of the iterations where the learning rate drops
+    tenfold, after a linear warm-up of ``*_warmup`` steps. Object sizes are full-image
+    pixels (the anchors are scaled to the internal resolution). See ``taskverify.models``.
+    """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
-    detector_min_size: int = 320  # internal resolution (shorter side)
-    detector_max_size: int = 400
+    detector_min_size: int = 320  # internal resolution (shorter side), pixels
+    detector_max_size: int = 400  # internal resolution (longer side at most), pixels
     detector_iterations: int = 1500
     detector_batch: int = 4
     detector_lr: float = 0.01
+    detector_warmup: int = 100
+    detector_lr_steps: tuple[float, ...] = (0.75,)
+    detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)
+    detector_aspect_ratios: tuple[float, ...] = (0.5, 1.0, 2.0)
+    detector_head_dim: int = 256  # box head MLP width (4096 in the paper's ZF net)
+    detector_roi_size: int = 7  # RoI-align output side (6 in the paper's ZF net)
+    detector_rois_per_image: int = 128  # sampled RoIs per image for the box head
+    detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
+    detector_rpn_post_nms: int = 500  # (halved at inference)
+    detector_hflip: bool = True  # random horizontal flips in training
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
+    regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
     regressor_iterations: int = 1500
     regressor_batch: int = 32
     regressor_lr: float = 0.01
-    angle_weight: float = 20.0  # lambda of eq. (1)
+    regressor_warmup: int = 100
+    regressor_lr_steps: tuple[float, ...] = (0.75,)
+    regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)
+    regressor_jitter_scale: float = 0.2  # box scale factor in exp(+-log(1 + this))
+    angle_weight: float = 1.0  # lambda of eq. (1), see taskverify.models.losses
     momentum: float = 0.9
     weight_decay: float = 5e-4
     init_std: float = 0.01  # N(0, 0.01) for new layers
+    grad_clip: float = 10.0  # clip the gradient norm to this (0: no clipping)
+    val_fraction: float = 0.1  # held-out share of the training images
+    val_every: int = 250  # validate every this many steps (and at the end)
+    val_images: int = 64  # at most this many validation images per validation
+    checkpoint_every: int = 250  # steps
+    workers: int = 0  # data-loader worker processes
+    threads: int = 0  # torch CPU threads; 0: the cores this process may use
     device: str = "auto"  # "auto", "cpu" or "cuda"
 
 

@@ -1,0 +1,292 @@
+"""Model checkpoints: safetensors weights with a JSON config beside them, nothing pickled.
+
+A checkpoint folder holds
+
+* ``model.safetensors``: the weights (``state_dict``), safetensors metadata ``step``;
+* ``optimizer.safetensors``: the SGD momentum buffers by parameter name, for resuming;
+* ``config.json``: ``format`` (``taskverify-detector`` / ``taskverify-regressor``),
+  ``version``, ``class_names``, ``symmetry_orders`` (regressor), ``architecture`` (the
+  ``TrainConfig`` fields that shape the network), ``train`` (the whole TrainConfig),
+  ``seed``, ``step``, ``iterations``, ``complete``, ``config_hash``, ``history``.
+
+Each file is written atomically (temporary file, then ``os.replace``), the config last, so
+an interrupted save never leaves a half-written file; the step recorded in each file must
+agree. Loading checks everything it relies on and raises :class:`InputError` naming the file
+and the problem: a missing folder or file, a truncated file, another format, other classes
+than expected, missing or unexpected tensors, or tensors of other shapes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from taskverify.config import TrainConfig
+from taskverify.dataset.io import read_json, write_bytes, write_json
+from taskverify.errors import InputError
+
+MODEL_FILE = "model.safetensors"
+OPTIMIZER_FILE = "optimizer.safetensors"
+CONFIG_FILE = "config.json"
+VERSION = 1
+FORMATS = {"detector": "taskverify-detector", "regressor": "taskverify-regressor"}
+ARCHITECTURE = {
+    "detector": (
+        "detector_backbone",
+        "detector_min_size",
+        "detector_max_size",
+        "detector_object_sizes",
+        "detector_aspect_ratios",
+        "detector_head_dim",
+        "detector_roi_size",
+        "detector_rois_per_image",
+        "detector_rpn_pre_nms",
+        "detector_rpn_post_nms",
+    ),
+    "regressor": ("regressor_backbone", "regressor_crop", "regressor_head_dim"),
+}
+
+
+def architecture(kind: str, cfg: TrainConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` that determine the network of ``kind`` (JSON-ready)."""
+    d = dataclasses.asdict(cfg)
+    return {k: list(d[k]) if isinstance(d[k], tuple) else d[k] for k in ARCHITECTURE[kind]}
+
+
+def config_from_architecture(arch: Mapping[str, Any], path: Path) -> TrainConfig:
+    """A TrainConfig with the checkpoint's architecture fields (others at their defaults)."""
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(arch) - fields)
+    if unknown:
+        raise InputError(path, f"unknown architecture fields {unknown}", "architecture")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in arch.items()}
+    return TrainConfig(**values)
+
+
+# ----------------------------------------------------------------------------- writing
+def save_checkpoint(
+    directory: str | os.PathLike,
+    kind: str,
+    model: nn.Module,
+    config: Mapping[str, Any],
+    optimizer: torch.optim.Optimizer | None = None,
+) -> None:
+    """Write weights, optimiser state and ``config.json`` (with ``config["step"]``).
+
+    Parameters
+    ----------
+    directory : path
+    kind : ``"detector"`` or ``"regressor"``
+    model : nn.Module
+    config : mapping
+        The JSON content besides ``format`` and ``version`` (must hold ``step``).
+    optimizer : torch.optim.SGD, optional
+        Its momentum buffers go to ``optimizer.safetensors``.
+    """
+    from safetensors.torch import save
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    meta = {"format": FORMATS[kind], "step": str(int(config["step"]))}
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    write_bytes(directory / MODEL_FILE, save(tensors, meta))
+    if optimizer is not None:
+        write_bytes(directory / OPTIMIZER_FILE, save(_momentum_buffers(model, optimizer), meta))
+    write_json(directory / CONFIG_FILE, {"format": FORMATS[kind], "version": VERSION, **config})
+
+
+def _momentum_buffers(model: nn.Module, optimizer: torch.optim.Optimizer) -> dict:
+    out = {}
+    for name, p in model.named_parameters():
+        buf = optimizer.state.get(p, {}).get("momentum_buffer")
+        if buf is not None:
+            out[f"momentum/{name}"] = buf.detach().cpu().contiguous()
+    return out
+
+
+# ----------------------------------------------------------------------------- reading
+def read_config(directory: str | os.PathLike, kind: str) -> dict[str, Any]:
+    """Read and check ``config.json`` of a ``kind`` checkpoint folder."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputError(directory, f"{kind} checkpoint folder not found")
+    path = directory / CONFIG_FILE
+    cfg = read_json(path)
+    if not isinstance(cfg, dict):
+        raise InputError(path, "expected a JSON object")
+    if cfg.get("format") != FORMATS[kind]:
+        raise InputError(
+            path,
+            f"not a {kind} checkpoint: format {cfg.get('format')!r}, expected {FORMATS[kind]!r}",
+            "format",
+        )
+    if cfg.get("version") != VERSION:
+        raise InputError(path, f"unsupported version {cfg.get('version')!r}", "version")
+    names = cfg.get("class_names")
+    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+        raise InputError(path, f"expected a list of class names, got {names!r}", "class_names")
+    if not isinstance(cfg.get("architecture"), dict):
+        raise InputError(path, "missing or not an object", "architecture")
+    step = cfg.get("step")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise InputError(path, f"expected a step count >= 0, got {step!r}", "step")
+    return cfg
+
+
+def check_classes(path: Path, found: Sequence[str], expected: Sequence[str] | None) -> None:
+    """Raise unless the checkpoint's classes are the expected ones, in order."""
+    if expected is not None and list(found) != list(expected):
+        raise InputError(
+            path,
+            f"trained for classes {list(found)}, expected {list(expected)}",
+            "class_names",
+        )
+
+
+def read_tensors(path: Path, step: int | None = None) -> dict[str, torch.Tensor]:
+    """Tensors of a safetensors file (checked complete, and from ``step`` if given)."""
+    from safetensors import safe_open
+
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except Exception as exc:  # the Rust reader raises its own error types
+        raise InputError(path, f"truncated or corrupt safetensors file ({exc})") from exc
+    if step is not None and meta.get("step") != str(step):
+        raise InputError(
+            path,
+            f"holds step {meta.get('step')} but {CONFIG_FILE} says step {step} "
+            "(interrupted while saving?); delete the folder to train again",
+        )
+    return tensors
+
+
+def load_weights(model: nn.Module, path: Path, step: int | None = None) -> None:
+    """Load a safetensors state dict into ``model``, checking names and shapes first."""
+    tensors = read_tensors(path, step)
+    expected = model.state_dict()
+    missing = [k for k in expected if k not in tensors]
+    unexpected = [k for k in tensors if k not in expected]
+    if missing:
+        raise InputError(path, f"missing tensors {_few(missing)} (another network?)")
+    if unexpected:
+        raise InputError(path, f"unexpected tensors {_few(unexpected)} (another network?)")
+    bad = [
+        f"{k} {tuple(tensors[k].shape)} (expected {tuple(v.shape)})"
+        for k, v in expected.items()
+        if tuple(tensors[k].shape) != tuple(v.shape)
+    ]
+    if bad:
+        raise InputError(path, f"tensors of the wrong shape: {_few(bad)}")
+    bad = [f"{k} {tensors[k].dtype}" for k, v in expected.items() if tensors[k].dtype != v.dtype]
+    if bad:
+        raise InputError(path, f"tensors of the wrong dtype: {_few(bad)}")
+    model.load_state_dict(tensors, strict=True)
+
+
+def load_optimizer(
+    directory: str | os.PathLike, model: nn.Module, optimizer: torch.optim.Optimizer, step: int
+) -> None:
+    """Restore SGD momentum buffers saved by :func:`save_checkpoint`."""
+    path = Path(directory) / OPTIMIZER_FILE
+    tensors = read_tensors(path, step)
+    params = dict(model.named_parameters())
+    for key, buf in tensors.items():
+        name = key.removeprefix("momentum/")
+        if name not in params or params[name].shape != buf.shape:
+            raise InputError(path, f"tensor {key} does not match the model's parameters")
+        p = params[name]
+        optimizer.state[p]["momentum_buffer"] = buf.to(p.device, p.dtype).clone()
+
+
+def _few(items: list[str], n: int = 4) -> str:
+    more = f" and {len(items) - n} more" if len(items) > n else ""
+    return ", ".join(items[:n]) + more
+
+
+def _build(directory: Path, kind: str, class_names: Sequence[str] | None, builder):
+    cfg = read_config(directory, kind)
+    path = directory / CONFIG_FILE
+    check_classes(path, cfg["class_names"], class_names)
+    train_cfg = config_from_architecture(cfg["architecture"], path)
+    try:
+        model = builder(cfg, train_cfg)
+    except InputError as exc:
+        raise InputError(path, exc.problem, exc.field) from exc
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise InputError(path, f"cannot build the {kind} it describes: {exc}") from exc
+    load_weights(model, directory / MODEL_FILE, cfg["step"])
+    model.eval()
+    model.checkpoint_config = cfg
+    return model
+
+
+def load_detector(
+    directory: str | os.PathLike,
+    class_names: Sequence[str] | None = None,
+    device: str | torch.device = "cpu",
+    **parts: nn.Module,
+):
+    """Load a detector saved by :func:`taskverify.models.train_detector`.
+
+    Parameters
+    ----------
+    directory : path
+        The checkpoint folder.
+    class_names : sequence of str, optional
+        The classes the caller expects; other classes raise :class:`InputError`.
+    device : str or torch.device
+    **parts
+        Injected parts (``backbone=...``) for a detector trained with custom parts.
+
+    Returns
+    -------
+    FasterRCNN in eval mode, with ``class_names`` and ``checkpoint_config`` attributes.
+    """
+    from taskverify.models.detector import build_detector
+
+    model = _build(
+        Path(directory),
+        "detector",
+        class_names,
+        lambda cfg, tc: build_detector(cfg["class_names"], tc, **parts),
+    )
+    return model.to(device)
+
+
+def load_regressor(
+    directory: str | os.PathLike,
+    class_names: Sequence[str] | None = None,
+    device: str | torch.device = "cpu",
+):
+    """Load a pose regressor saved by :func:`taskverify.models.train_regressor`.
+
+    Parameters and errors as :func:`load_detector`; ``config.json`` must also give
+    ``symmetry_orders`` for every class.
+
+    Returns
+    -------
+    PoseRegressor in eval mode.
+    """
+    from taskverify.models.regressor import build_regressor
+
+    def builder(cfg, tc):
+        orders = cfg.get("symmetry_orders")
+        path = Path(directory) / CONFIG_FILE
+        if not isinstance(orders, dict) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in orders.values()
+        ):
+            raise InputError(path, f"expected class -> integer, got {orders!r}", "symmetry_orders")
+        return build_regressor(cfg["class_names"], orders, tc)
+
+    model = _build(Path(directory), "regressor", class_names, builder)
+    return model.to(device)

@@ -1,0 +1,311 @@
+"""The detector: one Faster R-CNN for every task's object, target and success classes.
+
+torchvision's :class:`~torchvision.models.detection.FasterRCNN` does the method (RPN,
+RoI pooling, box head, losses, post-processing); this module only supplies the parts it
+has no version of: the two backbones the paper's set-up calls for, built to train from
+scratch (no weights are ever downloaded), and anchors sized for this data.
+
+* ``small`` (quick profile): six 3x3 conv + GroupNorm + ReLU layers, stride 16, 128
+  channels, trained from scratch on a CPU in minutes at a reduced internal resolution.
+* ``zf`` (paper profile): the Zeiler-Fergus five-conv network of the paper's Faster R-CNN
+  (96 7x7/2, pool, 256 5x5/2, pool, 384, 384, 256 3x3), stride 16.
+
+Class list: label 0 is the background and label ``k`` is ``class_names[k - 1]``, a name
+``"task/class"`` (see :func:`detector_class_names`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from functools import partial
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torchvision.models.detection import FasterRCNN
+from torchvision.models.detection.anchor_utils import AnchorGenerator
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+from torchvision.models.detection.rpn import RPNHead
+from torchvision.ops import Conv2dNormActivation, MultiScaleRoIAlign
+
+from taskverify.config import TrainConfig
+from taskverify.errors import InputError
+from taskverify.types import IMAGE_HEIGHT, check_image
+
+BACKBONES = ("small", "zf")
+
+
+def detector_class_names(specs: Iterable[Any]) -> list[str]:
+    """The detector's classes: ``"task/class"`` for each spec's ``detector_classes``.
+
+    Parameters
+    ----------
+    specs : iterable of TaskSpec
+        In the order they should be numbered (label 1 is the first spec's first class).
+    """
+    names: list[str] = []
+    for spec in specs:
+        names += [f"{spec.name}/{c}" for c in spec.detector_classes]
+    if len(set(names)) != len(names):
+        raise InputError(None, f"duplicate detector classes {names}", "tasks")
+    return names
+
+
+# ----------------------------------------------------------------------------- backbones
+class SmallBackbone(nn.Module):
+    """Compact backbone for the quick profile: stride 16, ``out_channels`` features.
+
+    Six 3x3 conv layers (strides 2, 2, 2, 1, 2, 1) with GroupNorm and ReLU. GroupNorm
+    rather than BatchNorm because detection batches are a few images: it behaves the same
+    in training and evaluation and for any batch size. He-initialised: it has no
+    pretrained weights to start from.
+
+    Parameters
+    ----------
+    widths : sequence of 6 int
+        Channels of each layer; the last is ``out_channels``.
+    groups : int
+        GroupNorm groups.
+
+    Shapes: input (B, 3, H, W) float, output (B, widths[-1], ceil(H / 16), ceil(W / 16)).
+    """
+
+    strides = (2, 2, 2, 1, 2, 1)
+
+    def __init__(self, widths: Sequence[int] = (32, 48, 64, 96, 128, 128), groups: int = 8):
+        super().__init__()
+        if len(widths) != len(self.strides):
+            raise ValueError(f"expected {len(self.strides)} widths, got {len(widths)}")
+        layers, c_in = [], 3
+        for w, s in zip(widths, self.strides, strict=True):
+            layers.append(
+                Conv2dNormActivation(
+                    c_in, w, kernel_size=3, stride=s, norm_layer=partial(nn.GroupNorm, groups)
+                )
+            )
+            c_in = w
+        self.body = nn.Sequential(*layers)
+        self.out_channels = int(widths[-1])
+        _he_init(self)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class ZFBackbone(nn.Module):
+    """The Zeiler-Fergus conv layers of the paper's Faster R-CNN (py-faster-rcnn's ZF).
+
+    conv1 96 7x7/2, ReLU, LRN, max-pool 3x3/2; conv2 256 5x5/2, ReLU, LRN, max-pool 3x3/2;
+    conv3 384 3x3, conv4 384 3x3, conv5 256 3x3, each with ReLU. Stride 16, 256 channels.
+
+    The paper's conv layers came pretrained; with no downloaded weights they are
+    He-initialised here instead, since N(0, 0.01) through five unnormalised ReLU layers
+    shrinks the activations about 400-fold and would not train from scratch. The paper's
+    N(0, 0.01) applies to the layers it calls new (RPN and detection heads), see
+    :func:`build_detector`.
+
+    Shapes: input (B, 3, H, W), output (B, 256, ~H / 16, ~W / 16).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv2d(3, 96, 7, stride=2, padding=3),
+            nn.ReLU(inplace=True),
+            nn.LocalResponseNorm(3, alpha=5e-5, beta=0.75),
+            nn.MaxPool2d(3, stride=2, padding=1),
+            nn.Conv2d(96, 256, 5, stride=2, padding=2),
+            nn.ReLU(inplace=True),
+            nn.LocalResponseNorm(3, alpha=5e-5, beta=0.75),
+            nn.MaxPool2d(3, stride=2, padding=1),
+            nn.Conv2d(256, 384, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(384, 384, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(384, 256, 3, padding=1),
+            nn.ReLU(inplace=True),
+        )
+        self.out_channels = 256
+        _he_init(self)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+def build_backbone(name: str) -> nn.Module:
+    """A backbone by name (``small`` or ``zf``), freshly initialised."""
+    if name == "small":
+        return SmallBackbone()
+    if name == "zf":
+        return ZFBackbone()
+    raise InputError(None, f"unknown detector backbone {name!r}; known: {BACKBONES}")
+
+
+def _he_init(module: nn.Module) -> None:
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d | nn.Linear):
+            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+def _normal_init(module: nn.Module, std: float) -> None:
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d | nn.Linear):
+            nn.init.normal_(m.weight, std=std)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+# ----------------------------------------------------------------------------- detector
+def anchor_sizes(cfg: TrainConfig) -> tuple[float, ...]:
+    """Anchor sizes in the network's internal pixels, from ``cfg.detector_object_sizes``.
+
+    The object sizes are given in full-image pixels (at the paper's 320-pixel image
+    height); torchvision resizes the shorter side to ``detector_min_size`` before the
+    backbone, so the anchors shrink by the same factor.
+    """
+    scale = cfg.detector_min_size / IMAGE_HEIGHT
+    return tuple(float(s) * scale for s in cfg.detector_object_sizes)
+
+
+def build_detector(
+    class_names: Sequence[str],
+    cfg: TrainConfig | None = None,
+    backbone: nn.Module | None = None,
+    rpn_head: nn.Module | None = None,
+    box_head: nn.Module | None = None,
+    box_predictor: nn.Module | None = None,
+) -> FasterRCNN:
+    """Faster R-CNN over ``class_names`` (+ background), composed from injected parts.
+
+    Parts not given are built from ``cfg``: the backbone ``cfg.detector_backbone``; one
+    feature map with anchors of :func:`anchor_sizes` x ``cfg.detector_aspect_ratios``; an
+    RPN head; a two-layer MLP box head of ``cfg.detector_head_dim`` on RoI-aligned
+    ``cfg.detector_roi_size`` squares; the class/box predictor. The new heads are
+    initialised as in the paper: hidden layers He (there is no pretrained model to take them
+    from), output layers N(0, ``cfg.init_std``) (the box regression N(0, init_std / 10), as
+    in py-faster-rcnn).
+
+    Parameters
+    ----------
+    class_names : sequence of str
+        Detector classes ``"task/class"``; label k is ``class_names[k - 1]``.
+    cfg : TrainConfig, optional
+    backbone : nn.Module, optional
+        Must have an ``out_channels`` attribute and return one feature map.
+
+    Returns
+    -------
+    FasterRCNN
+        With attribute ``class_names`` (list of str). Inputs: list of (3, H, W) float
+        images in [0, 1]; boxes in input pixels.
+    """
+    cfg = cfg or TrainConfig()
+    names = list(class_names)
+    if not names or len(set(names)) != len(names):
+        raise InputError(None, f"need unique, non-empty class names, got {names}", "class_names")
+    backbone = backbone if backbone is not None else build_backbone(cfg.detector_backbone)
+    channels = int(backbone.out_channels)
+    ratios = tuple(float(r) for r in cfg.detector_aspect_ratios)
+    anchors = AnchorGenerator(sizes=(anchor_sizes(cfg),), aspect_ratios=(ratios,))
+    if rpn_head is None:
+        rpn_head = RPNHead(channels, anchors.num_anchors_per_location()[0])
+        _normal_init(rpn_head, cfg.init_std)
+    roi = cfg.detector_roi_size
+    if box_head is None:
+        box_head = TwoMLPHead(channels * roi * roi, cfg.detector_head_dim)
+        _he_init(box_head)
+    if box_predictor is None:
+        box_predictor = FastRCNNPredictor(cfg.detector_head_dim, len(names) + 1)
+        _normal_init(box_predictor.cls_score, cfg.init_std)
+        _normal_init(box_predictor.bbox_pred, cfg.init_std / 10)
+    model = FasterRCNN(
+        backbone,
+        num_classes=None,
+        min_size=cfg.detector_min_size,
+        max_size=cfg.detector_max_size,
+        rpn_anchor_generator=anchors,
+        rpn_head=rpn_head,
+        rpn_pre_nms_top_n_train=cfg.detector_rpn_pre_nms,
+        rpn_post_nms_top_n_train=cfg.detector_rpn_post_nms,
+        rpn_pre_nms_top_n_test=cfg.detector_rpn_pre_nms // 2,
+        rpn_post_nms_top_n_test=cfg.detector_rpn_post_nms // 2,
+        box_roi_pool=MultiScaleRoIAlign(["0"], output_size=roi, sampling_ratio=2),
+        box_head=box_head,
+        box_predictor=box_predictor,
+        box_batch_size_per_image=cfg.detector_rois_per_image,
+        box_detections_per_img=50,
+    )
+    model.class_names = names
+    return model
+
+
+def images_to_tensors(images: Sequence[np.ndarray], device: torch.device | str = "cpu"):
+    """uint8 (H, W, 3) RGB arrays -> list of float (3, H, W) tensors in [0, 1]."""
+    out = []
+    for i, im in enumerate(images):
+        im = check_image(im, f"images[{i}]")
+        out.append(torch.from_numpy(np.ascontiguousarray(im)).to(device).permute(2, 0, 1) / 255.0)
+    return out
+
+
+@torch.no_grad()
+def detect(
+    model: FasterRCNN,
+    images: Sequence[np.ndarray],
+    score_threshold: float = 0.05,
+    batch_size: int = 8,
+) -> list[list[dict[str, Any]]]:
+    """Run the detector on RGB images.
+
+    Parameters
+    ----------
+    model : FasterRCNN
+        From :func:`build_detector` or :func:`taskverify.models.load_detector`.
+    images : sequence of arrays, shape (H, W, 3), uint8 RGB
+    score_threshold : float
+        Detections scoring below are dropped.
+    batch_size : int
+
+    Returns
+    -------
+    list (one per image) of lists of dicts, best score first, each with ``class_name``
+    (``"task/class"``), ``task``, ``name`` (the class within the task), ``label``
+    (1-based int), ``box`` (array (4,), xyxy pixels of the input image) and ``score``
+    (float in [0, 1]).
+    """
+    was_training = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    results: list[list[dict[str, Any]]] = []
+    try:
+        for start in range(0, len(images), batch_size):
+            batch = images_to_tensors(images[start : start + batch_size], device)
+            for out in model(batch):
+                dets = []
+                for box, label, score in zip(
+                    out["boxes"].cpu().numpy(),
+                    out["labels"].cpu().numpy(),
+                    out["scores"].cpu().numpy(),
+                    strict=True,
+                ):
+                    if score < score_threshold:
+                        continue
+                    cname = model.class_names[int(label) - 1]
+                    task, _, name = cname.rpartition("/")
+                    dets.append(
+                        {
+                            "class_name": cname,
+                            "task": task,
+                            "name": name,
+                            "label": int(label),
+                            "box": box.astype(np.float64),
+                            "score": float(score),
+                        }
+                    )
+                results.append(dets)
+    finally:
+        model.train(was_training)
+    return results

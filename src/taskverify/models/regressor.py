@@ -1,0 +1,380 @@
+"""The pose regressor: box crop + class one-hot -> the object's x, y and theta.
+
+As in the paper (II-A): the image is cropped to a box (jittered true boxes in training,
+detected boxes at inference) and resized to ``crop x crop``; a conv net (AlexNet-like, five
+conv layers, in the paper profile; a small one in the quick profile) gives pooled features,
+the class one-hot is concatenated to them and three fully connected layers regress the pose.
+
+Output coding (the network's four outputs), see :func:`encode_pose` / :func:`decode_pose`:
+
+* ``(u, v)``: the object centre minus the box centre, divided by the box width and height.
+  A box-relative offset is what a crop can see; decoding gives full-image pixels.
+* ``(c, s) ~ (cos n theta, sin n theta)`` with n the class's symmetry order: angles equal
+  modulo ``2 pi / n`` map to the same point, so the target has no wrap discontinuity.
+
+Cropping uses :func:`torchvision.ops.roi_align` with ``aligned=False``, whose sampling
+grid puts pixel i's value at coordinate i, which is taskverify's pixel-centre convention
+(DESIGN 5), so a box crops exactly the pixels it names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torchvision.ops import Conv2dNormActivation, roi_align
+
+from taskverify.config import TrainConfig
+from taskverify.errors import InputError
+from taskverify.geometry.angles import wrap_to_symmetry
+from taskverify.models.losses import angle_from_vector, angle_vector
+from taskverify.types import check_image
+
+BACKBONES = ("small", "alexnet")
+_MEAN = (0.485, 0.456, 0.406)  # ImageNet statistics, as torchvision's detection transform
+_STD = (0.229, 0.224, 0.225)
+
+
+def class_symmetry_orders(specs: Sequence[Any]) -> dict[str, int]:
+    """``"task/class" -> symmetry order`` of every detector class of ``specs``.
+
+    A task spec declares one order, that of its object's in-plane angle; its target and
+    success classes share it (the angle of an assembly is the object's).
+    """
+    return {f"{s.name}/{c}": int(s.symmetry_order) for s in specs for c in s.detector_classes}
+
+
+# ----------------------------------------------------------------------------- coding
+def encode_pose(
+    boxes: torch.Tensor, centers: torch.Tensor, thetas: torch.Tensor, orders: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Regression targets of true poses relative to boxes.
+
+    Parameters
+    ----------
+    boxes : tensor, shape (B, 4), xyxy pixels
+    centers : tensor, shape (B, 2), pixels
+    thetas : tensor, shape (B,), radians
+    orders : tensor, shape (B,), symmetry orders
+
+    Returns
+    -------
+    offset : tensor, shape (B, 2)
+        ``((x - box_cx) / box_w, (y - box_cy) / box_h)``.
+    vec : tensor, shape (B, 2)
+        ``(cos n theta, sin n theta)``.
+    """
+    ctr, size = _box_center_size(boxes)
+    return (centers - ctr) / size, angle_vector(thetas, orders)
+
+
+def decode_pose(
+    boxes: torch.Tensor, raw: torch.Tensor, orders: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Network outputs -> poses in the full image.
+
+    Parameters
+    ----------
+    boxes : tensor, shape (B, 4), xyxy pixels (the boxes the crops were taken from)
+    raw : tensor, shape (B, 4): ``(u, v, c, s)``
+    orders : tensor, shape (B,)
+
+    Returns
+    -------
+    xy : tensor, shape (B, 2), pixels
+    theta : tensor, shape (B,), radians in ``[-pi / n, pi / n]``
+    """
+    ctr, size = _box_center_size(boxes)
+    return ctr + raw[:, :2] * size, angle_from_vector(raw[:, 2:], orders)
+
+
+def _box_center_size(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    ctr = (boxes[:, :2] + boxes[:, 2:]) / 2.0
+    size = (boxes[:, 2:] - boxes[:, :2]).clamp(min=1.0)
+    return ctr, size
+
+
+def jitter_boxes(
+    boxes: np.ndarray,
+    rng: np.random.Generator,
+    shift: float,
+    scale: float,
+    image_size: tuple[int, int],
+) -> np.ndarray:
+    """Randomly shift and rescale boxes, as a detector's boxes are off the truth.
+
+    Parameters
+    ----------
+    boxes : array, shape (N, 4), xyxy pixels
+    rng : numpy Generator
+    shift : float
+        Centre shift, uniform in ``+- shift`` times the box width (x) and height (y).
+    scale : float
+        Width and height each multiplied by ``exp(U(-log(1 + scale), log(1 + scale)))``.
+    image_size : (width, height)
+        The result is clipped to the image and at least 2 px wide and high.
+
+    Returns
+    -------
+    array, shape (N, 4), float32
+    """
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    n = len(boxes)
+    ctr = (boxes[:, :2] + boxes[:, 2:]) / 2
+    size = np.maximum(boxes[:, 2:] - boxes[:, :2], 1.0)
+    ctr = ctr + rng.uniform(-shift, shift, (n, 2)) * size
+    size = size * np.exp(rng.uniform(-np.log1p(scale), np.log1p(scale), (n, 2)))
+    out = np.concatenate([ctr - size / 2, ctr + size / 2], axis=1)
+    w, h = image_size
+    out[:, [0, 2]] = out[:, [0, 2]].clip(0, w - 1)
+    out[:, [1, 3]] = out[:, [1, 3]].clip(0, h - 1)
+    out[:, 2:] = np.maximum(out[:, 2:], out[:, :2] + 2.0)
+    return out.astype(np.float32)
+
+
+def crop_boxes(image: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Tensor:
+    """Crop and resize boxes of one image with bilinear RoI-align.
+
+    Parameters
+    ----------
+    image : tensor, shape (3, H, W), float
+    boxes : tensor, shape (N, 4), xyxy pixels (pixel centres at integers)
+    size : int
+        Output side, pixels.
+
+    Returns
+    -------
+    tensor, shape (N, 3, size, size)
+    """
+    return roi_align(
+        image[None],
+        [boxes.to(image.dtype)],
+        output_size=size,
+        spatial_scale=1.0,
+        sampling_ratio=-1,  # adaptive: about one sample per input pixel (antialiased)
+        aligned=False,  # see the module docstring
+    )
+
+
+# ----------------------------------------------------------------------------- networks
+class SmallRegressorFeatures(nn.Module):
+    """Five 3x3 conv + GroupNorm + ReLU layers, max-pooled after 1, 2, 4 and 5.
+
+    The quick profile's stand-in for AlexNet's conv layers. Shapes: input (B, 3, S, S),
+    output (B, widths[-1], S / 16, S / 16); ``out_features`` is its flattened size.
+    """
+
+    def __init__(self, crop: int = 64, widths: Sequence[int] = (24, 48, 64, 96, 128)):
+        super().__init__()
+        if crop % 16:
+            raise InputError(None, f"the small regressor needs a crop divisible by 16, got {crop}")
+        layers, c_in = [], 3
+        for i, w in enumerate(widths):
+            layers.append(Conv2dNormActivation(c_in, w, 3, norm_layer=lambda c: nn.GroupNorm(8, c)))
+            if i in (0, 1, 3, 4):
+                layers.append(nn.MaxPool2d(2))
+            c_in = w
+        self.body = nn.Sequential(*layers)
+        self.out_features = int(widths[-1]) * (crop // 16) ** 2
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+def alexnet_features(crop: int = 227) -> tuple[nn.Module, int]:
+    """torchvision's AlexNet conv layers and last pooling (5 conv, 3 max-pools), untrained.
+
+    Returns the module (input (B, 3, crop, crop), output (B, 256, 6, 6) for crop 227)
+    and its flattened output size.
+    """
+    from torchvision.models import alexnet
+
+    net = alexnet(weights=None)
+    features = nn.Sequential(net.features, net.avgpool)  # avgpool: adaptive, to 6 x 6
+    return features, 256 * 6 * 6
+
+
+class PoseRegressor(nn.Module):
+    """Crops + class labels -> ``(u, v, c, s)`` (see the module docstring for the coding).
+
+    Parameters
+    ----------
+    class_names : sequence of str
+        Detector classes; label k is ``class_names[k - 1]``.
+    symmetry_orders : mapping str -> int
+        Symmetry order of every class.
+    features : nn.Module
+        Conv layers; output (B, C, h, w) with ``C * h * w == feature_dim``.
+    feature_dim : int
+    crop : int
+        Input side, pixels.
+    head_dim : int
+        Width of the two hidden fully connected layers.
+    dropout : float
+        Dropout before each hidden layer's output (AlexNet's 0.5 in the paper profile).
+    init_std : float
+        N(0, init_std) for the output layer; the hidden layers are He-initialised.
+    """
+
+    def __init__(
+        self,
+        class_names: Sequence[str],
+        symmetry_orders: Mapping[str, int],
+        features: nn.Module,
+        feature_dim: int,
+        crop: int,
+        head_dim: int = 256,
+        dropout: float = 0.0,
+        init_std: float = 0.01,
+    ):
+        super().__init__()
+        self.class_names = list(class_names)
+        missing = [c for c in self.class_names if c not in symmetry_orders]
+        if missing:
+            raise InputError(None, f"no symmetry order for classes {missing}", "symmetry_orders")
+        self.symmetry_orders = {c: int(symmetry_orders[c]) for c in self.class_names}
+        if any(n < 1 for n in self.symmetry_orders.values()):
+            raise InputError(None, f"orders must be >= 1: {self.symmetry_orders}")
+        self.crop = int(crop)
+        self.features = features
+        k = len(self.class_names)
+        self.head = nn.Sequential(
+            nn.Linear(feature_dim + k, head_dim),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(head_dim, head_dim),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(head_dim, 4),
+        )
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d | nn.Linear):
+                nn.init.kaiming_normal_(m.weight, mode="fan_in", nonlinearity="relu")
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        nn.init.normal_(self.head[-1].weight, std=init_std)
+        orders = [self.symmetry_orders[c] for c in self.class_names]
+        self.register_buffer("orders", torch.tensor(orders, dtype=torch.int64), persistent=False)
+        self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+
+    def label_orders(self, labels: torch.Tensor) -> torch.Tensor:
+        """Symmetry orders of 1-based ``labels``, shape (B,)."""
+        return self.orders[labels - 1]
+
+    def forward(self, crops: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """crops (B, 3, crop, crop) float in [0, 1], labels (B,) 1-based -> (B, 4)."""
+        x = self.features((crops - self.mean) / self.std).flatten(1)
+        onehot = nn.functional.one_hot(labels - 1, len(self.class_names)).to(x.dtype)
+        return self.head(torch.cat([x, onehot], dim=1))
+
+
+def build_regressor(
+    class_names: Sequence[str],
+    symmetry_orders: Mapping[str, int],
+    cfg: TrainConfig | None = None,
+    features: nn.Module | None = None,
+    feature_dim: int | None = None,
+) -> PoseRegressor:
+    """A :class:`PoseRegressor` with ``cfg.regressor_backbone`` features unless given."""
+    cfg = cfg or TrainConfig()
+    crop = cfg.regressor_crop
+    dropout = 0.0
+    if features is None:
+        if cfg.regressor_backbone == "small":
+            features = SmallRegressorFeatures(crop)
+            feature_dim = features.out_features
+        elif cfg.regressor_backbone == "alexnet":
+            features, feature_dim = alexnet_features(crop)
+            dropout = 0.5
+        else:
+            raise InputError(
+                None,
+                f"unknown regressor backbone {cfg.regressor_backbone!r}; known: {BACKBONES}",
+            )
+    if feature_dim is None:
+        with torch.no_grad():
+            feature_dim = int(features(torch.zeros(1, 3, crop, crop)).flatten(1).shape[1])
+    return PoseRegressor(
+        class_names,
+        symmetry_orders,
+        features,
+        feature_dim,
+        crop,
+        head_dim=cfg.regressor_head_dim,
+        dropout=dropout,
+        init_std=cfg.init_std,
+    )
+
+
+# ----------------------------------------------------------------------------- inference
+@torch.no_grad()
+def predict_poses(
+    model: PoseRegressor,
+    image: np.ndarray,
+    boxes: np.ndarray,
+    labels: Sequence[int | str],
+) -> np.ndarray:
+    """Regress the poses of boxes in one image.
+
+    Parameters
+    ----------
+    model : PoseRegressor
+    image : array, shape (H, W, 3), uint8 RGB
+    boxes : array, shape (N, 4), xyxy pixels (e.g. detections)
+    labels : sequence of N ints (1-based) or class names ``"task/class"``
+
+    Returns
+    -------
+    array, shape (N, 3): x, y (pixels, full image) and theta (radians, wrapped to the
+    class's symmetry period).
+    """
+    image = check_image(image)
+    boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
+    if len(boxes) != len(labels):
+        raise InputError(None, f"{len(boxes)} boxes but {len(labels)} labels", "labels")
+    if len(boxes) == 0:
+        return np.zeros((0, 3))
+    index = {c: k + 1 for k, c in enumerate(model.class_names)}
+    try:
+        lab = [index[v] if isinstance(v, str) else int(v) for v in labels]
+    except KeyError as exc:
+        raise InputError(None, f"unknown class {exc.args[0]!r}", "labels") from exc
+    if not all(1 <= v <= len(model.class_names) for v in lab):
+        raise InputError(None, f"labels must be in 1..{len(model.class_names)}, got {lab}")
+    was_training = model.training
+    model.eval()
+    try:
+        device = model.orders.device
+        img = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1) / 255.0
+        box_t = torch.from_numpy(boxes).to(device)
+        lab_t = torch.tensor(lab, dtype=torch.int64, device=device)
+        raw = model(crop_boxes(img, box_t, model.crop), lab_t)
+        orders = model.label_orders(lab_t)
+        xy, theta = decode_pose(box_t, raw, orders)
+    finally:
+        model.train(was_training)
+    xy, theta, orders = xy.cpu().numpy(), theta.cpu().numpy(), orders.cpu().numpy()
+    theta = np.array([wrap_to_symmetry(t, int(n)) for t, n in zip(theta, orders, strict=True)])
+    return np.concatenate([xy, theta[:, None]], axis=1).astype(np.float64)
+
+
+def add_poses(
+    model: PoseRegressor, images: Sequence[np.ndarray], detections: Sequence[list[dict]]
+) -> list[list[dict]]:
+    """Add ``"pose": (x, y, theta)`` to every detection dict of :func:`~.detector.detect`."""
+    out = []
+    for image, dets in zip(images, detections, strict=True):
+        poses = predict_poses(
+            model,
+            image,
+            np.array([d["box"] for d in dets], np.float32).reshape(-1, 4),
+            [d["class_name"] for d in dets],
+        )
+        out.append(
+            [d | {"pose": tuple(float(v) for v in p)} for d, p in zip(dets, poses, strict=True)]
+        )
+    return out

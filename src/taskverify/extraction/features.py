@@ -1,0 +1,327 @@
+"""Low-level image features and their kernel-density maps (the evidence PAPE scores against).
+
+Three kinds of feature, each as a density over position and (where it has one) orientation:
+
+* **edges**: Canny pixels of the colour image with their *undirected* orientation (the
+  gradient angle modulo pi): robust to a background whose contrast with the object flips;
+* **gradients**: every pixel's colour gradient with its *directed* angle and its strength
+  (clipped): the shading and texture inside an object, which tells its two ends apart;
+* **colour**: CIE Lab (OpenCV 8-bit scaling), lightly smoothed.
+
+An image's edge and gradient features are stored as orientation-binned maps blurred by a
+Gaussian: the value of bin ``b`` at pixel ``p`` is the kernel density estimate of features
+near ``p`` with orientation near bin ``b`` (a Gaussian kernel in position, a triangular one
+in orientation, from the soft binning). Correlating a model point set with an image then
+costs one trilinear look-up per model point (:func:`sample_binned`), independent of the
+image's feature count: that is what makes scoring O(model points).
+
+The look-up is written here because OpenCV's ``remap`` interpolates positions only, not a
+circular orientation axis, and SciPy's ``map_coordinates`` on a 3-D array cannot wrap one
+axis while clamping the others; both would also need the whole channel stack per point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from taskverify.types import check_image
+
+# Lab channel weights for colour distances: lightness matters less than hue, because the
+# lighting of a moving part changes its lightness more than its chromaticity.
+LAB_WEIGHTS = np.array([0.5, 1.0, 1.0], np.float32)
+COARSE = 2  # the coarse edge maps are kept at 1 / COARSE resolution
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    """How an image's features are computed (taken from :class:`ExtractConfig`).
+
+    Attributes
+    ----------
+    edge_bins : int
+        Undirected orientation bins over ``[0, pi)`` of the edge maps.
+    gradient_bins : int
+        Directed orientation bins over ``[-pi, pi)`` of the gradient maps.
+    canny_low, canny_high : float
+        Hysteresis thresholds on the 3x3 Sobel colour-gradient magnitude (Lab units).
+    blur_coarse_px, blur_fine_px : float
+        Gaussian position kernels of the coarse (search) and fine (refinement) edge maps,
+        pixels (standard deviation).
+    gradient_ref : float
+        Gradient magnitude counted as full strength (weaker gradients count in proportion).
+    color_blur_px : float
+        Gaussian smoothing of the Lab image before colour look-ups, pixels.
+    """
+
+    edge_bins: int = 12
+    gradient_bins: int = 16
+    canny_low: float = 40.0
+    canny_high: float = 100.0
+    blur_coarse_px: float = 3.0
+    blur_fine_px: float = 1.2
+    gradient_ref: float = 120.0
+    color_blur_px: float = 1.0
+
+
+@dataclass(frozen=True)
+class ImageFeatures:
+    """The features of one image (see the module docstring).
+
+    Attributes
+    ----------
+    width, height : int
+        Image size, pixels.
+    lab : array (H, W, 3) float32
+        Smoothed Lab image, channels weighted by :data:`LAB_WEIGHTS`.
+    edges_coarse : array (H // COARSE, W // COARSE, edge_bins) float32
+        Blurred, soft-binned Canny edge densities, coarse kernel, at reduced resolution
+        (read them with :func:`sample_edges`).
+    edges_fine : array (H, W, edge_bins) float32
+        The same with the fine kernel, full resolution.
+    gradients : array (H, W, gradient_bins) float32
+        Blurred, soft-binned directed gradient strengths (fine kernel).
+    edge_xy : array (N, 2) float32
+        Canny pixel coordinates, pixels.
+    edge_angle : array (N,) float32
+        Their undirected gradient angle in ``[0, pi)``, radians.
+    magnitude : array (H, W) float32
+        Colour-gradient magnitude, Lab units per pixel (3x3 Sobel scaling).
+    direction : array (H, W) float32
+        Colour-gradient direction in ``[-pi, pi)``, radians.
+    edge_mask : array (H, W) bool
+        Canny pixels.
+    params : FeatureParams
+    """
+
+    width: int
+    height: int
+    lab: np.ndarray
+    edges_coarse: np.ndarray
+    edges_fine: np.ndarray
+    gradients: np.ndarray
+    edge_xy: np.ndarray
+    edge_angle: np.ndarray
+    magnitude: np.ndarray
+    direction: np.ndarray
+    edge_mask: np.ndarray
+    params: FeatureParams
+
+
+def color_gradient(lab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel colour gradient: the Sobel gradient of the Lab channel that changes most.
+
+    Parameters
+    ----------
+    lab : array (H, W, 3) float32
+        Weighted Lab image.
+
+    Returns
+    -------
+    gx, gy : arrays (H, W) float32
+        Gradient along x and y, Lab units per pixel (3x3 Sobel, so 4x a unit step).
+    """
+    gx = cv2.Sobel(lab, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(lab, cv2.CV_32F, 0, 1, ksize=3)
+    pick = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
+    return (
+        np.take_along_axis(gx, pick, axis=2)[..., 0],
+        np.take_along_axis(gy, pick, axis=2)[..., 0],
+    )
+
+
+def _soft_bin(
+    flat_index: np.ndarray,
+    angle: np.ndarray,
+    weight: np.ndarray,
+    n_bins: int,
+    period: float,
+    shape: tuple[int, int],
+) -> np.ndarray:
+    """Accumulate weighted samples into ``n_bins`` circular orientation maps (H, W, n_bins).
+
+    Each sample (one per pixel at most) is split between its two nearest bin centres
+    (``(b + 0.5) * period / n``) in proportion to its distance: a triangular kernel.
+    """
+    u = np.mod(angle, period) * (n_bins / period) - 0.5
+    b0 = np.floor(u)
+    f = (u - b0).astype(np.float32)
+    b0 = b0.astype(np.int64) % n_bins
+    b1 = (b0 + 1) % n_bins
+    maps = np.zeros((shape[0] * shape[1], n_bins), np.float32)
+    wt = np.asarray(weight, np.float32)
+    maps[flat_index, b0] = wt * (1.0 - f)
+    maps[flat_index, b1] = wt * f
+    return maps.reshape(shape[0], shape[1], n_bins)
+
+
+def _blur(stack: np.ndarray, sigma: float) -> np.ndarray:
+    out = cv2.GaussianBlur(stack, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+    return out.reshape(stack.shape)
+
+
+def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> ImageFeatures:
+    """Compute the edge, gradient and colour features of an RGB image.
+
+    Parameters
+    ----------
+    image : array (H, W, 3) uint8
+        RGB image.
+    params : FeatureParams, optional
+
+    Returns
+    -------
+    ImageFeatures
+    """
+    p = params or FeatureParams()
+    check_image(image)
+    h, w = image.shape[:2]
+    lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB).astype(np.float32) * LAB_WEIGHTS
+    smooth = cv2.GaussianBlur(lab, (0, 0), 0.8)
+    gx, gy = color_gradient(smooth)
+    mag = cv2.magnitude(gx, gy)
+    direction = np.arctan2(gy, gx).astype(np.float32)
+    edges = cv2.Canny(
+        np.round(gx).astype(np.int16),
+        np.round(gy).astype(np.int16),
+        p.canny_low,
+        p.canny_high,
+        L2gradient=True,
+    )
+    edge_mask = edges > 0
+    idx = np.flatnonzero(edge_mask)
+    edge_angle = np.mod(direction.ravel()[idx], np.pi).astype(np.float32)
+    edge_maps = _soft_bin(idx, edge_angle, np.ones(idx.size), p.edge_bins, np.pi, (h, w))
+    # A straight edge blurred by a unit-sum Gaussian peaks at 1 / (sqrt(2 pi) sigma); the
+    # maps are scaled so that it peaks near 1. The coarse map is smooth enough to keep at
+    # half resolution (4x less to blur); scores are ratios to the model's own values in
+    # the same map, so its scale does not matter.
+    fine = _blur(edge_maps, p.blur_fine_px) * (np.sqrt(2 * np.pi) * p.blur_fine_px)
+    half = cv2.resize(edge_maps, (w // COARSE, h // COARSE), interpolation=cv2.INTER_AREA)
+    coarse = _blur(half.reshape(h // COARSE, w // COARSE, -1), p.blur_coarse_px / COARSE)
+    coarse *= np.sqrt(2 * np.pi) * p.blur_coarse_px
+    strength = np.minimum(mag / p.gradient_ref, 1.0).ravel()
+    strong = np.flatnonzero(strength > 0.05)
+    grads = _soft_bin(
+        strong,
+        direction.ravel()[strong],
+        strength[strong].astype(np.float64),
+        p.gradient_bins,
+        2 * np.pi,
+        (h, w),
+    )
+    grads = _blur(grads, p.blur_fine_px)
+    ys, xs = np.divmod(idx, w)
+    return ImageFeatures(
+        width=w,
+        height=h,
+        lab=cv2.GaussianBlur(lab, (0, 0), p.color_blur_px) if p.color_blur_px > 0 else lab,
+        edges_coarse=coarse,
+        edges_fine=fine,
+        gradients=grads,
+        edge_xy=np.stack([xs, ys], axis=1).astype(np.float32),
+        edge_angle=edge_angle,
+        magnitude=mag,
+        direction=direction,
+        edge_mask=edge_mask,
+        params=p,
+    )
+
+
+def sample_binned(
+    stack: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, period: float
+) -> np.ndarray:
+    """Trilinear look-up in an orientation-binned map, circular in orientation.
+
+    Parameters
+    ----------
+    stack : array (H, W, B) float32
+        Binned density maps; bin ``b`` is centred on ``(b + 0.5) * period / B``.
+    x, y : arrays, same shape S
+        Positions, pixels. Points outside the image read 0.
+    angle : array, shape S
+        Orientations, radians (any value; wrapped by ``period``).
+    period : float
+        ``pi`` for undirected maps, ``2 pi`` for directed ones.
+
+    Returns
+    -------
+    values : array, shape S, float32
+    """
+    h, w, nb = stack.shape
+    flat = stack.reshape(-1)
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    xc = np.clip(x, 0, w - 1.001)
+    yc = np.clip(y, 0, h - 1.001)
+    x0 = xc.astype(np.int64)
+    y0 = yc.astype(np.int64)
+    fx = (xc - x0).astype(np.float32)
+    fy = (yc - y0).astype(np.float32)
+    u = np.mod(angle, period) * (nb / period) - 0.5
+    b0 = np.floor(u)
+    fb = (u - b0).astype(np.float32)
+    b0 = b0.astype(np.int64) % nb
+    b1 = (b0 + 1) % nb
+    base = (y0 * w + x0) * nb
+    row = w * nb
+    out = np.zeros(x.shape, np.float32)
+    for off, wt in (
+        (0, (1 - fx) * (1 - fy)),
+        (nb, fx * (1 - fy)),
+        (row, (1 - fx) * fy),
+        (row + nb, fx * fy),
+    ):
+        out += wt * ((1 - fb) * flat[base + off + b0] + fb * flat[base + off + b1])
+    return np.where(inside, out, 0.0).astype(np.float32)
+
+
+def sample_edges(
+    feats: ImageFeatures, x: np.ndarray, y: np.ndarray, angle: np.ndarray, fine: bool = True
+) -> np.ndarray:
+    """Edge density at full-resolution positions ``x, y`` (pixels) and undirected ``angle``.
+
+    Reads the fine map, or the reduced-resolution coarse map (pixel ``i`` of which covers
+    full-resolution pixels ``COARSE * i ... COARSE * i + COARSE - 1``).
+    """
+    if fine:
+        return sample_binned(feats.edges_fine, x, y, angle, np.pi)
+    k = 1.0 / COARSE
+    off = 0.5 * (1.0 - k)
+    return sample_binned(feats.edges_coarse, x * k - off, y * k - off, angle, np.pi)
+
+
+def sample_bilinear(
+    image: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear look-up of a multi-channel image at float positions.
+
+    Parameters
+    ----------
+    image : array (H, W, C) float32
+    x, y : arrays, same shape S, pixels
+
+    Returns
+    -------
+    values : array, shape S + (C,), float32
+    inside : array, shape S, bool
+        Which positions lie in the image (values outside are clamped to the border).
+    """
+    h, w, c = image.shape
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    xs = np.clip(x, 0, w - 1.001)
+    ys = np.clip(y, 0, h - 1.001)
+    x0 = xs.astype(np.int64)
+    y0 = ys.astype(np.int64)
+    fx = (xs - x0).astype(np.float32)[..., None]
+    fy = (ys - y0).astype(np.float32)[..., None]
+    flat = image.reshape(-1, c)
+    i = y0 * w + x0
+    v = (
+        (1 - fx) * (1 - fy) * flat[i]
+        + fx * (1 - fy) * flat[i + 1]
+        + (1 - fx) * fy * flat[i + w]
+        + fx * fy * flat[i + w + 1]
+    )
+    return v, inside

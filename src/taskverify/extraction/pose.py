@@ -1,0 +1,583 @@
+"""Probabilistic appearance-based pose estimation in the image plane (PAPE, paper II-A).
+
+A pose is ``(x, y, alpha, scale)``: where the model's centre lands (pixels), the rotation
+from the model view (radians, unwrapped) and the scale. The part's reported angle is
+``theta = theta0 + alpha`` wrapped to its symmetry period.
+
+The estimate reads as the method:
+
+1. **proposals** (:func:`hough_proposals`): each pairing of a model edge point with an
+   image edge point fixes the rotation (up to pi, edges being undirected) and, for each
+   scale, the translation; the pairings vote in an ``(x, y, alpha, scale)`` accumulator;
+2. **scoring** (:func:`score_poses`): the kernel correlation of the transformed model with
+   the image's feature densities, relative to the model's self-match (truncated per point,
+   so partial occlusion costs only the occluded share);
+3. **refinement** (:func:`anneal`): annealed importance resampling of particles around the
+   proposals, from the coarse to the fine kernel, ending in a mean-shift step;
+4. **result** (:class:`PoseEstimate`): the best pose, the other modes (the symmetric poses
+   of a symmetric part), the normalised score and the covariance of the annealed
+   posterior ``p(pose) ~ exp(beta * score)``.
+
+The accumulator and the resampler are NumPy because OpenCV's Hough transforms are for
+lines and circles only and its generalised Hough (``GeneralizedHoughGuil``) takes a
+template image rather than weighted feature sets, with no access to its accumulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from taskverify.extraction.features import (
+    ImageFeatures,
+    sample_bilinear,
+    sample_binned,
+    sample_edges,
+)
+from taskverify.extraction.model import AppearanceModel
+from taskverify.geometry.angles import angular_distance, wrap_angle, wrap_to_symmetry
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """Search settings (taken from :class:`ExtractConfig`).
+
+    Attributes
+    ----------
+    particles : int
+        Particles of the refinement (and of the tracker).
+    proposals : int
+        Hough proposals scored per search.
+    scales : tuple of float
+        Scales the proposals consider (relative to the model view).
+    hough_cell_px : float
+        Translation cell of the Hough accumulator, pixels.
+    hough_angle_bins : int
+        Rotation bins of the accumulator over the full circle.
+    hough_image_points : int
+        At most this many image edge points vote (a random subset).
+    seeds : int
+        Distinct proposals refined separately in a global search (the candidate modes).
+    anneal_sigma : tuple of (float, float, float)
+        Per refinement stage, the perturbation of ``(x and y px, alpha rad, log scale)``.
+    anneal_beta : tuple of float
+        Per stage, the inverse temperature of the resampling weights ``exp(beta score)``.
+    posterior_beta : float
+        Inverse temperature of the reported posterior (its covariance).
+    mode_ratio : float
+        A refined pose is a mode if its score is at least this fraction of the best.
+    """
+
+    particles: int = 200
+    proposals: int = 200
+    scales: tuple[float, ...] = (0.7, 0.8, 0.9, 1.0, 1.12, 1.25, 1.4)
+    hough_cell_px: float = 4.0
+    hough_angle_bins: int = 36
+    hough_image_points: int = 1500
+    seeds: int = 6
+    anneal_sigma: tuple[tuple[float, float, float], ...] = (
+        (2.0, 0.05, 0.03),
+        (0.8, 0.02, 0.012),
+        (0.3, 0.007, 0.005),
+        (0.12, 0.003, 0.002),
+    )
+    anneal_beta: tuple[float, ...] = (20.0, 40.0, 80.0, 160.0)
+    posterior_beta: float = 200.0
+    mode_ratio: float = 0.8
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One mode of the pose posterior: ``pose`` (4,) = (x, y, alpha, scale), its ``score``."""
+
+    pose: np.ndarray
+    score: float
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The result of a pose search in one image.
+
+    Attributes
+    ----------
+    pose : array (4,)
+        Best ``(x, y, alpha, scale)``: centre (pixels), rotation from the model view
+        (radians), scale.
+    theta : float
+        Image angle of the part's principal axis, radians, wrapped to its symmetry order.
+    score : float
+        Detection score: the kernel correlation normalised by the model's self-match (1 is
+        a perfect match; about 0 no evidence).
+    covariance : array (4, 4)
+        Covariance of ``(x, y, alpha, log scale)`` under the annealed posterior.
+    modes : list of Mode
+        Distinct modes, best first (the first is ``pose``); several for a symmetric part.
+    lost : bool
+        True when ``score`` is below the caller's threshold.
+    """
+
+    pose: np.ndarray
+    theta: float
+    score: float
+    covariance: np.ndarray
+    modes: list[Mode] = field(default_factory=list)
+    lost: bool = False
+
+    @property
+    def x(self) -> float:
+        return float(self.pose[0])
+
+    @property
+    def y(self) -> float:
+        return float(self.pose[1])
+
+    @property
+    def scale(self) -> float:
+        return float(self.pose[3])
+
+
+def _transform(offsets: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Model offsets (N, 2) moved by poses (P, 4) -> image x, y arrays (P, N)."""
+    c = np.cos(poses[:, 2:3]) * poses[:, 3:4]
+    s = np.sin(poses[:, 2:3]) * poses[:, 3:4]
+    ox, oy = offsets[None, :, 0], offsets[None, :, 1]
+    return poses[:, 0:1] + c * ox - s * oy, poses[:, 1:2] + s * ox + c * oy
+
+
+def score_poses(
+    model: AppearanceModel, feats: ImageFeatures, poses: np.ndarray, fine: bool = True
+) -> np.ndarray:
+    """Normalised kernel-correlation score of the model at each pose.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    feats : ImageFeatures
+        The image's features (same :class:`FeatureParams` as the model's).
+    poses : array (P, 4)
+        ``(x, y, alpha, scale)`` per pose.
+    fine : bool
+        Use the fine edge kernel (refinement) rather than the coarse one (search).
+
+    Returns
+    -------
+    scores : array (P,)
+        Weighted mean over the model's points of each point's truncated density ratio
+        (edges, gradients) or colour kernel, divided by the self-match; in [0, 1].
+    """
+    poses = np.asarray(poses, np.float64).reshape(-1, 4)
+    w = model.weights
+    total = np.zeros(len(poses))
+    if w[0] > 0:
+        x, y = _transform(model.edge_xy, poses)
+        ref = model.edge_self_fine if fine else model.edge_self_coarse
+        v = sample_edges(feats, x, y, model.edge_angle[None] + poses[:, 2:3], fine)
+        total += w[0] * np.minimum(v / ref, 1.0).mean(axis=1)
+    if w[1] > 0:
+        x, y = _transform(model.grad_xy, poses)
+        v = sample_binned(feats.gradients, x, y, model.grad_angle[None] + poses[:, 2:3], TWO_PI)
+        total += w[1] * np.minimum(v / model.grad_self, 1.0).mean(axis=1)
+    if w[2] > 0:
+        x, y = _transform(model.color_xy, poses)
+        lab, inside = sample_bilinear(feats.lab, x, y)
+        d2 = np.sum((lab - model.color_lab[None]) ** 2, axis=2)
+        k = np.exp(-d2 / (2.0 * model.color_sigma**2)) * inside
+        total += w[2] * k.mean(axis=1)
+    return total / model.self_score
+
+
+def hough_proposals(
+    model: AppearanceModel,
+    feats: ImageFeatures,
+    params: SearchParams,
+    rng: np.random.Generator,
+    n: int | None = None,
+    center=None,
+    radius: float | None = None,
+    scales: tuple[float, ...] | None = None,
+    alpha_range: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Pose proposals from edge-point pairings voting in a Hough accumulator.
+
+    Parameters
+    ----------
+    model, feats : the model and the image's features
+    params : SearchParams
+    rng : numpy Generator
+        Picks the voting subset of image edge points when there are too many.
+    n : int, optional
+        Proposals to return (default ``params.proposals``).
+    center : (x, y), optional
+        Only centres within ``radius`` pixels of this point are voted for (tracking).
+    radius : float, optional
+    scales : tuple of float, optional
+        Scales to vote for (default ``params.scales``).
+    alpha_range : (centre, half-width), optional
+        Only rotations within ``half-width`` radians of ``centre`` are voted for.
+
+    Returns
+    -------
+    poses : array (K, 4), K <= n
+        ``(x, y, alpha, scale)`` at accumulator cell centres, most votes first, with
+        duplicates (neighbouring cells) suppressed. Empty when nothing votes.
+    """
+    n = params.proposals if n is None else n
+    scales = np.asarray(scales or params.scales, float)
+    q, psi = feats.edge_xy, feats.edge_angle
+    r = model.edge_xy[model.hough_index].astype(np.float64)
+    phi = model.edge_angle[model.hough_index].astype(np.float64)
+    reach = model.radius * scales.max() + 2.0
+    if center is not None:
+        cx0, cy0 = float(center[0]), float(center[1])
+        keep = np.hypot(q[:, 0] - cx0, q[:, 1] - cy0) <= (radius or 0.0) + reach
+        q, psi = q[keep], psi[keep]
+    if len(q) == 0 or len(r) == 0:
+        return np.zeros((0, 4))
+    if len(q) > params.hough_image_points:
+        pick = rng.choice(len(q), size=params.hough_image_points, replace=False)
+        q, psi = q[pick], psi[pick]
+    qx = q[:, 0].astype(np.float64)[None, :]
+    qy = q[:, 1].astype(np.float64)[None, :]
+    dphi = psi[None, :].astype(np.float64) - phi[:, None]  # (M, J)
+    alpha = np.concatenate([dphi, dphi + np.pi])  # undirected: two rotations per pairing
+    rx = np.concatenate([r[:, 0], r[:, 0]])[:, None]
+    ry = np.concatenate([r[:, 1], r[:, 1]])[:, None]
+    alpha = np.mod(alpha, TWO_PI)
+    valid_a = np.ones(alpha.shape, bool)
+    if alpha_range is not None:
+        valid_a = angular_distance(alpha, alpha_range[0]) <= alpha_range[1]
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    rot_x = ca * rx - sa * ry  # (2M, J)
+    rot_y = sa * rx + ca * ry
+    cell = params.hough_cell_px
+    if center is None:
+        x_lo, y_lo, x_hi, y_hi = -0.5, -0.5, feats.width - 0.5, feats.height - 0.5
+    else:
+        rad = radius or 0.0
+        x_lo, y_lo, x_hi, y_hi = cx0 - rad, cy0 - rad, cx0 + rad, cy0 + rad
+    wc = max(1, math.ceil((x_hi - x_lo) / cell))
+    hc = max(1, math.ceil((y_hi - y_lo) / cell))
+    na = params.hough_angle_bins
+    ia = np.minimum((alpha * (na / TWO_PI)).astype(np.int64), na - 1)
+    ia = np.where(valid_a, ia, -1)
+    flat_all = []
+    for k, s in enumerate(scales):
+        ix = np.floor((qx - s * rot_x - x_lo) / cell).astype(np.int64)
+        iy = np.floor((qy - s * rot_y - y_lo) / cell).astype(np.int64)
+        ok = (ia >= 0) & (ix >= 0) & (iy >= 0) & (ix < wc) & (iy < hc)
+        flat_all.append(((k * na + ia[ok]) * hc + iy[ok]) * wc + ix[ok])
+    flat = np.concatenate(flat_all)
+    if flat.size == 0:
+        return np.zeros((0, 4))
+    acc = np.bincount(flat, minlength=len(scales) * na * hc * wc)
+    cells = _local_maxima(acc, (len(scales), na, hc, wc), 6 * n)[:n]
+    ix = cells % wc
+    iy = (cells // wc) % hc
+    ia_ = (cells // (wc * hc)) % na
+    ik = cells // (wc * hc * na)
+    return np.stack(
+        [
+            x_lo + (ix + 0.5) * cell,
+            y_lo + (iy + 0.5) * cell,
+            (ia_ + 0.5) * (TWO_PI / na),
+            scales[ik],
+        ],
+        axis=1,
+    )
+
+
+def _local_maxima(acc: np.ndarray, shape: tuple[int, int, int, int], top: int) -> np.ndarray:
+    """Flat indices of the accumulator's best cells that are local maxima, most votes first.
+
+    Among the ``top`` cells with the most votes, keeps those no neighbour (within one cell
+    in scale, rotation (circular), y and x) out-votes; ties keep the lower index.
+    """
+    nz = int(np.count_nonzero(acc))
+    top = min(top, nz)
+    if top == 0:
+        return np.zeros(0, np.int64)
+    cells = np.argpartition(-acc, top - 1)[:top] if top < acc.size else np.arange(acc.size)
+    cells = cells[np.argsort(-acc[cells], kind="stable")]
+    ns, na, nh, nw = shape
+    k, rem = np.divmod(cells, na * nh * nw)
+    a, rem = np.divmod(rem, nh * nw)
+    y, x = np.divmod(rem, nw)
+    keep = np.ones(len(cells), bool)
+    v = acc[cells]
+    for dk in (-1, 0, 1):
+        kk = k + dk
+        for da in (-1, 0, 1):
+            aa = (a + da) % na
+            for dy in (-1, 0, 1):
+                yy = y + dy
+                for dx in (-1, 0, 1):
+                    if dk == da == dy == dx == 0:
+                        continue
+                    xx = x + dx
+                    ok = (kk >= 0) & (kk < ns) & (yy >= 0) & (yy < nh) & (xx >= 0) & (xx < nw)
+                    j = ((np.clip(kk, 0, ns - 1) * na + aa) * nh + np.clip(yy, 0, nh - 1)) * nw
+                    j = j + np.clip(xx, 0, nw - 1)
+                    nv = np.where(ok, acc[j], -1)
+                    keep &= (nv < v) | ((nv == v) & (j > cells))
+    return cells[keep]
+
+
+def _suppress(
+    poses: np.ndarray, n: int, d_xy: float, d_alpha: float, d_log_scale: float = 0.07
+) -> np.ndarray:
+    """Greedy non-maximum suppression of poses sorted best first; keep at most ``n``."""
+    kept: list[int] = []
+    for i in range(len(poses)):
+        p = poses[i]
+        dup = False
+        for j in kept:
+            q = poses[j]
+            if (
+                abs(p[0] - q[0]) <= d_xy
+                and abs(p[1] - q[1]) <= d_xy
+                and abs((p[2] - q[2] + math.pi) % TWO_PI - math.pi) <= d_alpha
+                and abs(math.log(p[3] / q[3])) <= d_log_scale
+            ):
+                dup = True
+                break
+        if not dup:
+            kept.append(i)
+            if len(kept) >= n:
+                break
+    return poses[kept]
+
+
+def systematic_resample(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``n`` draws from ``weights`` (any non-negative, not all zero), low variance.
+
+    NumPy has no systematic (low-variance) resampler; ``rng.choice`` is multinomial, which
+    loses particles needlessly at every step.
+    """
+    w = np.asarray(weights, float)
+    c = np.cumsum(w / w.sum())
+    c[-1] = 1.0
+    u = (rng.random() + np.arange(n)) / n
+    return np.searchsorted(c, u, side="left")
+
+
+def perturb(
+    poses: np.ndarray, sigma: tuple[float, float, float], rng: np.random.Generator
+) -> np.ndarray:
+    """Gaussian moves of ``(x, y)`` px, ``alpha`` rad and ``log scale`` (P, 4) -> (P, 4)."""
+    out = poses.copy()
+    n = len(poses)
+    out[:, 0:2] += rng.normal(0.0, sigma[0], (n, 2))
+    out[:, 2] += rng.normal(0.0, sigma[1], n)
+    out[:, 3] *= np.exp(rng.normal(0.0, sigma[2], n))
+    return out
+
+
+def anneal(
+    model: AppearanceModel,
+    feats: ImageFeatures,
+    particles: np.ndarray,
+    params: SearchParams,
+    rng: np.random.Generator,
+    stages: int | None = None,
+    first_scored: np.ndarray | None = None,
+    start: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Annealed importance resampling from the particles, coarse kernel first.
+
+    Each stage resamples by ``exp(beta * score)``, perturbs with that stage's sigma and
+    re-scores; the best particle ever seen is kept (elitism). The result is the best
+    particle, improved by a mean-shift step (the posterior-weighted mean of the last
+    stage's particles) when that scores higher.
+
+    Parameters
+    ----------
+    particles : array (P, 4)
+        Starting poses.
+    stages : int, optional
+        Use only the first ``stages`` stages of the schedule.
+    first_scored : array (P,), optional
+        Scores of ``particles`` if already computed (coarse ones when ``start`` is 0).
+    start : int
+        Begin at this stage of the schedule (a polish of a pose already close).
+
+    Returns
+    -------
+    best : array (4,)
+    particles : array (P, 4), the last stage's particles
+    scores : array (P,), their fine scores
+    best_score : float
+    """
+    end = stages or len(params.anneal_sigma)
+    sig = params.anneal_sigma[start:end]
+    betas = params.anneal_beta[start:end]
+    n = len(particles)
+    P = np.asarray(particles, float).copy()
+    S = first_scored
+    if S is None:
+        S = score_poses(model, feats, P, fine=start > 0)
+    fine_prev = False
+    best, best_s = P[int(np.argmax(S))].copy(), -1.0
+    if start > 0:
+        best_s = float(S.max())
+        fine_prev = True
+    for st, (sg, beta) in enumerate(zip(sig, betas, strict=True), start=start):
+        idx = systematic_resample(np.exp(beta * (S - S.max())), n, rng)
+        P = perturb(P[idx], sg, rng)
+        fine = st > 0
+        P[0] = best if fine_prev else P[0]
+        S = score_poses(model, feats, P, fine=fine)
+        if fine:
+            i = int(np.argmax(S))
+            if S[i] > best_s:
+                best, best_s = P[i].copy(), float(S[i])
+        fine_prev = fine
+    if best_s < 0:  # a one-stage schedule: rescore its best with the fine kernel
+        i = int(np.argmax(S))
+        best = P[i].copy()
+        best_s = float(score_poses(model, feats, best[None])[0])
+        S = score_poses(model, feats, P)
+    w = np.exp(params.posterior_beta * (S - S.max()))
+    mean = _weighted_mean(P, w)
+    ms = float(score_poses(model, feats, mean[None])[0])
+    if ms > best_s:
+        best, best_s = mean, ms
+    return best, P, S, best_s
+
+
+def _weighted_mean(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
+    w = w / w.sum()
+    a0 = poses[int(np.argmax(w)), 2]
+    da = wrap_angle(poses[:, 2] - a0)
+    return np.array(
+        [
+            np.sum(w * poses[:, 0]),
+            np.sum(w * poses[:, 1]),
+            a0 + np.sum(w * da),
+            math.exp(np.sum(w * np.log(poses[:, 3]))),
+        ]
+    )
+
+
+def posterior_covariance(
+    poses: np.ndarray, scores: np.ndarray, center: np.ndarray, beta: float
+) -> np.ndarray:
+    """Covariance (4, 4) of ``(x, y, alpha, log scale)`` under weights ``exp(beta score)``.
+
+    Angles are taken relative to ``center``'s (wrapped), so the covariance is meaningful
+    across the +-pi seam.
+    """
+    w = np.exp(beta * (scores - scores.max()))
+    w = w / w.sum()
+    d = np.stack(
+        [
+            poses[:, 0] - center[0],
+            poses[:, 1] - center[1],
+            wrap_angle(poses[:, 2] - center[2]),
+            np.log(poses[:, 3] / center[3]),
+        ],
+        axis=1,
+    )
+    mu = w @ d
+    dd = d - mu
+    return (dd * w[:, None]).T @ dd + np.diag([1e-4, 1e-4, 1e-8, 1e-8])
+
+
+def make_estimate(
+    model: AppearanceModel,
+    best: np.ndarray,
+    score: float,
+    particles,
+    scores,
+    params: SearchParams,
+    lost_score: float,
+    modes: list[Mode] | None = None,
+) -> PoseEstimate:
+    """Assemble a :class:`PoseEstimate` from a refined pose and its particle cloud."""
+    best = np.asarray(best, float).copy()
+    best[2] = float(wrap_angle(best[2]))
+    theta = float(wrap_to_symmetry(model.theta0 + best[2], model.symmetry_order))
+    cov = posterior_covariance(
+        np.asarray(particles), np.asarray(scores), best, params.posterior_beta
+    )
+    return PoseEstimate(
+        pose=best,
+        theta=theta,
+        score=float(score),
+        covariance=cov,
+        modes=modes if modes is not None else [Mode(best, float(score))],
+        lost=bool(score < lost_score),
+    )
+
+
+def estimate_pose(
+    model: AppearanceModel,
+    feats: ImageFeatures,
+    params: SearchParams | None = None,
+    rng: np.random.Generator | None = None,
+    lost_score: float = 0.3,
+    center=None,
+    radius: float | None = None,
+    scales: tuple[float, ...] | None = None,
+) -> PoseEstimate:
+    """Find the part in an image: proposals, scoring, refinement of several seeds, modes.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    feats : ImageFeatures
+        Features of the image to search (same feature settings as the model).
+    params : SearchParams, optional
+    rng : numpy Generator, optional (default seeded with 0)
+    lost_score : float
+        Below this normalised score the estimate is flagged ``lost``.
+    center, radius : optional
+        Restrict the search to centres within ``radius`` pixels of ``center``.
+    scales : tuple of float, optional
+        Scales to search (default ``params.scales``).
+
+    Returns
+    -------
+    PoseEstimate
+        With ``lost`` set (and a meaningless pose) when nothing in the image matches.
+    """
+    params = params or SearchParams()
+    rng = rng or np.random.default_rng(0)
+    props = hough_proposals(model, feats, params, rng, center=center, radius=radius, scales=scales)
+    if len(props) == 0:
+        at = np.array([feats.width / 2.0, feats.height / 2.0, 0.0, 1.0])
+        return make_estimate(model, at, 0.0, at[None], np.zeros(1), params, lost_score)
+    coarse = score_poses(model, feats, props, fine=False)
+    order = np.argsort(-coarse, kind="stable")
+    seeds = _suppress(props[order], params.seeds, 6.0, 0.25, 0.1)
+    per_seed = max(16, params.particles // max(1, len(seeds)))
+    results = []
+    for seed in seeds:
+        start = perturb(np.repeat(seed[None], per_seed, axis=0), params.anneal_sigma[0], rng)
+        start[0] = seed
+        best, P, S, s = anneal(model, feats, start, params, rng)
+        results.append((s, best, P, S))
+    results.sort(key=lambda r: -r[0])
+    s0, b0, _, _ = results[0]
+    polish = perturb(np.repeat(b0[None], params.particles, axis=0), params.anneal_sigma[1], rng)
+    polish[0] = b0
+    best, P, S, s = anneal(model, feats, polish, params, rng, start=1)
+    if s >= s0:
+        results[0] = (s, best, P, S)
+    modes: list[Mode] = []
+    for s, best, _, _ in results:
+        if s < params.mode_ratio * results[0][0]:
+            continue
+        if any(
+            np.hypot(*(best[:2] - m.pose[:2])) < 4.0 and angular_distance(best[2], m.pose[2]) < 0.15
+            for m in modes
+        ):
+            continue
+        b = best.copy()
+        b[2] = float(wrap_angle(b[2]))
+        modes.append(Mode(b, float(s)))
+    s, best, P, S = results[0]
+    return make_estimate(model, best, s, P, S, params, lost_score, modes)

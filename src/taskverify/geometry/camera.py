@@ -216,19 +216,25 @@ class PinholeCamera:
         flip = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenCV camera -> OpenGL camera (looks -z)
         return (flip @ m).flatten(order="F").tolist()
 
-    def gl_projection_matrix(self, near: float = 0.01, far: float = 10.0) -> list[float]:
+    def gl_projection_matrix(self, near: float = 0.01, far: float = 10.0,
+                             pixel_center: float = 0.5) -> list[float]:
         """OpenGL projection matrix (16 floats, column-major) matching ``K`` and the size.
 
-        Maps pixel centre ``u`` to window coordinate ``u + 0.5`` and flips rows so that row
-        0 of the rendered image is the top, as PyBullet returns it.
+        Maps pixel centre ``u`` to window coordinate ``u + pixel_center`` and flips rows so
+        that row 0 of the rendered image is the top, as PyBullet returns it.
+        ``pixel_center`` is where a rasteriser samples pixel ``i``: ``i + 0.5`` for OpenGL
+        (PyBullet's ``ER_BULLET_HARDWARE_OPENGL``), ``i + 0.0`` for PyBullet's CPU
+        ``ER_TINY_RENDERER`` (measured: with 0.5 its images are shifted by half a pixel,
+        +0.5 in x and -0.5 in y).
         """
         K, W, H = self.K, self.width, self.height
+        s = float(pixel_center)
         P = np.zeros((4, 4))
         P[0, 0] = 2.0 * K[0, 0] / W
         P[0, 1] = -2.0 * K[0, 1] / W
-        P[0, 2] = 1.0 - 2.0 * (K[0, 2] + 0.5) / W
+        P[0, 2] = 1.0 - 2.0 * (K[0, 2] + s) / W
         P[1, 1] = 2.0 * K[1, 1] / H
-        P[1, 2] = 2.0 * (K[1, 2] + 0.5) / H - 1.0
+        P[1, 2] = 2.0 * (K[1, 2] + 1.0 - s) / H - 1.0
         P[2, 2] = -(far + near) / (far - near)
         P[2, 3] = -2.0 * far * near / (far - near)
         P[3, 2] = -1.0

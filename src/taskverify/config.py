@@ -38,25 +38,44 @@ class RecordConfig:
     """Simulated recording (DESIGN 4)."""
 
     demos_per_instance: int = 1
-    demo_frames: int = 40  # frames per demonstration episode
-    success_captures: int = 12  # completed-assembly captures per instance
+    demo_frames: int = 30  # frames per demonstration episode
+    success_captures: int = 8  # completed-assembly captures per instance
     eval_episodes_per_instance: int = 1
-    eval_frames: int = 60  # frames per evaluation episode
+    eval_frames: int = 20  # frames per evaluation episode
     width: int = 400
     height: int = 320
     workers: int = 2  # processes
     condition: str = "same"
+    image_format: str = ".jpg"  # RGB frames (label masks are always PNG)
 
 
 @dataclass(frozen=True)
 class ExtractConfig:
-    """Trajectory extraction (appearance model + probabilistic pose tracking)."""
+    """Trajectory extraction (appearance model + probabilistic pose tracking).
 
-    particles: int = 200
-    proposals: int = 200
-    scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
-    reseed_fraction: float = 0.2
+    See :mod:`taskverify.extraction`. Scores are kernel correlations normalised by the
+    model's self-match (1 = perfect); pixels are full-resolution image pixels.
+    """
+
+    particles: int = 200  # particles per part and camera (tracking and refinement)
+    proposals: int = 200  # Hough proposals scored per global search
+    scales: tuple[float, ...] = (0.7, 0.8, 0.9, 1.0, 1.12, 1.25, 1.4)  # global search
+    reseed_fraction: float = 0.2  # particles re-seeded from fresh proposals per frame
     lost_score: float = 0.3  # normalised detection score below which a frame is "lost"
+    seed: int = 0  # subsampling and particle noise
+    edge_points: int = 120  # model budget: edge points (undirected orientation)
+    gradient_points: int = 60  # model budget: interior gradient points (directed)
+    color_points: int = 60  # model budget: Lab colour points
+    min_edge_points: int = 12  # fewer edge points in a mask: InputError
+    canny_low: float = 40.0  # Canny hysteresis on the Lab colour gradient (Sobel units)
+    canny_high: float = 100.0
+    motion_px: float = 3.0  # object diffusion per frame, pixels
+    target_motion_px: float = 1.0  # target diffusion per frame (it rests), pixels
+    search_radius_px: float = 32.0  # re-seeding window around the prediction
+    max_reprojection_px: float = 3.0  # triangulated centres above this RMS error: rejected
+    max_jump_m: float = 0.02  # 3-D centres this far from their neighbours' median: rejected
+    cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
+    cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,76 @@
+"""``taskverify extract DIR [--task NAME]``: appearance models, 2-D pose tracking and 3-D
+trajectories from the recordings of a workspace (all recorded tasks unless ``--task``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.dataset import Workspace
+from taskverify.errors import InputError
+from taskverify.tasks import builtin_task_names, load_task
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "extract",
+        help="track objects and targets in the demonstrations; write trajectories and cut-outs",
+        description=__doc__,
+    )
+    p.add_argument("dir", metavar="DIR", help="workspace folder (with recordings/)")
+    p.add_argument("--task", help="built-in task name or a .toml spec (default: all recorded)")
+    add_config_args(p)
+    p.set_defaults(func=run)
+
+
+def recorded_tasks(ws: Workspace) -> list[str]:
+    """Names of the tasks that have recordings in the workspace, sorted."""
+    root = ws.root / "recordings"
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if (p / "demo").is_dir())
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.extraction import extract_task
+
+    cfg = config_from_args(args)
+    ws = Workspace(args.dir)
+    if not ws.root.is_dir():
+        raise InputError(ws.root, "workspace folder not found")
+    if ws.manifest_path.exists():
+        ws.check()
+    if args.task:
+        specs = [load_task(args.task)]
+    else:
+        names = recorded_tasks(ws)
+        if not names:
+            raise InputError(
+                ws.root / "recordings", "no recorded tasks (run `taskverify record` first)"
+            )
+        unknown = [n for n in names if n not in builtin_task_names()]
+        if unknown:
+            raise InputError(
+                ws.root / "recordings",
+                f"tasks {unknown} are not built in: pass their spec with --task FILE.toml",
+            )
+        specs = [load_task(n) for n in names]
+    for spec in specs:
+        res = extract_task(ws, spec, cfg)
+        state = "up to date" if res["skipped"] else "done"
+        print(f"extract {spec.name}: {state} -> {res['folder']}")
+        if res.get("accuracy"):
+            acc = {
+                k: res["accuracy"][k]
+                for k in (
+                    "position_px",
+                    "orientation_rad",
+                    "relative_position_mm",
+                    "lost_fraction",
+                    "frames_per_s",
+                )
+                if k in res["accuracy"]
+            }
+            print(f"  accuracy {json.dumps(acc)}")
+    return 0

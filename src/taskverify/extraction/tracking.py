@@ -1,0 +1,155 @@
+"""Tracking a part through an episode: a particle filter over image-plane poses.
+
+Each frame the particles are **diffused** (constant-velocity prediction plus Gaussian
+motion noise), part of them is **re-seeded** from fresh Hough proposals near the prediction
+(from the whole image while the part is lost), so the filter recovers from a wrong turn
+without a restart, then all are **re-weighted** by the kernel-correlation score and refined
+by the annealing schedule of :func:`taskverify.extraction.pose.anneal`. A frame whose
+best score falls below ``lost_score`` is flagged ``lost``: its pose is not trusted, the
+filter keeps its previous state and searches wider at the next frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from taskverify.extraction.features import ImageFeatures
+from taskverify.extraction.model import AppearanceModel
+from taskverify.extraction.pose import (
+    PoseEstimate,
+    SearchParams,
+    anneal,
+    hough_proposals,
+    make_estimate,
+    perturb,
+    score_poses,
+    systematic_resample,
+)
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """Particle-filter settings (taken from :class:`ExtractConfig`).
+
+    Attributes
+    ----------
+    reseed_fraction : float
+        Share of the particles replaced by fresh proposals each frame.
+    lost_score : float
+        Normalised score below which a frame is flagged lost.
+    motion : (float, float, float)
+        Diffusion per frame of ``(x and y px, alpha rad, log scale)``.
+    velocity_damping : float
+        The predicted image velocity is the last displacement times this factor.
+    search_radius_px : float
+        Re-seeding proposals are voted for within this distance of the prediction.
+    search_angle_rad : float
+        ... and within this rotation of the predicted rotation.
+    search_log_scale : float
+        ... and at the predicted scale times ``exp(-this, 0, +this)``.
+    """
+
+    reseed_fraction: float = 0.2
+    lost_score: float = 0.3
+    motion: tuple[float, float, float] = (3.0, 0.04, 0.03)
+    velocity_damping: float = 0.8
+    search_radius_px: float = 32.0
+    search_angle_rad: float = 0.4
+    search_log_scale: float = 0.1
+
+
+class PoseTracker:
+    """Particle filter for one part in one camera's frames.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    search : SearchParams
+    track : TrackParams
+    rng : numpy Generator
+    initial : array (4,), optional
+        Starting pose ``(x, y, alpha, scale)``; default the model view's own pose (the
+        model centre, no rotation, scale 1), right for the model view's episode.
+    """
+
+    def __init__(
+        self,
+        model: AppearanceModel,
+        search: SearchParams,
+        track: TrackParams,
+        rng: np.random.Generator,
+        initial=None,
+    ):
+        self.model = model
+        self.search = search
+        self.track = track
+        self.rng = rng
+        start = (
+            np.array([model.center[0], model.center[1], 0.0, 1.0])
+            if initial is None
+            else np.asarray(initial, float).copy()
+        )
+        self.pose = start
+        self.velocity = np.zeros(2)
+        self.lost = False
+        self.particles = perturb(
+            np.repeat(start[None], search.particles, axis=0), track.motion, rng
+        )
+        self.particles[0] = start
+
+    def update(self, feats: ImageFeatures) -> PoseEstimate:
+        """Track into the next frame; returns its estimate (``lost`` set when unsure)."""
+        n = self.search.particles
+        rng = self.rng
+        pred = self.pose.copy()
+        pred[:2] += self.velocity
+        moved = self.particles.copy()
+        moved[:, :2] += self.velocity
+        moved = perturb(moved, self.track.motion, rng)
+        moved[0] = pred
+        k = round(self.track.reseed_fraction * n)
+        if self.lost:
+            fresh = hough_proposals(self.model, feats, self.search, rng, n=k)
+        else:
+            ls = self.track.search_log_scale
+            fresh = hough_proposals(
+                self.model,
+                feats,
+                self.search,
+                rng,
+                n=k,
+                center=pred[:2],
+                radius=self.track.search_radius_px,
+                scales=tuple(pred[3] * np.exp([-ls, 0.0, ls])),
+                alpha_range=(pred[2], self.track.search_angle_rad),
+            )
+        P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
+        S = score_poses(self.model, feats, P, fine=False)
+        best, P, S, s = anneal(self.model, feats, P, self.search, rng, first_scored=S)
+        est = make_estimate(self.model, best, s, P, S, self.search, self.track.lost_score)
+        w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
+        self.particles = P[systematic_resample(w, n, rng)]
+        if est.lost:
+            self.lost = True
+            self.velocity *= 0.5
+        else:
+            step = est.pose[:2] - self.pose[:2]
+            self.velocity = self.track.velocity_damping * step if not self.lost else 0 * step
+            self.pose = est.pose.copy()
+            self.lost = False
+        return est
+
+
+def track_sequence(
+    model: AppearanceModel,
+    frames,
+    search: SearchParams,
+    track: TrackParams,
+    rng: np.random.Generator,
+    initial=None,
+) -> list[PoseEstimate]:
+    """Track a part through a sequence of frame features (an iterable of ImageFeatures)."""
+    tracker = PoseTracker(model, search, track, rng, initial)
+    return [tracker.update(f) for f in frames]

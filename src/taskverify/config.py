@@ -38,14 +38,15 @@ class RecordConfig:
     """Simulated recording (DESIGN 4)."""
 
     demos_per_instance: int = 1
-    demo_frames: int = 40  # frames per demonstration episode
-    success_captures: int = 12  # completed-assembly captures per instance
+    demo_frames: int = 30  # frames per demonstration episode
+    success_captures: int = 8  # completed-assembly captures per instance
     eval_episodes_per_instance: int = 1
-    eval_frames: int = 60  # frames per evaluation episode
+    eval_frames: int = 20  # frames per evaluation episode
     width: int = 400
     height: int = 320
     workers: int = 2  # processes
     condition: str = "same"
+    image_format: str = ".jpg"  # RGB frames (label masks are always PNG)
 
 
 @dataclass(frozen=True)
@@ -187,8 +188,8 @@ class Config:
                 seed=seed,
                 record=RecordConfig(
                     demos_per_instance=1,
-                    demo_frames=60,
-                    success_captures=60,
+                    demo_frames=80,
+                    success_captures=40,
                     eval_episodes_per_instance=10,
                     eval_frames=170,
                 ),

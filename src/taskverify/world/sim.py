@@ -618,6 +618,21 @@ class PyBulletWorld:
         hand_pos = pos if self._hand_visible else [0.0, 0.0, -5.0]
         self.client.resetBasePositionAndOrientation(b.hand_body, hand_pos, q)
 
+    def set_hand_visible(self, visible: bool) -> None:
+        """Show or hide the hand proxy (no robot only); it follows the object."""
+        self._hand_visible = bool(visible)
+        if self._robot is None:
+            self.set_object_pose(self._object_pose)
+
+    @property
+    def hand_visible(self) -> bool:
+        return self._hand_visible
+
+    def clutter_positions(self) -> np.ndarray:
+        """(x, y) of each clutter object's base, metres, shape (n, 2)."""
+        pts = [self.client.getBasePositionAndOrientation(b)[0][:2] for b in self._clutter]
+        return np.asarray(pts, float).reshape(-1, 2)
+
     def _sync_attached(self) -> None:
         """Move the object and gripper to the robot's flange (robot mode)."""
         b = self._require()

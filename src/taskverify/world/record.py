@@ -1,0 +1,443 @@
+"""Simulated recording into a workspace: demonstrations, success captures, evaluation.
+
+:func:`record_task` writes, for one task and one condition::
+
+    DIR/recordings/<task>/cameras.json                      the nominal calibration
+    DIR/recordings/<task>/demo/<instance>-<condition>-NN/     demonstrations (learned instances)
+    DIR/recordings/<task>/success/<instance>-<condition>-NN/  success-outcome captures (learned)
+    DIR/recordings/<task>/eval/<instance>-<condition>-NN/     evaluation episodes (all instances)
+    DIR/recordings/done-<task>-<condition>.json             written last, with the config hash
+
+in the episode format of :mod:`taskverify.dataset.episode` (frames of every camera, label
+masks with :data:`~taskverify.world.truth.MASK_LABELS`, per-frame ground truth). Each
+episode's manifest is written last and carries the config hash, so an interrupted run
+resumes: finished episodes with the same hash are skipped, anything else is redone from
+scratch. Episodes are the unit of work, spread over ``RecordConfig.workers`` processes
+(one PyBullet client each, ``forkserver``/``spawn`` start method); every episode has its own
+seed derived from the run's seed and the episode's identity, so the output does not depend
+on the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskverify.config import RecordConfig, config_hash
+from taskverify.dataset.cameras import write_cameras
+from taskverify.dataset.episode import EpisodeWriter
+from taskverify.dataset.io import read_image, read_json
+from taskverify.dataset.workspace import Workspace
+from taskverify.errors import InputError
+from taskverify.tasks.spec import TaskSpec, load_task
+from taskverify.world.sim import CONDITIONS, check_condition, spec_cameras
+from taskverify.world.truth import MASK_LABELS
+
+RECORD_FORMAT = 1  # bump when the recorder's output changes for the same config
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+KINDS = ("demo", "success", "eval")
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to record (picklable: sent to a worker process)."""
+
+    spec: TaskSpec
+    kind: str
+    instance: str
+    split: str
+    index: int
+    condition: str
+    seed: int
+    frames: int
+    folder: str
+    config_hash: str
+    image_ext: str
+    backgrounds: tuple[str, ...] = ()
+    image_size: tuple[int, int] | None = None
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    """What :func:`record_task` did."""
+
+    task: str
+    condition: str
+    episodes: int
+    recorded: int
+    skipped: int
+    frames: int
+    seconds: float
+    bytes: int
+
+    @property
+    def frames_per_second(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+
+# ------------------------------------------------------------------------------ inputs
+def check_backgrounds(folder: str | os.PathLike) -> tuple[str, ...]:
+    """The readable images in ``folder`` (sorted paths); InputError if none or one is bad."""
+    path = Path(folder)
+    if not path.exists():
+        raise InputError(path, "backgrounds folder not found")
+    if not path.is_dir():
+        raise InputError(path, "backgrounds must be a folder of images")
+    try:
+        files = sorted(
+            p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+        )
+    except OSError as exc:
+        raise InputError(path, f"cannot read the backgrounds folder: {exc}") from exc
+    if not files:
+        raise InputError(path, f"no images ({', '.join(IMAGE_SUFFIXES)}) in the backgrounds folder")
+    for f in files:
+        img = read_image(f)  # raises InputError naming the file
+        if min(img.shape[:2]) < 16:
+            raise InputError(
+                f,
+                f"background image is too small ({img.shape[1]} x "
+                f"{img.shape[0]} pixels; need at least 16 x 16)",
+            )
+    return tuple(str(f.resolve()) for f in files)
+
+
+def episode_seed(seed: int, task: str, kind: str, instance: str, index: int, condition: str) -> int:
+    """Seed of one episode, from the run's seed and the episode's identity."""
+    words = [
+        seed,
+        zlib.crc32(task.encode()),
+        zlib.crc32(kind.encode()),
+        zlib.crc32(instance.encode()),
+        index,
+        zlib.crc32(condition.encode()),
+    ]
+    return int(np.random.SeedSequence(words).generate_state(1)[0])
+
+
+def record_hash(
+    spec: TaskSpec, cfg: RecordConfig, condition: str, seed: int, backgrounds: tuple[str, ...]
+) -> str:
+    """Hash of everything that determines the recordings (not ``workers``)."""
+    settings = dataclasses.asdict(cfg)
+    settings.pop("workers", None)
+    settings.pop("condition", None)
+    try:
+        spec_text = Path(spec.source).read_bytes() if spec.source else repr(spec).encode()
+    except OSError:
+        spec_text = repr(spec).encode()
+    bg = [(b, os.path.getsize(b)) for b in backgrounds]
+    return config_hash(
+        settings, hashlib.sha256(spec_text).hexdigest(), condition, int(seed), bg, RECORD_FORMAT
+    )
+
+
+def plan_jobs(
+    workspace: Workspace,
+    spec: TaskSpec,
+    cfg: RecordConfig,
+    condition: str,
+    seed: int,
+    backgrounds: tuple[str, ...] = (),
+) -> list[EpisodeJob]:
+    """Every episode of one task and condition, in recording order (longest first)."""
+    h = record_hash(spec, cfg, condition, seed, backgrounds)
+    size = (cfg.width, cfg.height)
+    size = None if all((c.width, c.height) == size for c in spec.cameras) else size
+    counts = {
+        "demo": (cfg.demos_per_instance, cfg.demo_frames, ("learned",)),
+        "success": (1 if cfg.success_captures else 0, cfg.success_captures, ("learned",)),
+        "eval": (cfg.eval_episodes_per_instance, cfg.eval_frames, ("learned", "novel")),
+    }
+    jobs = []
+    for kind in KINDS:
+        n_eps, n_frames, splits = counts[kind]
+        if n_frames <= 0:
+            continue
+        for inst in spec.instances:
+            if inst.split not in splits:
+                continue
+            for i in range(n_eps):
+                name = f"{inst.name}-{condition}-{i:02d}"
+                folder = workspace.episodes_dir(spec.name, kind) / name
+                jobs.append(
+                    EpisodeJob(
+                        spec=spec,
+                        kind=kind,
+                        instance=inst.name,
+                        split=inst.split,
+                        index=i,
+                        condition=condition,
+                        seed=episode_seed(seed, spec.name, kind, inst.name, i, condition),
+                        frames=n_frames,
+                        folder=str(folder),
+                        config_hash=h,
+                        image_ext=cfg.image_format,
+                        backgrounds=backgrounds,
+                        image_size=size,
+                    )
+                )
+    jobs.sort(key=lambda j: -j.frames)
+    return jobs
+
+
+def is_finished(job: EpisodeJob) -> bool:
+    """True when the episode's manifest exists with this job's config hash."""
+    path = Path(job.folder) / "episode.json"
+    if not path.is_file():
+        return False
+    try:
+        meta = read_json(path)
+    except InputError:
+        return False
+    return (
+        isinstance(meta, dict)
+        and meta.get("config_hash") == job.config_hash
+        and len(meta.get("frames", [])) == job.frames
+    )
+
+
+# ------------------------------------------------------------------------------ episodes
+_WORLDS: dict[tuple, Any] = {}
+
+
+def _world_for(job: EpisodeJob):
+    from taskverify.world.sim import PyBulletWorld
+
+    key = (job.spec.name, job.spec.source, job.backgrounds, job.image_size)
+    world = _WORLDS.get(key)
+    if world is None:
+        for w in _WORLDS.values():
+            w.close()
+        _WORLDS.clear()
+        world = PyBulletWorld(
+            job.spec, robot=False, backgrounds=job.backgrounds, image_size=job.image_size
+        )
+        _WORLDS[key] = world
+    return world
+
+
+def close_worlds() -> None:
+    """Close the worlds this process keeps between episodes."""
+    for w in _WORLDS.values():
+        w.close()
+    _WORLDS.clear()
+
+
+def record_episode(job: EpisodeJob, world=None) -> tuple[int, int]:
+    """Record one episode (redoing it from scratch); returns (frames, bytes written)."""
+    from taskverify.world.episodes import demo_plan, eval_plan, success_plan
+
+    world = world if world is not None else _world_for(job)
+    folder = Path(job.folder)
+    if folder.exists():
+        shutil.rmtree(folder)
+    world.reset(job.instance, seed=job.seed, condition=job.condition)
+    rng = np.random.default_rng(job.seed + 1)
+    planner = {"demo": demo_plan, "success": success_plan, "eval": eval_plan}[job.kind]
+    plan = planner(world, rng, job.frames)
+    extra = {
+        "config_hash": job.config_hash,
+        "holder": "hand",
+        "record_format": RECORD_FORMAT,
+        "segments": [st.segment for st in plan],
+    }
+    writer = EpisodeWriter(
+        folder,
+        task=job.spec.name,
+        instance=job.instance,
+        split=job.split,
+        kind=job.kind,
+        cameras=list(world.cameras),
+        condition=job.condition,
+        seed=job.seed,
+        mask_labels=MASK_LABELS,
+        image_ext=job.image_ext,
+        extra=extra,
+    )
+    with writer:
+        for st in plan:
+            world.set_target_pose(st.target_pose)
+            world.set_hand_visible(st.hand)
+            world.set_object_pose(st.object_pose)
+            obs = world.observe(phase=st.phase)
+            writer.add_frame(st.time, obs.images, obs.masks, obs.truth)
+    size = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+    return len(plan), size
+
+
+def _run_job(job: EpisodeJob) -> tuple[int, int]:
+    return record_episode(job)
+
+
+def _init_worker() -> None:
+    from multiprocessing import util
+
+    util.Finalize(None, close_worlds, exitpriority=10)
+
+
+def _context():
+    methods = mp.get_all_start_methods()
+    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+# ------------------------------------------------------------------------------ task
+def record_task(
+    workspace: Workspace | str | os.PathLike,
+    spec: TaskSpec | str,
+    cfg: RecordConfig | None = None,
+    *,
+    condition: str | None = None,
+    backgrounds: str | os.PathLike | tuple[str, ...] | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: bool | None = None,
+) -> RecordSummary:
+    """Record every episode of one task under one condition into ``workspace``.
+
+    Parameters
+    ----------
+    workspace : Workspace or path
+        Created if missing.
+    spec : TaskSpec or str
+        The task (or a built-in name / spec path).
+    cfg : RecordConfig, optional
+        Frame counts and image settings (default: the quick profile's).
+    condition : str, optional
+        One of ``same``, ``background``, ``novel``, ``camera`` (default ``cfg.condition``).
+        Demonstrations and success captures always use the learned instances, evaluation
+        episodes every instance; the condition changes the scene.
+    backgrounds : folder or tuple of image paths, optional
+        Table-cloth images for the non-training conditions.
+    seed : int
+        Run seed; each episode's seed derives from it.
+    workers : int, optional
+        Processes (default ``cfg.workers``); 1 records in this process.
+    progress : bool, optional
+        Show a progress bar (default: when stderr is a terminal).
+    """
+    ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
+    spec = spec if isinstance(spec, TaskSpec) else load_task(spec)
+    cfg = cfg or RecordConfig()
+    condition = check_condition(condition or cfg.condition)
+    if isinstance(backgrounds, (str, os.PathLike)):
+        backgrounds = check_backgrounds(backgrounds)
+    backgrounds = tuple(backgrounds or ())
+    if not ws.manifest_path.exists():
+        ws.create(seed=int(seed))
+    t0 = time.perf_counter()
+    jobs = plan_jobs(ws, spec, cfg, condition, seed, backgrounds)
+    h = jobs[0].config_hash if jobs else record_hash(spec, cfg, condition, seed, backgrounds)
+    key = f"{spec.name}-{condition}"
+    total_frames = sum(j.frames for j in jobs)
+    if ws.is_done("recordings", h, key) and all(is_finished(j) for j in jobs):
+        return RecordSummary(spec.name, condition, len(jobs), 0, len(jobs), 0, 0.0, 0)
+    write_cameras(ws.cameras_json(spec.name), spec_cameras(spec, (cfg.width, cfg.height)))
+    todo = [j for j in jobs if not is_finished(j)]
+    n_workers = max(1, min(workers or cfg.workers, len(todo) or 1))
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=sum(j.frames for j in todo),
+            unit="frame",
+            desc=f"record {spec.name} ({condition})",
+            file=sys.stderr,
+        )
+    frames = nbytes = 0
+    try:
+        if n_workers == 1:
+            for job in todo:
+                f, b = record_episode(job)
+                frames, nbytes = frames + f, nbytes + b
+                if bar:
+                    bar.update(f)
+        else:
+            with _context().Pool(n_workers, initializer=_init_worker) as pool:
+                for f, b in pool.imap_unordered(_run_job, todo, chunksize=1):
+                    frames, nbytes = frames + f, nbytes + b
+                    if bar:
+                        bar.update(f)
+                pool.close()
+                pool.join()
+    finally:
+        if bar:
+            bar.close()
+        if n_workers == 1:
+            close_worlds()
+    ws.mark_done(
+        "recordings",
+        h,
+        key,
+        task=spec.name,
+        condition=condition,
+        episodes=len(jobs),
+        frames=total_frames,
+    )
+    return RecordSummary(
+        spec.name,
+        condition,
+        len(jobs),
+        len(todo),
+        len(jobs) - len(todo),
+        frames,
+        time.perf_counter() - t0,
+        nbytes,
+    )
+
+
+def record_from_args(args) -> int:
+    """``taskverify record``: parse the arguments, record, print a summary line."""
+    from taskverify.cli.common import config_from_args
+
+    cfg = config_from_args(args)
+    spec = load_task(args.task)
+    condition = check_condition(args.condition or cfg.record.condition)
+    backgrounds = check_backgrounds(args.backgrounds) if args.backgrounds else ()
+    rec = cfg.record
+    if args.episodes is not None:
+        if args.episodes < 0:
+            raise InputError("--episodes", f"expected a number >= 0, got {args.episodes}")
+        rec = dataclasses.replace(rec, eval_episodes_per_instance=int(args.episodes))
+    ws = Workspace(args.dir)
+    if ws.root.exists() and not ws.root.is_dir():
+        raise InputError(ws.root, "workspace path exists and is not a folder")
+    ws.create(profile=cfg.profile_name, seed=cfg.seed)
+    s = record_task(ws, spec, rec, condition=condition, backgrounds=backgrounds, seed=cfg.seed)
+    if s.recorded == 0:
+        print(
+            f"record {s.task} ({s.condition}): all {s.episodes} episodes already recorded "
+            "with this config"
+        )
+    else:
+        print(
+            f"record {s.task} ({s.condition}): {s.recorded} episodes, {s.frames} frames in "
+            f"{s.seconds:.1f} s ({s.frames_per_second:.1f} frames/s, "
+            f"{s.bytes / 1e6:.1f} MB); {s.skipped} already done"
+        )
+    return 0
+
+
+__all__ = [
+    "CONDITIONS",
+    "EpisodeJob",
+    "RecordSummary",
+    "check_backgrounds",
+    "plan_jobs",
+    "record_episode",
+    "record_from_args",
+    "record_task",
+]

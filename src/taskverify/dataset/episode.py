@@ -9,7 +9,7 @@ On disk, one folder per episode::
 ``episode.json`` (version 1)::
 
     {"version": 1, "task": "insertion", "instance": "red_square_peg", "split": "learned",
-     "kind": "demo" | "success" | "eval" | "trial", "condition": "same", "seed": 0,
+     "kind": "demo" | "success" | "eval" | "trial" | "background", "condition": "same", "seed": 0,
      "cameras": ["base", "side"], "mask_labels": {"object": 1, "target": 2, "hand": 3},
      "frames": [{"index": 0, "time": 0.0,
                  "images": {"base": "base/000000.png", "side": "side/000000.png"},
@@ -41,7 +41,7 @@ from taskverify.dataset.io import read_image, read_json, safe_relpath, write_ima
 from taskverify.errors import InputError
 
 EPISODE_VERSION = 1
-KINDS = ("demo", "success", "eval", "trial")
+KINDS = ("demo", "success", "eval", "trial", "background")
 
 
 @dataclass

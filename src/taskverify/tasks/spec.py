@@ -170,6 +170,21 @@ class TaskSpec:
         raise KeyError(name)
 
 
+def category_names(specs) -> list[str]:
+    """Detector category names of several tasks, ``"<task>/<class>"``, in a fixed order.
+
+    One detector serves all tasks (DESIGN 6); category id ``i + 1`` is ``names[i]`` (0 is the
+    background), both in COCO files and in the detector's outputs.
+    """
+    names: list[str] = []
+    for spec in specs:
+        for cls in spec.detector_classes:
+            name = f"{spec.name}/{cls}"
+            if name not in names:
+                names.append(name)
+    return names
+
+
 # ------------------------------------------------------------------------------ loading
 def builtin_task_names() -> list[str]:
     """Names of the specs shipped with the package, sorted."""

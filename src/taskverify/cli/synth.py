@@ -1,0 +1,72 @@
+"""``taskverify synth DIR``: composite training images around the demonstrated trajectories."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.dataset import Workspace
+from taskverify.tasks import BUILTIN_TASKS, load_task
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "synth",
+        help="composite synthetic training images (COCO) from the extraction outputs",
+        description=__doc__,
+    )
+    p.add_argument("dir", metavar="DIR", help="workspace folder")
+    p.add_argument(
+        "--task",
+        action="append",
+        dest="tasks",
+        metavar="NAME",
+        help="task(s) to include (default: the built-in tasks)",
+    )
+    p.add_argument("--count", type=int, default=None, help="number of images (default: profile)")
+    p.add_argument(
+        "--preview",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also write synth/preview.png with N labelled samples",
+    )
+    p.add_argument("--backgrounds", metavar="IMG_DIR", help="folder of extra background images")
+    p.add_argument("--workers", type=int, default=2)
+    add_config_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.errors import InputError
+    from taskverify.synth import synth_stage
+
+    cfg = config_from_args(args)
+    if args.count is not None and args.count < 1:
+        raise InputError("--count", f"must be at least 1, got {args.count}")
+    ws = Workspace(Path(args.dir))
+    ws.check()
+    specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    stats = synth_stage(
+        ws,
+        specs,
+        cfg.synth,
+        seed=cfg.seed,
+        count=args.count,
+        backgrounds=args.backgrounds,
+        preview=args.preview,
+        workers=max(1, args.workers),
+        progress=sys.stderr.isatty(),
+    )
+    if stats.get("skipped"):
+        print(f"synth: up to date in {ws.synth}")
+    else:
+        print(
+            f"synth: {stats['images']} images, {stats['annotations']} labels, "
+            f"{stats['images_per_s']:.0f} images/s -> {ws.synth / 'annotations.json'}"
+        )
+    if args.preview:
+        print(f"preview: {ws.synth / 'preview.png'}")
+    return 0

@@ -1,0 +1,239 @@
+"""Runtime task status estimation: detector -> success or pose regression -> 3-D -> phase.
+
+:meth:`TaskStatusEstimator.assess` reads like the paper's Fig. 1: detect the task's
+object, target and successful outcome in every camera; if the success class is verified
+above the threshold, the task is a success; otherwise regress the object's and target's
+image-plane poses from their detected crops, triangulate both from two cameras, and place the
+object on the task's trajectory (phase k) with the ProMP.
+
+Rules (documented choices):
+
+* Success score: per camera, the best success-class detection; fused over the cameras given
+  by their mean (a camera that sees no success contributes 0), so both views must agree.
+* Toolbox-like tasks, where object and target share a class: of the two best detections the
+  one higher in the image (smaller y) is the object (it is held above the target).
+* ``unknown`` when, in every camera, the object or the target is not detected.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskverify.dataset import read_cameras
+from taskverify.errors import InputError
+from taskverify.geometry import PinholeCamera, triangulate
+from taskverify.motion import ProMP
+from taskverify.status.bundle import read_manifest
+from taskverify.tasks import TaskSpec, load_task
+from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
+
+
+class TaskStatusEstimator:
+    """Assess a task's status from one frame per camera.
+
+    Parameters
+    ----------
+    detector : callable
+        ``detector(images) -> list (per image) of lists of dicts`` with ``class_name``
+        (``"task/class"``), ``box`` (xyxy) and ``score``, as
+        :func:`taskverify.models.detect` returns.
+    regressor : callable
+        ``regressor(image, boxes (N, 4), class_names) -> (N, 3)`` poses ``x, y, theta``, as
+        :func:`taskverify.models.predict_poses`.
+    specs : dict task name -> TaskSpec
+    cameras : dict task name -> dict camera name -> PinholeCamera
+    promps : dict task name -> ProMP of the relative position (3-D), optional
+    success_threshold, detection_threshold : float
+    """
+
+    def __init__(
+        self,
+        detector,
+        regressor,
+        specs: Mapping[str, TaskSpec],
+        cameras: Mapping[str, Mapping[str, PinholeCamera]],
+        promps: Mapping[str, ProMP] | None = None,
+        success_threshold: float = 0.7,
+        detection_threshold: float = 0.5,
+    ):
+        self.detector = detector
+        self.regressor = regressor
+        self.specs = dict(specs)
+        self.cameras = {t: dict(c) for t, c in cameras.items()}
+        self.promps = dict(promps or {})
+        self.success_threshold = float(success_threshold)
+        self.detection_threshold = float(detection_threshold)
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(
+        cls, model_dir: str | os.PathLike, device: str = "cpu", **overrides: Any
+    ) -> TaskStatusEstimator:
+        """Load a model folder written by ``taskverify train`` (see :mod:`.bundle`)."""
+        from taskverify.models import detect, load_detector, load_regressor, predict_poses
+
+        root = Path(model_dir)
+        man = read_manifest(root)
+        names = man["class_names"]
+        det = load_detector(root / "detector", names, device=device)
+        reg = load_regressor(root / "regressor", names, device=device)
+        specs = {t: load_task(root / "tasks" / f"{t}.toml") for t in man["tasks"]}
+        cams = {t: read_cameras(root / "cameras" / f"{t}.json") for t in man["tasks"]}
+        promps = {
+            t: ProMP.load(root / "promp" / f"{t}.npz")
+            for t in man["tasks"]
+            if (root / "promp" / f"{t}.npz").is_file()
+        }
+        thr = min(man["detection_threshold"], man["success_threshold"], 0.05)
+
+        def detector(images):
+            return detect(det, images, score_threshold=thr)
+
+        def regressor(image, boxes, classes):
+            return predict_poses(reg, image, boxes, classes)
+
+        kw = {
+            "success_threshold": man["success_threshold"],
+            "detection_threshold": man["detection_threshold"],
+            **overrides,
+        }
+        est = cls(detector, regressor, specs, cams, promps, **kw)
+        est.class_names = names
+        return est
+
+    # ------------------------------------------------------------------ assess
+    def assess(self, frames: Mapping[str, np.ndarray], task: str | None = None) -> TaskStatus:
+        """The status of the scene seen in ``frames`` (camera name -> H x W x 3 uint8 RGB).
+
+        ``task`` restricts the answer to one task; by default the task whose classes are
+        detected most confidently is assessed.
+        """
+        names, images = self._check_frames(frames, task)
+        detections = dict(zip(names, self.detector(images), strict=True))
+        task = task or self._most_likely_task(detections)
+        spec = self.specs[task]
+        per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
+        success = self._success_score(per_cam)
+        if success >= self.success_threshold:
+            return TaskStatus(Status.SUCCESS, success, task, detections=per_cam, phase=1.0)
+        obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
+        if not obj or not tgt:
+            return TaskStatus(Status.UNKNOWN, 0.0, task, obj, tgt, detections=per_cam)
+        rel = self._relative_position(task, obj, tgt)
+        phase = self._phase(task, rel)
+        return TaskStatus(Status.IN_PROGRESS, conf, task, obj, tgt, rel, phase, per_cam)
+
+    # ------------------------------------------------------------------ steps
+    def _check_frames(self, frames, task) -> tuple[list[str], list[np.ndarray]]:
+        if not isinstance(frames, Mapping) or not frames:
+            raise InputError(None, "expected a dict camera name -> image", "frames")
+        if task is not None and task not in self.specs:
+            raise InputError(
+                None, f"unknown task {task!r}; this model knows {sorted(self.specs)}", "task"
+            )
+        known = set().union(*(c.keys() for c in self.cameras.values()))
+        names, images = [], []
+        for name, img in frames.items():
+            if name not in known:
+                raise InputError(
+                    None,
+                    f"unknown camera {name!r}; calibrated cameras are {sorted(known)}",
+                    "frames",
+                )
+            cam = next(c[name] for c in self.cameras.values() if name in c)
+            images.append(check_image(img, f"frames[{name!r}]", size=cam.size))
+            names.append(name)
+        return names, images
+
+    def _most_likely_task(self, detections) -> str:
+        scores = dict.fromkeys(self.specs, 0.0)
+        for dets in detections.values():
+            for d in dets:
+                t = d["class_name"].split("/")[0]
+                if t in scores:
+                    scores[t] += float(d["score"])
+        return max(scores, key=lambda t: (scores[t], t))
+
+    def _task_detections(self, spec: TaskSpec, dets: list[dict]) -> list[Detection]:
+        roles = {f"{spec.name}/{c}": r for r, c in spec.classes.items()}
+        out = []
+        for d in dets:
+            cname = d["class_name"]
+            if cname not in roles:
+                continue
+            role = roles[cname]
+            if spec.merged and role == "target":
+                role = "object"  # decided per camera in _regress_poses
+            if role != "success" and d["score"] < self.detection_threshold:
+                continue
+            out.append(
+                Detection(
+                    spec.name, role, np.asarray(d["box"], float), float(np.clip(d["score"], 0, 1))
+                )
+            )
+        return out
+
+    def _success_score(self, per_cam: dict[str, list[Detection]]) -> float:
+        best = [
+            max((d.score for d in ds if d.label == "success"), default=0.0)
+            for ds in per_cam.values()
+        ]
+        return float(np.mean(best)) if best else 0.0
+
+    def _regress_poses(self, spec, per_cam, images):
+        obj_pose: dict[str, Pose2D] = {}
+        tgt_pose: dict[str, Pose2D] = {}
+        scores = []
+        for cam, dets in per_cam.items():
+            objs = sorted((d for d in dets if d.label == "object"), key=lambda d: -d.score)
+            tgts = sorted((d for d in dets if d.label == "target"), key=lambda d: -d.score)
+            if spec.merged:
+                pair = objs[:2]
+                if len(pair) < 2:
+                    continue
+                pair.sort(key=lambda d: d.center[1])  # the held part is higher in the image
+                o, t = pair
+            else:
+                if not objs or not tgts:
+                    continue
+                o, t = objs[0], tgts[0]
+            cls_o = f"{spec.name}/{spec.classes['object']}"
+            cls_t = f"{spec.name}/{spec.classes['target']}"
+            poses = np.asarray(
+                self.regressor(images[cam], np.stack([o.box, t.box]), [cls_o, cls_t]), float
+            )
+            if not np.all(np.isfinite(poses)):
+                continue
+            obj_pose[cam] = Pose2D(*poses[0])
+            tgt_pose[cam] = Pose2D(*poses[1])
+            scores.append(min(o.score, t.score))
+            for i, d in enumerate(dets):  # attach the poses to the detections used
+                if d is o:
+                    dets[i] = Detection(d.task, "object", d.box, d.score, obj_pose[cam])
+                elif d is t:
+                    dets[i] = Detection(d.task, "target", d.box, d.score, tgt_pose[cam])
+        return obj_pose, tgt_pose, float(np.mean(scores)) if scores else 0.0
+
+    def _relative_position(
+        self, task, obj: dict[str, Pose2D], tgt: dict[str, Pose2D]
+    ) -> np.ndarray | None:
+        both = [c for c in obj if c in tgt and c in self.cameras[task]]
+        if len(both) < 2:
+            return None
+        cams = [self.cameras[task][c] for c in both]
+        uv = np.stack([[obj[c].xy, tgt[c].xy] for c in both])  # (C, 2, 2)
+        pts = triangulate(cams, uv)
+        if not np.all(np.isfinite(pts)):
+            return None
+        return pts[0] - pts[1]
+
+    def _phase(self, task, rel) -> float | None:
+        promp = self.promps.get(task)
+        if rel is None or promp is None:
+            return None
+        return float(np.clip(promp.estimate_phase(rel), 0.0, 1.0))

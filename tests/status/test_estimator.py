@@ -1,0 +1,157 @@
+"""TaskStatusEstimator's logic with injected fake networks (the trained ones are tested in
+the pipeline's end-to-end test)."""
+
+import numpy as np
+import pytest
+
+from taskverify.errors import InputError
+from taskverify.geometry import PinholeCamera
+from taskverify.motion import ProMP
+from taskverify.status import TaskStatusEstimator
+from taskverify.tasks import load_task
+from taskverify.types import Status
+
+CAMS = {
+    "base": PinholeCamera.look_at("base", [1.0, -0.3, 0.6], [0.6, 0, 0.05]),
+    "side": PinholeCamera.look_at("side", [0.7, 0.6, 0.5], [0.6, 0, 0.05]),
+}
+OBJ = np.array([0.62, 0.01, 0.12])
+TGT = np.array([0.60, 0.00, 0.03])
+
+
+def scene_detections(cam, success=0.0, with_object=True, with_target=True, task="insertion"):
+    spec = load_task(task)
+    out = []
+
+    def box_at(p, half=12):
+        u, v = CAMS[cam].project(p)
+        return [u - half, v - half, u + half, v + half]
+
+    if with_object:
+        out.append(
+            {"class_name": f"{task}/{spec.classes['object']}", "box": box_at(OBJ), "score": 0.9}
+        )
+    if with_target:
+        out.append(
+            {"class_name": f"{task}/{spec.classes['target']}", "box": box_at(TGT, 20), "score": 0.8}
+        )
+    if success:
+        out.append(
+            {
+                "class_name": f"{task}/{spec.classes['success']}",
+                "box": box_at(TGT, 25),
+                "score": success,
+            }
+        )
+    return out
+
+
+def box_center_regressor(image, boxes, classes):
+    b = np.asarray(boxes, float)
+    return np.c_[(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.zeros(len(b))]
+
+
+def make(per_cam, promps=None, threshold=0.7):
+    specs = {t: load_task(t) for t in ("insertion", "toolbox", "plier_strip")}
+
+    def detector(images):
+        return [per_cam[c] for c in ("base", "side")][: len(images)]
+
+    return TaskStatusEstimator(
+        detector,
+        box_center_regressor,
+        specs,
+        {t: CAMS for t in specs},
+        promps,
+        success_threshold=threshold,
+    )
+
+
+def frames():
+    return {c: np.zeros((320, 400, 3), np.uint8) for c in ("base", "side")}
+
+
+def test_in_progress_triangulates_relative_position():
+    est = make({c: scene_detections(c) for c in CAMS})
+    s = est.assess(frames())
+    assert s.status is Status.IN_PROGRESS and s.task == "insertion"
+    np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)
+    assert set(s.object_pose) == {"base", "side"}
+    assert s.confidence == pytest.approx(0.8)
+
+
+def test_success_is_fused_over_cameras():
+    both = make({c: scene_detections(c, success=0.9) for c in CAMS})
+    assert both.assess(frames()).status is Status.SUCCESS
+    one = make({"base": scene_detections("base", success=0.9), "side": scene_detections("side")})
+    s = one.assess(frames())  # mean of 0.9 and 0 is below 0.7
+    assert s.status is Status.IN_PROGRESS
+
+
+def test_unknown_when_target_missing_everywhere():
+    est = make({c: scene_detections(c, with_target=False) for c in CAMS})
+    s = est.assess(frames())
+    assert s.status is Status.UNKNOWN and s.confidence == 0.0
+    est = make({c: [] for c in CAMS})
+    assert est.assess(frames()).status is Status.UNKNOWN
+
+
+def test_one_camera_gives_poses_but_no_3d():
+    est = make(
+        {"base": scene_detections("base"), "side": scene_detections("side", with_object=False)}
+    )
+    s = est.assess(frames())
+    assert s.status is Status.IN_PROGRESS and s.relative_position is None
+    assert set(s.object_pose) == {"base"}
+
+
+def test_phase_from_promp():
+    k = np.linspace(0, 1, 50)[:, None]
+    demos = [
+        np.hstack([0.02 * (1 - k) + e, 0.01 * (1 - k), 0.1 * (1 - k) + 0.01])
+        for e in (0.0, 0.001, -0.001)
+    ]
+    promp = ProMP(3, n_basis=8).fit(demos)
+    est = make({c: scene_detections(c) for c in CAMS}, promps={"insertion": promp})
+    s = est.assess(frames())
+    expected = promp.estimate_phase(OBJ - TGT)
+    assert s.phase == pytest.approx(float(np.clip(expected, 0, 1)), abs=1e-6)
+
+
+def test_merged_classes_pick_the_higher_part_as_object():
+    spec = load_task("toolbox")
+    cname = f"toolbox/{spec.classes['object']}"
+
+    def dets(cam):
+        u, v = CAMS[cam].project(OBJ)
+        a, b = CAMS[cam].project(TGT)
+        return [
+            {"class_name": cname, "box": [a - 20, b - 10, a + 20, b + 10], "score": 0.95},
+            {"class_name": cname, "box": [u - 20, v - 10, u + 20, v + 10], "score": 0.9},
+        ]
+
+    est = make({c: dets(c) for c in CAMS})
+    s = est.assess(frames(), task="toolbox")
+    np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)
+
+
+def test_bad_frames():
+    est = make({c: scene_detections(c) for c in CAMS})
+    with pytest.raises(InputError, match="unknown camera"):
+        est.assess({"top": np.zeros((320, 400, 3), np.uint8)})
+    with pytest.raises(InputError, match="400 x 320"):
+        est.assess({"base": np.zeros((100, 100, 3), np.uint8)})
+    with pytest.raises(InputError, match="uint8"):
+        est.assess({"base": np.zeros((320, 400, 3), np.float32)})
+    with pytest.raises(InputError, match="unknown task"):
+        est.assess(frames(), task="welding")
+
+
+def test_load_refuses_a_folder_that_is_not_a_model(tmp_path):
+    with pytest.raises(InputError, match="model folder not found"):
+        TaskStatusEstimator.load(tmp_path / "none")
+    with pytest.raises(InputError, match="estimator.json: missing"):
+        TaskStatusEstimator.load(tmp_path)
+    (tmp_path / "estimator.json").write_text('{"version": 1, "tasks": ["insertion"]')
+    with pytest.raises(InputError, match="truncated"):
+        TaskStatusEstimator.load(tmp_path)

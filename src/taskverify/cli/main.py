@@ -14,7 +14,17 @@ import traceback
 from taskverify.errors import InputError
 
 # Verb modules in the order `--help` lists them; each defines `register(subparsers)`.
-VERBS = ("demo", "record", "extract", "synth", "validate", "tasks")
+VERBS = (
+    "demo",
+    "record",
+    "extract",
+    "synth",
+    "train",
+    "evaluate",
+    "assess",
+    "validate",
+    "tasks",
+)
 
 
 class _Parser(argparse.ArgumentParser):

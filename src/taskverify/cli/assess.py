@@ -1,0 +1,45 @@
+"""``taskverify assess MODEL_DIR IMAGE [IMAGE...]``: one JSON status for images of one scene,
+one image per camera (``CAMERA=FILE``, or files in the order of the calibrated cameras)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from taskverify.dataset import read_image
+from taskverify.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "assess", help="print the task status of one scene as JSON", description=__doc__
+    )
+    p.add_argument("model_dir", metavar="MODEL_DIR")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="FILE or CAMERA=FILE")
+    p.add_argument("--task", default=None, help="assess this task (default: the most likely)")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.status import TaskStatusEstimator
+
+    est = TaskStatusEstimator.load(args.model_dir, device=args.device)
+    cams = sorted({c for t in est.cameras.values() for c in t})
+    task = args.task
+    if task is not None and task not in est.specs:
+        raise InputError("--task", f"unknown task {task!r}; the model knows {sorted(est.specs)}")
+    order = list(next(iter(est.cameras.values())).keys()) if est.cameras else cams
+    frames = {}
+    for i, item in enumerate(args.images):
+        cam, sep, path = item.partition("=")
+        if not sep:
+            if i >= len(order):
+                raise InputError(item, f"more images than calibrated cameras {order}")
+            cam, path = order[i], item
+        if cam in frames:
+            raise InputError(item, f"camera {cam!r} given twice")
+        frames[cam] = read_image(path)
+    status = est.assess(frames, task=task)
+    print(json.dumps(status.to_dict(), indent=1))
+    return 0

@@ -1,0 +1,46 @@
+"""``taskverify train DIR``: train the detector and pose regressor on the synthetic images,
+fit a ProMP per task, and write the model folder ``DIR/models``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.dataset import Workspace
+from taskverify.tasks import BUILTIN_TASKS, load_task
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "train", help="train the detector and the pose regressor", description=__doc__
+    )
+    p.add_argument("dir", metavar="DIR", help="workspace folder")
+    p.add_argument(
+        "--task",
+        action="append",
+        dest="tasks",
+        metavar="NAME",
+        help="task(s) the model covers (default: the built-in tasks)",
+    )
+    add_config_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.status.pipeline import train_stage
+
+    cfg = config_from_args(args)
+    ws = Workspace(Path(args.dir))
+    ws.check()
+    specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    stats = train_stage(ws, specs, cfg, progress=sys.stderr.isatty())
+    if stats.get("skipped"):
+        print(f"train: up to date in {ws.models}")
+    else:
+        print(
+            f"train: detector {stats['detector_s']:.0f} s, regressor "
+            f"{stats['regressor_s']:.0f} s -> {ws.models}"
+        )
+    return 0

@@ -1,0 +1,20 @@
+"""Metrics, the evaluation protocol, and (later) report writing."""
+
+from taskverify.evaluation.evaluator import StatusEvaluator
+from taskverify.evaluation.metrics import (
+    confusion,
+    f1_score,
+    mean_angular_error,
+    mean_position_error,
+)
+from taskverify.evaluation.protocol import evaluate_workspace, update_metrics
+
+__all__ = [
+    "StatusEvaluator",
+    "confusion",
+    "evaluate_workspace",
+    "f1_score",
+    "mean_angular_error",
+    "mean_position_error",
+    "update_metrics",
+]

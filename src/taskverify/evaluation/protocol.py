@@ -1,0 +1,85 @@
+"""The evaluation protocol (DESIGN 7): the estimator on every held-out evaluation episode,
+results merged into ``Workspace(DIR).metrics_json`` (DESIGN 3.2)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from taskverify.dataset import Workspace, find_episodes, read_json, write_json
+from taskverify.errors import InputError
+from taskverify.evaluation.evaluator import StatusEvaluator
+from taskverify.tasks import TaskSpec
+
+
+def update_metrics(path: Path, **sections) -> dict:
+    """Merge ``sections`` into metrics.json (task-level dicts are merged, not replaced)."""
+    doc = read_json(path) if path.is_file() else {}
+    for key, value in sections.items():
+        if isinstance(value, dict) and isinstance(doc.get(key), dict):
+            doc[key] = {**doc[key], **value}
+        else:
+            doc[key] = value
+    write_json(path, doc)
+    return doc
+
+
+def evaluate_workspace(
+    ws: Workspace,
+    specs: Sequence[TaskSpec],
+    estimator=None,
+    progress: bool = False,
+    profile: str | None = None,
+) -> dict:
+    """Run the estimator on all evaluation episodes of ``specs``; write metrics.json."""
+    from taskverify.status import TaskStatusEstimator
+
+    est = estimator or TaskStatusEstimator.load(ws.models)
+    ev = StatusEvaluator({s.name: s for s in specs})
+    n_frames, t0 = 0, time.perf_counter()
+    predictions = []
+    for spec in specs:
+        episodes = find_episodes(ws.episodes_dir(spec.name, "eval"))
+        if not episodes:
+            raise InputError(
+                ws.episodes_dir(spec.name, "eval"),
+                f"no evaluation episodes: run `taskverify record {ws.root} --task "
+                f"{spec.name}` first",
+            )
+        it = [(ep, i) for ep in episodes for i in range(len(ep))]
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(it, desc=f"evaluate {spec.name}", unit="frame")
+        for ep, i in it:
+            truth = ep.truth(i)
+            if truth is None:
+                raise InputError(
+                    ep.path, "evaluation frames need ground truth", f"frames[{i}].truth"
+                )
+            status = est.assess(ep.images(i), task=spec.name)
+            ev.process(spec.name, ep.split, truth, status)
+            predictions.append(
+                {
+                    "episode": str(ep.root.relative_to(ws.root)),
+                    "frame": i,
+                    "split": ep.split,
+                    "truth_success": bool(truth["success"]),
+                    **status.to_dict(),
+                }
+            )
+            n_frames += 1
+    elapsed = time.perf_counter() - t0
+    result = ev.evaluate()
+    write_json(ws.evaluation / "predictions.json", predictions, indent=None)
+    doc = update_metrics(
+        ws.metrics_json,
+        profile=profile or read_json(ws.manifest_path).get("profile", "quick"),
+        success_f1=result["success_f1"],
+        position_error_px=result["position_error_px"],
+        orientation_error_rad=result["orientation_error_rad"],
+        evaluation_details=result["details"],
+        assess_s_per_frame={"all": elapsed / max(1, n_frames)},
+    )
+    return doc

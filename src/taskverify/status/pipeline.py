@@ -1,0 +1,114 @@
+"""The ``train`` stage: detector + regressor on the synthetic images, a ProMP per task from
+the extracted trajectories, bundled into ``Workspace(DIR).models`` for the estimator."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from taskverify.config import Config, config_hash
+from taskverify.dataset import Workspace, read_cameras, read_json
+from taskverify.errors import InputError
+from taskverify.motion import ProMP
+from taskverify.status.bundle import write_bundle
+from taskverify.tasks import TaskSpec, category_names
+
+MIN_DEMO_FRAMES = 5  # a demonstration with fewer triangulated frames is not used
+
+
+def relative_trajectories(
+    trajectories_json: str | Path,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per learned demo: relative positions (T_i, 3) metres and their phases (T_i,)."""
+    doc = read_json(trajectories_json)
+    trajs, phases = [], []
+    for demo in doc.get("demos", []):
+        rows = [
+            (f["phase"], f["relative_position"])
+            for f in demo.get("frames", [])
+            if f.get("relative_position") is not None and f.get("phase") is not None
+        ]
+        if len(rows) < MIN_DEMO_FRAMES:
+            continue
+        ph = np.array([r[0] for r in rows], float)
+        order = np.argsort(ph, kind="stable")
+        trajs.append(np.array([r[1] for r in rows], float)[order])
+        phases.append(ph[order])
+    return trajs, phases
+
+
+def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
+    """The ProMP of the object's position relative to the target, from the demos."""
+    path = ws.extraction(spec.name) / "trajectories.json"
+    trajs, phases = relative_trajectories(path)
+    if not trajs:
+        raise InputError(
+            path,
+            f"no demonstration of {spec.name!r} has {MIN_DEMO_FRAMES} or "
+            "more triangulated frames: cannot learn its trajectory",
+        )
+    return ProMP(3, n_basis=n_basis).fit(trajs, phases)
+
+
+def train_stage(
+    ws: Workspace, specs: Sequence[TaskSpec], cfg: Config, progress: bool | None = None
+) -> dict:
+    """Train both networks (resumable), fit the ProMPs and write the model bundle."""
+    from taskverify.models import class_symmetry_orders, train_detector, train_regressor
+
+    coco = ws.synth / "annotations.json"
+    if not coco.is_file():
+        raise InputError(coco, f"missing: run `taskverify synth {ws.root}` first")
+    names = category_names(specs)
+    key = config_hash(
+        cfg.train,
+        cfg.status,
+        names,
+        cfg.seed,
+        (ws.synth / "done.json").read_text() if (ws.synth / "done.json").exists() else "",
+    )
+    if ws.is_done("models", key):
+        return {"skipped": True}
+    t0 = time.perf_counter()
+    det = train_detector(
+        coco, ws.models / "detector", cfg.train, class_names=names, seed=cfg.seed, progress=progress
+    )
+    t1 = time.perf_counter()
+    reg = train_regressor(
+        coco,
+        ws.models / "regressor",
+        class_symmetry_orders(specs),
+        cfg.train,
+        class_names=names,
+        seed=cfg.seed,
+        progress=progress,
+    )
+    t2 = time.perf_counter()
+    promps = {s.name: fit_task_promp(ws, s) for s in specs}
+    cameras = {s.name: read_cameras(ws.cameras_json(s.name)) for s in specs}
+    write_bundle(
+        ws.models,
+        list(specs),
+        cameras,
+        promps,
+        names,
+        cfg.status.success_threshold,
+        cfg.status.detection_threshold,
+        extra={"profile": cfg.profile_name, "seed": cfg.seed},
+    )
+    stats = {
+        "detector_s": t1 - t0,
+        "regressor_s": t2 - t1,
+        "detector": _last(det),
+        "regressor": _last(reg),
+    }
+    ws.mark_done("models", key, **stats)
+    return stats
+
+
+def _last(result) -> dict:
+    hist = getattr(result, "history", None) or []
+    return {k: v for k, v in hist[-1].items() if isinstance(v, int | float)} if hist else {}

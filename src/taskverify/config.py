@@ -113,7 +113,8 @@ class TrainConfig:
     detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)
     detector_aspect_ratios: tuple[float, ...] = (0.5, 1.0, 2.0)
     detector_head_dim: int = 256  # box head MLP width (4096 in the paper's ZF net)
-    detector_roi_size: int = 7  # RoI-align output side (6 in the paper's ZF net)
+    detector_roi_pool: str = "pool"  # "pool" (RoI max-pooling, as the paper) or "align"
+    detector_roi_size: int = 7  # pooled side (6 in the paper's ZF net)
     detector_rois_per_image: int = 128  # sampled RoIs per image for the box head
     detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
     detector_rpn_post_nms: int = 500  # (halved at inference)

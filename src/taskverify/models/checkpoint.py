@@ -44,6 +44,7 @@ ARCHITECTURE = {
         "detector_object_sizes",
         "detector_aspect_ratios",
         "detector_head_dim",
+        "detector_roi_pool",
         "detector_roi_size",
         "detector_rois_per_image",
         "detector_rpn_pre_nms",

@@ -16,6 +16,7 @@ Class list: label 0 is the background and label ``k`` is ``class_names[k - 1]``,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from functools import partial
 from typing import Any
@@ -27,7 +28,7 @@ from torchvision.models.detection import FasterRCNN
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
 from torchvision.models.detection.rpn import RPNHead
-from torchvision.ops import Conv2dNormActivation, MultiScaleRoIAlign
+from torchvision.ops import Conv2dNormActivation, MultiScaleRoIAlign, roi_pool
 
 from taskverify.config import TrainConfig
 from taskverify.errors import InputError
@@ -158,6 +159,47 @@ def _normal_init(module: nn.Module, std: float) -> None:
                 nn.init.zeros_(m.bias)
 
 
+class RoIPool(nn.Module):
+    """Fast R-CNN's RoI max-pooling over one feature map, as FasterRCNN's ``box_roi_pool``.
+
+    torchvision's Faster R-CNN pools with RoI-align only; the paper's (py-faster-rcnn's ZF
+    net) used RoI max-pooling, whose backward pass on a CPU is about six times cheaper than
+    RoI-align's at two samples per bin (the largest single cost of a quick-profile step).
+    Wraps :func:`torchvision.ops.roi_pool`; the scale is inferred like
+    :class:`~torchvision.ops.MultiScaleRoIAlign` does.
+
+    Parameters
+    ----------
+    output_size : int
+        Side of the pooled grid.
+    """
+
+    def __init__(self, output_size: int):
+        super().__init__()
+        self.output_size = int(output_size)
+
+    def forward(
+        self,
+        features: dict[str, torch.Tensor],
+        boxes: list[torch.Tensor],
+        image_shapes: list[tuple[int, int]],
+    ) -> torch.Tensor:
+        """features {"0": (B, C, h, w)}, boxes per image (N_i, 4) -> (sum N_i, C, s, s)."""
+        x = features["0"]
+        height = max(s[0] for s in image_shapes)
+        scale = 2.0 ** round(math.log2(x.shape[-2] / height))
+        return roi_pool(x, boxes, self.output_size, scale)
+
+
+def build_roi_pool(kind: str, size: int) -> nn.Module:
+    """``"pool"`` (:class:`RoIPool`) or ``"align"`` (torchvision's RoI-align, 2 samples)."""
+    if kind == "pool":
+        return RoIPool(size)
+    if kind == "align":
+        return MultiScaleRoIAlign(["0"], output_size=size, sampling_ratio=2)
+    raise InputError(None, f"unknown RoI pooling {kind!r}; known: pool, align")
+
+
 # ----------------------------------------------------------------------------- detector
 def anchor_sizes(cfg: TrainConfig) -> tuple[float, ...]:
     """Anchor sizes in the network's internal pixels, from ``cfg.detector_object_sizes``.
@@ -182,8 +224,9 @@ def build_detector(
 
     Parts not given are built from ``cfg``: the backbone ``cfg.detector_backbone``; one
     feature map with anchors of :func:`anchor_sizes` x ``cfg.detector_aspect_ratios``; an
-    RPN head; a two-layer MLP box head of ``cfg.detector_head_dim`` on RoI-aligned
-    ``cfg.detector_roi_size`` squares; the class/box predictor. The new heads are
+    RPN head; a two-layer MLP box head of ``cfg.detector_head_dim`` on
+    ``cfg.detector_roi_size`` squares pooled by ``cfg.detector_roi_pool``; the class/box
+    predictor. The new heads are
     initialised as in the paper: hidden layers He (there is no pretrained model to take them
     from), output layers N(0, ``cfg.init_std``) (the box regression N(0, init_std / 10), as
     in py-faster-rcnn).
@@ -232,12 +275,13 @@ def build_detector(
         rpn_post_nms_top_n_train=cfg.detector_rpn_post_nms,
         rpn_pre_nms_top_n_test=cfg.detector_rpn_pre_nms // 2,
         rpn_post_nms_top_n_test=cfg.detector_rpn_post_nms // 2,
-        box_roi_pool=MultiScaleRoIAlign(["0"], output_size=roi, sampling_ratio=2),
         box_head=box_head,
         box_predictor=box_predictor,
         box_batch_size_per_image=cfg.detector_rois_per_image,
         box_detections_per_img=50,
     )
+    # FasterRCNN accepts only a MultiScaleRoIAlign as box_roi_pool; RoIPool has its interface.
+    model.roi_heads.box_roi_pool = build_roi_pool(cfg.detector_roi_pool, roi)
     model.class_names = names
     return model
 

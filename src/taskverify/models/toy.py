@@ -292,12 +292,14 @@ def write_toy_coco(
     width: int = 400,
     height: int = 320,
     image_format: str = ".jpg",
+    length_range: tuple[float, float] | None = None,
 ) -> Path:
     """Render ``n`` toy images into ``folder/images`` and their COCO file ``folder/coco.json``.
 
-    Categories are written as COCO expects them: ``name`` the class name within its task
-    and ``supercategory`` the task; each annotation also carries ``task``, ``role``,
-    ``center``, ``theta``, ``instance`` and ``phase`` (see :mod:`taskverify.dataset.coco`).
+    ``length_range`` is as for :class:`ToySamples`. Categories are written as COCO expects
+    them: ``name`` the class name within its task and ``supercategory`` the task; each
+    annotation also carries ``task``, ``role``, ``center``, ``theta``, ``instance`` and
+    ``phase`` (see :mod:`taskverify.dataset.coco`).
 
     Returns
     -------
@@ -305,7 +307,7 @@ def write_toy_coco(
         The COCO file.
     """
     folder = Path(folder)
-    src = ToySamples(n, seed, width, height)
+    src = ToySamples(n, seed, width, height, length_range)
     categories = [
         {"id": i + 1, "name": c.name.split("/")[1], "supercategory": c.name.split("/")[0]}
         for i, c in enumerate(TOY_CLASSES)

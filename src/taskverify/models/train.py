@@ -221,10 +221,12 @@ def _run(
         weight_decay=0.0,
     )
     start, history = 0, []
+    running = [0.0, 0]  # sum and count of the training losses since the last validation
     if resume and (out_dir / ckpt.CONFIG_FILE).is_file():
         saved = ckpt.read_config(out_dir, job.kind)
         if saved.get("config_hash") == job.meta["config_hash"]:
             start, history = saved["step"], list(saved.get("history", []))
+            running = list(saved.get("running_loss", running))
             ckpt.load_weights(model, out_dir / ckpt.MODEL_FILE, start)
             if start < job.iterations:
                 ckpt.load_optimizer(out_dir, model, opt, start)
@@ -233,7 +235,12 @@ def _run(
             log.warning("%s: %s was trained with other settings; starting over", job.kind, out_dir)
 
     def save(step: int) -> None:
-        meta = job.meta | {"step": step, "complete": step >= job.iterations, "history": history}
+        meta = job.meta | {
+            "step": step,
+            "complete": step >= job.iterations,
+            "history": history,
+            "running_loss": running,
+        }
         ckpt.save_checkpoint(out_dir, job.kind, model, meta, opt)
 
     if start >= job.iterations:
@@ -253,7 +260,6 @@ def _run(
 
     bar = tqdm(total=job.iterations, initial=start, desc=f"train {job.kind}", disable=not show)
     step, consistent, seen, t0 = start, True, 0, time.perf_counter()
-    running, n_running = 0.0, 0
     try:
         for batch in loader:
             lr = learning_rate(step, job.lr, job.iterations, job.warmup, job.drops)
@@ -276,23 +282,23 @@ def _run(
             step += 1
             consistent = True
             seen += count
-            running += float(loss.detach())
-            n_running += 1
+            running[0] += float(loss.detach())
+            running[1] += 1
             bar.update(1)
-            bar.set_postfix(loss=f"{running / n_running:.4f}", refresh=False)
+            bar.set_postfix(loss=f"{running[0] / running[1]:.4f}", refresh=False)
             done = step >= job.iterations
             if done or step % cfg.val_every == 0:
-                entry = {"step": step, "train_loss": running / n_running, "lr": lr}
+                entry = {"step": step, "train_loss": running[0] / running[1], "lr": lr}
                 entry |= job.validate()
                 # JSON has no NaN: a measure that is undefined (e.g. nothing found) is null.
                 entry = {k: None if v != v else v for k, v in entry.items()}
                 history.append(entry)
-                running, n_running = 0.0, 0
+                running[:] = [0.0, 0]
                 log.info("%s step %d: %s", job.kind, step, _fmt(entry))
             if done or step % cfg.checkpoint_every == 0:
                 save(step)
             if on_step is not None:
-                on_step(step, {"loss": float(loss), "lr": lr})
+                on_step(step, {"loss": float(loss.detach()), "lr": lr})
     except BaseException:
         # Interrupted between steps (e.g. by on_step or Ctrl-C while waiting for data):
         # the state is that of a finished step, so keep it for resuming.

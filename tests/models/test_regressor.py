@@ -1,0 +1,123 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from taskverify.config import TrainConfig
+from taskverify.errors import InputError
+from taskverify.models.losses import pose_loss
+from taskverify.models.regressor import (
+    add_poses,
+    build_regressor,
+    class_symmetry_orders,
+    crop_boxes,
+    encode_pose,
+    jitter_boxes,
+    predict_poses,
+)
+from taskverify.tasks import load_task
+
+CLASSES = ["a/peg", "a/hole", "b/plier"]
+ORDERS = {"a/peg": 2, "a/hole": 2, "b/plier": 1}
+CFG = TrainConfig(regressor_crop=32, regressor_head_dim=64)
+
+
+def test_symmetry_orders_from_the_builtin_specs():
+    specs = [load_task(n) for n in ("insertion", "toolbox", "plier_strip")]
+    orders = class_symmetry_orders(specs)
+    assert orders["insertion/peg"] == 2 and orders["toolbox/toolbox_closed"] == 2
+    assert orders["plier_strip/plier"] == 1 and len(orders) == 8
+
+
+def test_crop_follows_the_pixel_centre_convention():
+    img = torch.arange(3 * 20 * 30, dtype=torch.float32).view(3, 20, 30)
+    # Pixels 10..17 (x) and 5..12 (y) span the box whose edges are half a pixel outside.
+    crop = crop_boxes(img, torch.tensor([[9.5, 4.5, 17.5, 12.5]]), 8)
+    torch.testing.assert_close(crop[0], img[:, 5:13, 10:18])
+    # A box twice as large, resized to 8: each output pixel averages a 2 x 2 block.
+    crop = crop_boxes(img, torch.tensor([[9.5, 3.5, 25.5, 19.5]]), 8)
+    ref = img[:, 4:20, 10:26].reshape(3, 8, 2, 8, 2).mean(dim=(2, 4))
+    torch.testing.assert_close(crop[0], ref)
+
+
+def test_jitter_boxes_shift_and_scale_within_bounds():
+    boxes = np.array([[40.0, 30.0, 60.0, 70.0]] * 2000)
+    out = jitter_boxes(boxes, np.random.default_rng(0), 0.15, 0.2, (400, 320))
+    ctr = (out[:, :2] + out[:, 2:]) / 2
+    size = out[:, 2:] - out[:, :2]
+    assert np.all(np.abs(ctr[:, 0] - 50) <= 0.15 * 20 + 1e-4)
+    assert np.all(np.abs(ctr[:, 1] - 50) <= 0.15 * 40 + 1e-4)
+    assert np.all(size[:, 0] / 20 <= 1.2 + 1e-5) and np.all(size[:, 0] / 20 >= 1 / 1.2 - 1e-5)
+    assert np.std(ctr[:, 0]) > 1.0  # really jittered
+    same = jitter_boxes(boxes, np.random.default_rng(0), 0.15, 0.2, (400, 320))
+    np.testing.assert_array_equal(same, out)  # a function of the generator's state
+    edge = jitter_boxes(
+        np.array([[0.0, 0.0, 10.0, 10.0]]), np.random.default_rng(1), 0.5, 0.5, (20, 20)
+    )
+    assert np.all(edge >= 0) and np.all(edge <= 19)
+
+
+@pytest.mark.parametrize("backbone", ["small", "alexnet"])
+def test_forward_shapes_and_class_input(backbone):
+    crop = 227 if backbone == "alexnet" else 32
+    cfg = TrainConfig(regressor_backbone=backbone, regressor_crop=crop, regressor_head_dim=64)
+    torch.manual_seed(0)
+    model = build_regressor(CLASSES, ORDERS, cfg).eval()
+    crops = torch.rand(2, 3, crop, crop)
+    out = model(crops, torch.tensor([1, 3]))
+    assert out.shape == (2, 4)
+    # the class one-hot enters the fully connected layers: another class, another output
+    assert not torch.allclose(out, model(crops, torch.tensor([2, 2])))
+
+
+def test_missing_symmetry_order_is_an_input_error():
+    with pytest.raises(InputError, match="no symmetry order"):
+        build_regressor(CLASSES, {"a/peg": 2}, CFG)
+    with pytest.raises(InputError, match="unknown regressor backbone"):
+        build_regressor(CLASSES, ORDERS, TrainConfig(regressor_backbone="vgg"))
+
+
+def test_a_few_steps_reduce_the_loss():
+    torch.manual_seed(0)
+    model = build_regressor(CLASSES, ORDERS, CFG)
+    gen = torch.Generator().manual_seed(1)
+    crops = torch.rand(8, 3, 32, 32, generator=gen)
+    labels = torch.tensor([1, 2, 3, 1, 2, 3, 1, 3])
+    boxes = torch.tensor([[10.0, 10.0, 40.0, 30.0]]).repeat(8, 1)
+    centers = boxes[:, :2] + torch.rand(8, 2, generator=gen) * 20
+    thetas = (torch.rand(8, generator=gen) - 0.5) * math.pi
+    orders = model.label_orders(labels)
+    offset, _ = encode_pose(boxes, centers, thetas, orders)
+    opt = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9)
+    losses = []
+    for _ in range(15):
+        raw = model(crops, labels)
+        loss, _ = pose_loss(raw[:, :2], offset, raw[:, 2:], thetas, orders)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_predict_poses_decodes_into_the_image():
+    torch.manual_seed(0)
+    model = build_regressor(CLASSES, ORDERS, CFG)
+    with torch.no_grad():  # make the network output exactly (u, v, c, s) = (0.25, -0.5, 0, 1)
+        last = model.head[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([0.25, -0.5, 0.0, 1.0]))
+    img = np.zeros((64, 80, 3), np.uint8)
+    boxes = np.array([[10.0, 20.0, 30.0, 60.0], [0.0, 0.0, 8.0, 8.0]])
+    poses = predict_poses(model, img, boxes, ["a/peg", 3])
+    # centre = box centre + offset * size; theta = atan2(1, 0) / n
+    np.testing.assert_allclose(poses[0], [20 + 0.25 * 20, 40 - 0.5 * 40, math.pi / 4], atol=1e-5)
+    np.testing.assert_allclose(poses[1], [4 + 2, 4 - 4, math.pi / 2], atol=1e-5)
+    assert predict_poses(model, img, np.zeros((0, 4)), []).shape == (0, 3)
+    with pytest.raises(InputError, match="unknown class"):
+        predict_poses(model, img, boxes[:1], ["z/nothing"])
+    dets = [[{"box": boxes[0], "class_name": "a/hole", "score": 0.9}]]
+    out = add_poses(model, [img], dets)
+    assert out[0][0]["pose"] == pytest.approx(tuple(poses[0]), abs=1e-5)
+    assert out[0][0]["score"] == 0.9

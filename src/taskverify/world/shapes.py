@@ -117,7 +117,7 @@ def _oriented_box(centre, half, yaw: float, role: str) -> Primitive:
     )
 
 
-def primitive_hull_points(prim: Primitive, n_circle: int = 16) -> np.ndarray:
+def primitive_hull_points(prim: Primitive, n_circle: int = 32) -> np.ndarray:
     """Points whose convex hull is the solid, in the part frame, shape (N, 3), metres."""
     r = Rotation.from_quat(prim.quaternion)
     if prim.kind == "box":

@@ -223,6 +223,7 @@ class PyBulletWorld:
         self._render_cameras = dict(self._cameras)
         self._bodies: _InstanceBodies | None = None
         self._clutter: list[int] = []
+        self._markers: list[int] = []
         self._rng = np.random.default_rng(0)
         self._sensor_styles = {n: SensorStyle() for n in self._cameras}
         self._hand_visible = False
@@ -462,6 +463,8 @@ class PyBulletWorld:
             lut[self._robot.body + 1] = MASK_LABELS["robot"]
         for cb in self._clutter:
             lut[cb + 1] = MASK_LABELS["clutter"]
+        for mb in self._markers:
+            lut[mb + 1] = MASK_LABELS["marker"]
         self._lut = lut
 
     # ------------------------------------------------------------------ reset
@@ -471,7 +474,7 @@ class PyBulletWorld:
         *,
         seed: int = 0,
         condition: str = "same",
-        target_pose: Pose3D | None = None,
+        target_pose: Pose3D | tuple[float, float, float] | None = None,
         object_pose: Pose3D | None = None,
         hand: bool | None = None,
     ) -> None:
@@ -486,8 +489,9 @@ class PyBulletWorld:
             and sensor's styles.
         condition : str
             One of :data:`CONDITIONS`.
-        target_pose : Pose3D, optional
-            Default: the spec's ``target_position`` with its jitter, resting on the table.
+        target_pose : Pose3D or (x, y, yaw), optional
+            The target's pose, or where it rests on the table (metres, radians). Default:
+            the spec's ``target_position`` with its jitter, resting on the table.
         object_pose : Pose3D, optional
             Default: the goal pose raised 15 cm.
         hand : bool, optional
@@ -512,6 +516,8 @@ class PyBulletWorld:
         self._hand_visible = (self._robot is None) if hand is None else bool(hand)
         if target_pose is None:
             target_pose = self.sample_target_pose(rng)
+        elif not isinstance(target_pose, Pose3D):
+            target_pose = self.resting_target_pose(*(float(v) for v in target_pose))
         self.set_target_pose(target_pose)
         self._place_clutter(rng)
         if object_pose is None:
@@ -617,6 +623,23 @@ class PyBulletWorld:
         self.client.resetBasePositionAndOrientation(b.object_body, pos, q)
         hand_pos = pos if self._hand_visible else [0.0, 0.0, -5.0]
         self.client.resetBasePositionAndOrientation(b.hand_body, hand_pos, q)
+
+    def add_marker(self, position, radius: float = 0.008, rgb=(1.0, 0.1, 0.8)) -> int:
+        """Add a small sphere at ``position`` (3,) metres, labelled ``marker`` in the masks
+        (a calibration target: its mask centroid is where the cameras see that point)."""
+        vis = self.client.createVisualShape(
+            self._p.GEOM_SPHERE, radius=float(radius), rgbaColor=[*rgb, 1.0]
+        )
+        body = self.client.createMultiBody(0.0, -1, vis, basePosition=list(map(float, position)))
+        self._markers.append(body)
+        self._update_lut()
+        return body
+
+    def remove_markers(self) -> None:
+        for b in self._markers:
+            self.client.removeBody(b)
+        self._markers = []
+        self._update_lut()
 
     def set_hand_visible(self, visible: bool) -> None:
         """Show or hide the hand proxy (no robot only); it follows the object."""

@@ -29,7 +29,7 @@ from taskverify.geometry.camera import PinholeCamera
 from taskverify.types import Pose3D
 from taskverify.world.shapes import PartGeometry, primitive_hull_points
 
-MASK_LABELS = {"object": 1, "target": 2, "hand": 3, "robot": 4, "clutter": 5}
+MASK_LABELS = {"object": 1, "target": 2, "hand": 3, "robot": 4, "clutter": 5, "marker": 6}
 MIN_VISIBLE_PIXELS = 20
 MIN_VISIBLE_FRACTION = 0.15
 
@@ -48,27 +48,39 @@ def mask_box(mask: np.ndarray) -> list[float] | None:
     ]
 
 
-def silhouette_area(camera: PinholeCamera, geometry: PartGeometry, pose: Pose3D) -> int:
+def silhouette_area(
+    camera: PinholeCamera, geometry: PartGeometry, pose: Pose3D, supersample: int = 4
+) -> float:
     """Pixels covered by the part's unoccluded silhouette, counting those outside the image.
 
-    Each solid's convex hull is projected and filled on a canvas padded by the image size
-    on every side; a solid partly behind the camera counts as covering nothing.
+    Each solid's convex hull is projected and filled on a ``supersample``-times finer
+    canvas covering the silhouette's bounding box; a solid partly behind the camera counts
+    as covering nothing. Returns a (fractional) pixel count.
     """
     import cv2
 
-    w, h = camera.width, camera.height
-    pad_x, pad_y = w, h
-    canvas = np.zeros((h + 2 * pad_y, w + 2 * pad_x), np.uint8)
     m = pose.matrix()
+    hulls = []
     for prim in geometry.primitives:
         pts = primitive_hull_points(prim) @ m[:3, :3].T + m[:3, 3]
         uv, z = camera.project(pts, return_depth=True)
-        if np.any(z <= 1e-3):
-            continue
-        uv = uv + np.array([pad_x, pad_y])
-        hull = cv2.convexHull(np.round(uv * 16).astype(np.int32))
+        if np.all(z > 1e-3):
+            hulls.append(uv)
+    if not hulls:
+        return 0.0
+    allpts = np.concatenate(hulls)
+    lo = np.floor(allpts.min(axis=0)) - 1
+    hi = np.ceil(allpts.max(axis=0)) + 1
+    s = supersample
+    while s > 1 and np.prod((hi - lo) * s) > 4e6:
+        s //= 2
+    w, h = (int(v) for v in (hi - lo) * s)
+    canvas = np.zeros((h, w), np.uint8)
+    for uv in hulls:
+        fine = (uv - lo + 0.5) * s - 0.5  # pixel-centre coordinates on the fine canvas
+        hull = cv2.convexHull(np.round(fine * 16).astype(np.int32))
         cv2.fillConvexPoly(canvas, hull, 1, lineType=cv2.LINE_8, shift=4)
-    return int(canvas.sum())
+    return float(canvas.sum()) / (s * s)
 
 
 def part_view(

@@ -99,16 +99,24 @@ def cloth_texture(kind: str, rng: np.random.Generator, size: int = TEXTURE_SIZE)
 
 
 def _wood(rng: np.random.Generator, size: int, base: np.ndarray | None = None) -> np.ndarray:
+    """Planks along the texture's u (the table's x), each with its own tone and a fine,
+    slightly wavy grain; dark seams between planks."""
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float64)
-    warp = _smooth_noise(rng, size, 3) * 18.0
-    rings = np.sin(
-        (yy + warp) / size * 2 * np.pi * rng.uniform(10, 18) + xx / size * rng.uniform(0.0, 2.0)
-    )
-    grain = _smooth_noise(rng, size, 40)
-    base = np.array([0.78, 0.62, 0.44]) if base is None else base
-    dark = base * 0.78
-    t = (0.5 + 0.35 * rings + 0.15 * (grain - 0.5))[..., None].clip(0, 1)
-    return (1 - t) * base + t * dark
+    base = np.array([0.78, 0.62, 0.44]) if base is None else np.asarray(base, float)
+    n_planks = int(rng.integers(7, 11))
+    plank = np.floor(yy / size * n_planks).astype(int)
+    tone = rng.uniform(0.88, 1.08, n_planks)[plank]
+    shift = rng.uniform(0, size, n_planks)[plank]
+    warp = _smooth_noise(rng, size, 5) * 40.0 + _smooth_noise(rng, size, 17) * 8.0
+    freq = rng.uniform(0.7, 1.3, n_planks)[plank]
+    phase = (yy + warp + 0.04 * (xx + shift)) * freq / size * 2 * np.pi * 60
+    grain = np.sin(phase) * np.sin(phase * 0.37 + 1.0)
+    streak = _smooth_noise(rng, size, 60)
+    t = (0.5 + 0.22 * grain + 0.25 * (streak - 0.5))[..., None].clip(0, 1)
+    img = base * tone[..., None] * (1.0 - 0.16 * t)
+    seam = (yy / size * n_planks) % 1.0
+    img[(seam < 0.012) | (seam > 0.988)] *= 0.62
+    return img
 
 
 def training_cloth(size: int = TEXTURE_SIZE) -> np.ndarray:

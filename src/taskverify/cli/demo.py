@@ -1,35 +1,62 @@
-"""``taskverify demo``: every stage that exists, in order, for the built-in tasks."""
+"""``taskverify demo``: every stage, in order, for the built-in simulated tasks.
+
+Record -> extract -> synth -> train -> evaluate into one workspace (resumable: re-running
+skips finished stages with the same config). Ends with ``DIR/evaluation/metrics.json``.
+"""
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
-from taskverify.config import Config
-from taskverify.dataset import Workspace
-from taskverify.tasks import BUILTIN_TASKS, load_task
+from taskverify.cli.common import add_config_args, config_from_args
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="run every stage on the built-in simulated tasks",
-                       description=__doc__)
-    p.add_argument("--quick", action="store_true", help="quick profile (minutes on a CPU)")
+    p = sub.add_parser(
+        "demo", help="run every stage on the built-in simulated tasks", description=__doc__
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="quick profile (minutes on a CPU; the default is the paper profile)",
+    )
     p.add_argument("--out", default="runs/demo", help="workspace folder (default runs/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--task",
+        action="append",
+        dest="tasks",
+        metavar="NAME",
+        help="run only these tasks (default: the three built-in tasks)",
+    )
+    p.add_argument(
+        "--stages",
+        default=None,
+        help="comma-separated subset of record,extract,synth,train,evaluate",
+    )
+    add_config_args(p, default_profile="paper")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = Config.profile("quick" if args.quick else "paper", seed=args.seed)
-    ws = Workspace(Path(args.out))
-    ws.create(profile=cfg.profile_name, seed=cfg.seed)
-    timing: dict[str, float] = {}
-    t0 = time.perf_counter()
-    specs = [load_task(name) for name in BUILTIN_TASKS]
-    timing["specs"] = time.perf_counter() - t0
-    for spec in specs:
-        print(f"task {spec.name}: {len(spec.instances)} instances, "
-              f"classes {spec.detector_classes}")
-    print(f"workspace: {ws.root} (stages available so far: specs)")
+    from taskverify.errors import InputError
+    from taskverify.pipeline import STAGES, run_pipeline
+    from taskverify.tasks import BUILTIN_TASKS
+
+    if args.quick:
+        if args.profile not in (None, "quick"):
+            raise InputError("--quick", f"conflicts with --profile {args.profile}")
+        args.profile = "quick"
+    cfg = config_from_args(args)
+    stages = STAGES if args.stages is None else tuple(s.strip() for s in args.stages.split(","))
+    for s in stages:
+        if s not in STAGES:
+            raise InputError("--stages", f"unknown stage {s!r}; stages are {', '.join(STAGES)}")
+    timing = run_pipeline(Path(args.out), cfg, args.tasks or BUILTIN_TASKS, stages)
+    total = sum(timing.values())
+    print(
+        f"demo ({cfg.profile_name} profile) finished in {total:.0f} s: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in timing.items())
+    )
+    print(f"metrics: {Path(args.out) / 'evaluation' / 'metrics.json'}")
     return 0

@@ -8,6 +8,7 @@ from taskverify.geometry.angles import (
     wrap_angle,
     wrap_to_symmetry,
 )
+from taskverify.geometry.boxes import mask_box
 from taskverify.geometry.camera import PinholeCamera
 from taskverify.geometry.triangulate import reprojection_error, triangulate, triangulate_dlt
 
@@ -16,6 +17,7 @@ __all__ = [
     "angular_difference",
     "angular_distance",
     "circular_mean",
+    "mask_box",
     "reprojection_error",
     "symmetry_period",
     "triangulate",

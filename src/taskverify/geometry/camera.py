@@ -216,8 +216,9 @@ class PinholeCamera:
         flip = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenCV camera -> OpenGL camera (looks -z)
         return (flip @ m).flatten(order="F").tolist()
 
-    def gl_projection_matrix(self, near: float = 0.01, far: float = 10.0,
-                             pixel_center: float = 0.5) -> list[float]:
+    def gl_projection_matrix(
+        self, near: float = 0.01, far: float = 10.0, pixel_center: float = 0.5
+    ) -> list[float]:
         """OpenGL projection matrix (16 floats, column-major) matching ``K`` and the size.
 
         Maps pixel centre ``u`` to window coordinate ``u + pixel_center`` and flips rows so

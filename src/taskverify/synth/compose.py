@@ -18,6 +18,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from taskverify.geometry.boxes import mask_box
+
+__all__ = ["BLENDS", "Cutout", "PasteResult", "blend_alpha", "mask_box", "paste", "paste_matrix"]
+
 BLENDS = ("none", "gaussian", "box", "motion")
 
 
@@ -157,20 +161,3 @@ def _warped_area(cut: Cutout, M: np.ndarray, x0: int, y0: int, x1: int, y1: int)
     Ml[:, 2] -= (x0, y0)
     a = cv2.warpAffine(cut.rgba[..., 3], Ml, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR)
     return int((a > 127).sum())
-
-
-def mask_box(mask: np.ndarray) -> list[float] | None:
-    """Tight xyxy box of a boolean mask in pixel-centre coordinates (None if empty).
-
-    The box spans pixel edges: a single pixel at (u, v) gives ``[u - .5, v - .5, u + .5,
-    v + .5]``, so the box encloses every mask pixel entirely.
-    """
-    ys, xs = np.nonzero(mask)
-    if xs.size == 0:
-        return None
-    return [
-        float(xs.min()) - 0.5,
-        float(ys.min()) - 0.5,
-        float(xs.max()) + 0.5,
-        float(ys.max()) + 0.5,
-    ]

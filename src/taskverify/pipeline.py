@@ -1,0 +1,118 @@
+"""The whole pipeline, stage by stage, for a set of tasks (what ``taskverify demo`` runs).
+
+Each stage is resumable (it skips work whose outputs exist for the same config), so running
+the pipeline again after an interruption continues where it stopped. The time each stage
+took is written under ``timing_s`` in ``evaluation/metrics.json``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from taskverify.config import Config
+from taskverify.dataset import Workspace
+from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task
+
+STAGES = ("record", "extract", "synth", "train", "evaluate")
+
+
+def run_pipeline(
+    out: str | os.PathLike,
+    cfg: Config,
+    tasks: Sequence[str] = BUILTIN_TASKS,
+    stages: Sequence[str] = STAGES,
+    log: Callable[[str], None] = print,
+    progress: bool | None = None,
+) -> dict[str, float]:
+    """Run ``stages`` in order into workspace ``out``; returns seconds per stage."""
+    from taskverify.evaluation import update_metrics
+
+    progress = sys.stderr.isatty() if progress is None else progress
+    ws = Workspace(Path(out))
+    ws.create(profile=cfg.profile_name, seed=cfg.seed)
+    specs = [load_task(t) for t in tasks]
+    timing: dict[str, float] = {}
+    for stage in stages:
+        if stage not in STAGES:
+            raise ValueError(f"unknown stage {stage!r}; stages are {STAGES}")
+        log(f"[{stage}] ...")
+        t0 = time.perf_counter()
+        summary = _STAGE_FUNCS[stage](ws, specs, cfg, progress)
+        timing[stage] = time.perf_counter() - t0
+        log(f"[{stage}] {summary} ({timing[stage]:.1f} s)")
+    if ws.metrics_json.exists() or "evaluate" in stages:
+        update_metrics(ws.metrics_json, profile=cfg.profile_name, timing_s=timing)
+    return timing
+
+
+def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.world.record import record_task
+
+    parts = []
+    for spec in specs:
+        s = record_task(ws, spec, cfg.record, seed=cfg.seed, progress=progress)
+        parts.append(f"{spec.name}: {s}")
+    return "; ".join(parts)
+
+
+def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.extraction import extract_task
+
+    parts = []
+    for spec in specs:
+        r = extract_task(ws, spec, cfg)
+        acc = (r.get("accuracy") or {}).get(spec.name, {})
+        parts.append(
+            f"{spec.name}: {'up to date' if r.get('skipped') else 'done'}"
+            + (
+                f" (position {acc['position_px']:.1f} px, relative "
+                f"{acc['relative_position_mm']:.1f} mm)"
+                if acc
+                else ""
+            )
+        )
+    return "; ".join(parts)
+
+
+def _synth(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.synth import synth_stage
+
+    s = synth_stage(ws, specs, cfg.synth, seed=cfg.seed, preview=16, progress=progress)
+    return (
+        "up to date"
+        if s.get("skipped")
+        else (f"{s['images']} images, {s['annotations']} labels ({s['images_per_s']:.0f} images/s)")
+    )
+
+
+def _train(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.status.pipeline import train_stage
+
+    s = train_stage(ws, specs, cfg, progress=progress)
+    return (
+        "up to date"
+        if s.get("skipped")
+        else (f"detector {s['detector_s']:.0f} s, regressor {s['regressor_s']:.0f} s")
+    )
+
+
+def _evaluate(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.evaluation import evaluate_workspace
+
+    doc = evaluate_workspace(ws, specs, progress=progress, profile=cfg.profile_name)
+    return ", ".join(
+        f"{t} F1 {v.get('all', float('nan')):.2f}" for t, v in doc["success_f1"].items()
+    )
+
+
+_STAGE_FUNCS = {
+    "record": _record,
+    "extract": _extract,
+    "synth": _synth,
+    "train": _train,
+    "evaluate": _evaluate,
+}

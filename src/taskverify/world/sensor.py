@@ -71,5 +71,10 @@ def apply_sensor(image: np.ndarray, style: SensorStyle, rng: np.random.Generator
     if style.vignette > 0:
         img *= 1.0 - (style.vignette / 2.0) * _radius2(img.shape[1], img.shape[0])
     sigma = style.read_noise + style.shot_noise * np.sqrt(np.clip(img, 0, 255) / 255.0)
-    img += rng.standard_normal(img.shape, dtype=np.float32) * sigma
+    # OpenCV's normal generator is ~7x faster than NumPy's; it is re-seeded from ``rng``
+    # for every frame, so the noise stays reproducible
+    noise = np.empty(img.shape, np.float32)
+    cv2.setRNGSeed(int(rng.integers(2**31 - 1)))
+    cv2.randn(noise, 0.0, 1.0)
+    img += noise * sigma
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)

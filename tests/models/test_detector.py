@@ -106,10 +106,10 @@ def test_golden_losses_on_a_fixed_input():
     assert got == pytest.approx(expected, rel=1e-3, abs=1e-5)
 
 
-# Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads). The
-# classifier starts near ln(9) = 2.197 (9 classes, N(0, 0.01) weights) and the objectness
-# near ln(2) = 0.693, as they should; the box terms are small since bbox_pred is N(0, 0.001).
-GOLDEN = (2.1266486644744873, 0.008849512785673141, 0.6964390277862549, 0.006279150024056435)
+# Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads), after
+# the He fan-in initialisation of the heads. The objectness starts at ln(2) = 0.693 (RPN
+# logits near 0) and the box terms near 0 (bbox_pred ~ N(0, 0.001)), as they should.
+GOLDEN = (1.4938111305236816, 0.0003941782342735678, 0.6964390873908997, 0.00627914210781455)
 
 
 def test_a_few_steps_reduce_the_loss():
@@ -124,7 +124,7 @@ def test_a_few_steps_reduce_the_loss():
         opt.zero_grad()
         loss.backward()
         opt.step()
-        totals.append(float(loss))
+        totals.append(float(loss.detach()))
     assert np.mean(totals[-3:]) < 0.7 * np.mean(totals[:3]), totals
 
 

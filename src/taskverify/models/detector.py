@@ -64,22 +64,27 @@ class SmallBackbone(nn.Module):
 
     Parameters
     ----------
-    widths : sequence of 6 int
+    widths : sequence of int
         Channels of each layer; the last is ``out_channels``.
+    strides : sequence of int
+        Stride of each layer (their product is the backbone's stride).
     groups : int
         GroupNorm groups.
 
     Shapes: input (B, 3, H, W) float, output (B, widths[-1], ceil(H / 16), ceil(W / 16)).
     """
 
-    strides = (2, 2, 2, 1, 2, 1)
-
-    def __init__(self, widths: Sequence[int] = (32, 48, 64, 96, 128, 128), groups: int = 8):
+    def __init__(
+        self,
+        widths: Sequence[int] = (32, 48, 64, 96, 128, 128),
+        strides: Sequence[int] = (2, 2, 2, 1, 2, 1),
+        groups: int = 8,
+    ):
         super().__init__()
-        if len(widths) != len(self.strides):
-            raise ValueError(f"expected {len(self.strides)} widths, got {len(widths)}")
+        if len(widths) != len(strides):
+            raise ValueError(f"expected as many widths as strides, got {widths}, {strides}")
         layers, c_in = [], 3
-        for w, s in zip(widths, self.strides, strict=True):
+        for w, s in zip(widths, strides, strict=True):
             layers.append(
                 Conv2dNormActivation(
                     c_in, w, kernel_size=3, stride=s, norm_layer=partial(nn.GroupNorm, groups)
@@ -144,9 +149,11 @@ def build_backbone(name: str) -> nn.Module:
 
 
 def _he_init(module: nn.Module) -> None:
+    # fan_in keeps the forward activations' scale (needed without normalisation, as in ZF
+    # and the MLP box head, whose 6272 -> 256 layer fan_out would amplify 7-fold).
     for m in module.modules():
         if isinstance(m, nn.Conv2d | nn.Linear):
-            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            nn.init.kaiming_normal_(m.weight, mode="fan_in", nonlinearity="relu")
             if m.bias is not None:
                 nn.init.zeros_(m.bias)
 

@@ -254,7 +254,7 @@ def _run(
         sampler=range(start, job.iterations),
         num_workers=cfg.workers,
         collate_fn=_identity,
-        persistent_workers=False,
+        pin_memory=device.type == "cuda",
     )
     from tqdm.auto import tqdm
 

@@ -100,6 +100,13 @@ def check_condition(condition: str) -> str:
     return condition
 
 
+def condition_instances(spec: TaskSpec, condition: str) -> list[Instance]:
+    """The instances a trial under ``condition`` uses: the novel ones for ``novel``, the
+    learned ones otherwise (evaluation recordings use every instance in any condition)."""
+    check_condition(condition)
+    return spec.instances_in("novel" if condition == "novel" else "learned")
+
+
 def sample_style(
     condition: str, rng: np.random.Generator, backgrounds: tuple[str, ...] = ()
 ) -> SceneStyle:

@@ -26,11 +26,10 @@ from __future__ import annotations
 
 import contextlib
 import math
-import shutil
+import os
 import tempfile
 import zlib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -221,7 +220,6 @@ class PyBulletWorld:
         self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self._p = p
-        self._tmp = Path(tempfile.mkdtemp(prefix="taskverify-world-"))
         self._textures: dict[str, int] = {}
         self.backgrounds = tuple(str(b) for b in backgrounds)
         self.sensor_noise = sensor_noise
@@ -288,7 +286,6 @@ class PyBulletWorld:
         self._closed = True
         with contextlib.suppress(Exception):
             self.client.disconnect()
-        shutil.rmtree(self._tmp, ignore_errors=True)
 
     def __del__(self):  # pragma: no cover - best effort
         with contextlib.suppress(Exception):
@@ -296,13 +293,19 @@ class PyBulletWorld:
 
     # ------------------------------------------------------------------ static scene
     def _texture(self, key: str, make) -> int:
+        """Texture id for ``key``, made once by ``make()`` (an RGB uint8 image). PyBullet
+        only loads textures from files: the PNG lives only until it is loaded."""
         if key not in self._textures:
             import cv2
 
             img = make()
-            path = self._tmp / f"tex{len(self._textures)}.png"
-            cv2.imwrite(str(path), np.ascontiguousarray(img[..., ::-1]))
-            self._textures[key] = self.client.loadTexture(str(path))
+            fd, path = tempfile.mkstemp(prefix="taskverify-texture-", suffix=".png")
+            os.close(fd)
+            try:
+                cv2.imwrite(path, np.ascontiguousarray(img[..., ::-1]))
+                self._textures[key] = self.client.loadTexture(path)
+            finally:
+                os.unlink(path)
         return self._textures[key]
 
     def _box_body(self, lo, hi, rgb, collision: bool = False) -> int:

@@ -53,7 +53,7 @@ def _photometric():
     return A.Compose(
         [
             A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.03, p=0.8),
-            A.GaussNoise(std_range=(0.01, 0.04), p=0.5),
+            A.GaussNoise(std_range=(0.01, 0.04), noise_scale_factor=0.5, p=0.5),
             A.OneOf([A.GaussianBlur(blur_limit=(3, 5)), A.MotionBlur(blur_limit=(3, 5))], p=0.3),
             A.ImageCompression(quality_range=(60, 95), p=0.3),
         ],
@@ -356,6 +356,13 @@ class SynthGenerator:
 
     @staticmethod
     def _fill(image, owner, mask, color, rng) -> None:
+        """Paint ``mask`` (H, W) bool with a flat shaded colour; it occludes what is below."""
         shade = rng.uniform(0.85, 1.1)
-        image[mask] = np.clip(np.asarray(color, float) * shade, 0, 255).astype(np.uint8)
-        owner[mask] = -1
+        rows = np.flatnonzero(mask.any(axis=1))
+        if rows.size == 0:
+            return
+        cols = np.flatnonzero(mask.any(axis=0))
+        sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        m = mask[sl]
+        image[sl][m] = np.clip(np.asarray(color, float) * shade, 0, 255).astype(np.uint8)
+        owner[sl][m] = -1

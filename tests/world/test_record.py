@@ -57,6 +57,31 @@ def test_output_does_not_depend_on_the_number_of_workers(tmp_path):
         np.testing.assert_array_equal(a.image(1, "side"), b.image(1, "side"))
 
 
+def die_once(job):
+    """Runs in a worker: the first episode kills its worker process, as ``kill -9`` would."""
+    import os
+
+    from taskverify.world.record import record_episode
+
+    marker = os.path.join(os.path.dirname(os.path.dirname(job.folder)), "killed")
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(9)
+    return record_episode(job)
+
+
+def test_a_worker_that_dies_does_not_hang_the_run(tmp_path, monkeypatch):
+    from taskverify.world import record
+
+    monkeypatch.setattr(record, "_RUNNER", die_once)
+    spec = small_spec("toolbox", ("red_toolbox",))
+    cfg = TINY.__class__(demo_frames=2, success_captures=1, eval_frames=2)
+    s = record_task(tmp_path, spec, cfg, seed=1, workers=2, progress=False)
+    assert (Workspace(tmp_path).recordings(spec.name) / "killed").exists()
+    assert s.recorded == 3
+    assert len(find_episodes(Workspace(tmp_path).episodes_dir(spec.name, "eval"))) == 1
+
+
 @pytest.fixture(scope="module")
 def planning_world():
     w = PyBulletWorld(load_task("insertion"), sensor_noise=False)

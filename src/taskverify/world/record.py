@@ -28,6 +28,8 @@ import shutil
 import sys
 import time
 import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -281,10 +283,26 @@ def _run_job(job: EpisodeJob) -> tuple[int, int]:
     return record_episode(job)
 
 
+_RUNNER = None  # what workers run per job (None: record_episode); tests replace it
+
+
 def _init_worker() -> None:
     from multiprocessing import util
 
     util.Finalize(None, close_worlds, exitpriority=10)
+
+
+def _record_in_pool(jobs: list[EpisodeJob], n_workers: int, runner=None):
+    """Yield (frames, bytes) per finished episode from a pool of worker processes.
+
+    ``concurrent.futures`` rather than ``multiprocessing.Pool``: if a worker dies, the
+    pool is reported broken (``BrokenProcessPool``) instead of waiting forever for the
+    lost episode.
+    """
+    with ProcessPoolExecutor(n_workers, mp_context=_context(), initializer=_init_worker) as pool:
+        futures = [pool.submit(runner or _run_job, job) for job in jobs]
+        for fut in as_completed(futures):
+            yield fut.result()
 
 
 def _context():
@@ -366,13 +384,23 @@ def record_task(
                 if bar:
                     bar.update(f)
         else:
-            with _context().Pool(n_workers, initializer=_init_worker) as pool:
-                for f, b in pool.imap_unordered(_run_job, todo, chunksize=1):
-                    frames, nbytes = frames + f, nbytes + b
-                    if bar:
-                        bar.update(f)
-                pool.close()
-                pool.join()
+            for attempt in (1, 2):
+                try:
+                    for f, b in _record_in_pool(todo, n_workers, _RUNNER):
+                        frames, nbytes = frames + f, nbytes + b
+                        if bar:
+                            bar.update(f)
+                    break
+                except BrokenProcessPool as exc:
+                    # a worker died (killed, out of memory, a crash): its episode has no
+                    # manifest; start fresh workers for what is left, once
+                    todo = [j for j in todo if not is_finished(j)]
+                    if attempt == 2:
+                        raise RuntimeError(
+                            f"record {spec.name}: a recording worker process died twice; "
+                            f"{len(todo)} episodes unfinished (finished ones are kept: "
+                            "re-run to resume)"
+                        ) from exc
     finally:
         if bar:
             bar.close()

@@ -6,7 +6,7 @@ second, the speed-up, and where one frame's time goes (rendering both cameras, t
 model, ground truth, writing). A frame is one image from every camera (two here) plus
 masks and truth. Timings on a shared machine vary; the ratio is measured in the same run.
 
-Run: ``python benchmarks/bench_record.py [--task insertion] [--frames 6]`` (a script, not a
+Run: ``python benchmarks/bench_record.py [--task insertion] [--frames 10]`` (a script, not a
 test; about a minute).
 """
 
@@ -71,7 +71,7 @@ def breakdown(spec, repeats: int = 10) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="insertion")
-    ap.add_argument("--frames", type=int, default=6, help="frames per episode")
+    ap.add_argument("--frames", type=int, default=10, help="frames per episode")
     args = ap.parse_args()
     spec = load_task(args.task)
     n = args.frames
@@ -81,18 +81,30 @@ def main() -> None:
         f"{n} frames per episode, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs"
     )
+    load = os.getloadavg()[0]
     results = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as tmp:
+            cpu = time.process_time()
             s = record_task(tmp, spec, cfg, seed=0, workers=workers, progress=False)
+            cpu = time.process_time() - cpu
             results[workers] = s
+            extra = ""
+            if workers == 1:  # recorded in this process: its CPU time is the work itself
+                extra = (
+                    f", {1e3 * cpu / s.frames:.0f} ms CPU/frame "
+                    f"(= {s.frames / cpu:.2f} frames/s per free core)"
+                )
             print(
                 f"workers={workers}: {s.frames} frames ({s.recorded} episodes) in "
                 f"{s.seconds:.1f} s = {s.frames_per_second:.2f} frames/s, "
-                f"{s.bytes / max(s.frames, 1) / 1e3:.0f} kB/frame"
+                f"{s.bytes / max(s.frames, 1) / 1e3:.0f} kB/frame{extra}"
             )
     ratio = results[2].frames_per_second / max(results[1].frames_per_second, 1e-9)
-    print(f"speed-up 2 vs 1 process: {ratio:.2f}x")
+    print(
+        f"speed-up 2 vs 1 process: {ratio:.2f}x (load average before: {load:.1f} on "
+        f"{os.cpu_count()} CPUs)"
+    )
     print("# one frame, single process:")
     for k, v in breakdown(spec).items():
         print(f"  {k:28s} {1e3 * v:7.1f} ms")

@@ -1,28 +1,43 @@
 """Recorded episodes: frames from every camera, optional masks, per-frame ground truth.
 
-On disk, one folder per episode::
+On disk, one folder per episode (the recorder names them ``<instance>-<condition>-NN``)::
 
     <episode>/episode.json
-    <episode>/<camera>/000000.png ...         RGB frames
+    <episode>/<camera>/000000.jpg ...         RGB frames (.jpg or .png)
     <episode>/<camera>/000000_mask.png ...    optional label masks (values in mask_labels)
 
 ``episode.json`` (version 1)::
 
     {"version": 1, "task": "insertion", "instance": "red_square_peg", "split": "learned",
-     "kind": "demo" | "success" | "eval" | "trial" | "background", "condition": "same", "seed": 0,
-     "cameras": ["base", "side"], "mask_labels": {"object": 1, "target": 2, "hand": 3},
+     "kind": "demo" | "success" | "eval" | "trial" | "background", "condition": "same",
+     "seed": 0, "cameras": ["base", "side"],
+     "mask_labels": {"object": 1, "target": 2, "hand": 3, "robot": 4, "clutter": 5,
+                     "marker": 6},
      "frames": [{"index": 0, "time": 0.0,
-                 "images": {"base": "base/000000.png", "side": "side/000000.png"},
+                 "images": {"base": "base/000000.jpg", "side": "side/000000.jpg"},
                  "masks": {"base": "base/000000_mask.png", ...},          # optional
-                 "truth": {...}}]}                                         # optional
+                 "truth": {...}}],                                         # optional
+     ...}                                                                  # extra keys
+
+Extra top-level keys are allowed; the simulator writes ``config_hash`` (of the settings
+that made it, for resuming), ``holder`` (``"hand"`` or ``"robot"``), ``record_format`` and
+``segments`` (per frame: ``approach``, ``transit``, ``hover``, ``touch``, ``insert``,
+``hold``, ``retreat``, ...).
 
 ``truth`` (written by the simulator; a user's recording has none)::
 
     {"object_pose": {"position": [x, y, z], "quaternion": [x, y, z, w]},
-     "target_pose": {...}, "success": false, "phase": 0.42,
+     "target_pose": {...}, "success": false, "phase": 0.42,        # phase may be null
      "views": {"base": {"object": {"x": .., "y": .., "theta": .., "box": [x0, y0, x1, y1],
-                                   "visible": true, "visible_fraction": 0.93},
-                        "target": {...}, "success": {"box": [...], "visible": true}}}}
+                                   "visible": true, "visible_fraction": 0.93,
+                                   "pixels": 1016},
+                        "target": {...},
+                        "success": {"box": [...] | null, "visible": false}}}}
+
+``x, y`` is the projection of the part's geometric centre, ``theta`` the image angle of its
+long axis wrapped to the task's symmetry order, ``box`` the tight box of its visible mask
+pixels (:func:`taskverify.geometry.mask_box`), ``pixels`` the visible pixel count; the
+success box is the union of object and target masks when the task is done, else null.
 
 The manifest is written last (atomically), so a folder without ``episode.json`` is an
 unfinished episode that a resumed run redoes.

@@ -67,11 +67,12 @@ class ExtractConfig:
     gradient_points: int = 60  # model budget: interior gradient points (directed)
     color_points: int = 60  # model budget: Lab colour points
     min_edge_points: int = 12  # fewer edge points in a mask: InputError
-    canny_low: float = 40.0  # Canny hysteresis on the Lab colour gradient (Sobel units)
-    canny_high: float = 100.0
+    canny_low: float = 20.0  # Canny hysteresis on the Lab colour gradient (Sobel units)
+    canny_high: float = 50.0
     motion_px: float = 3.0  # object diffusion per frame, pixels
     target_motion_px: float = 1.0  # target diffusion per frame (it rests), pixels
     search_radius_px: float = 32.0  # re-seeding window around the prediction
+    prior_weight: float = 0.005  # score given up 1 motion-sigma away from the prediction
     max_reprojection_px: float = 3.0  # triangulated centres above this RMS error: rejected
     max_jump_m: float = 0.02  # 3-D centres this far from their neighbours' median: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames

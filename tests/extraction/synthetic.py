@@ -101,3 +101,188 @@ def scene(rng, polygon, pose, occlusion: float = 0.0, size=(400, 320), patch=Tru
         occlude(img, polygon, pose, occlusion)
         mask &= np.all(img == before, axis=2)
     return img, mask
+
+
+# --------------------------------------------------------------------------- 3-D scenes
+def cameras_3d(size=(400, 320)):
+    """Two calibrated cameras looking at the origin from clearly different directions."""
+    from taskverify.geometry import PinholeCamera
+
+    w, h = size
+    return {
+        "base": PinholeCamera.look_at(
+            "base", [-0.45, -0.35, 0.50], [0.0, 0.0, 0.02], fov_y_deg=40.0, width=w, height=h
+        ),
+        "side": PinholeCamera.look_at(
+            "side", [0.20, 0.55, 0.40], [0.0, 0.0, 0.02], fov_y_deg=40.0, width=w, height=h
+        ),
+    }
+
+
+def plate(length: float, width: float) -> np.ndarray:
+    """Corners (4, 3) of a horizontal rectangle centred on the origin, long side along x."""
+    return np.array(
+        [
+            [-length / 2, -width / 2, 0],
+            [length / 2, -width / 2, 0],
+            [length / 2, width / 2, 0],
+            [-length / 2, width / 2, 0],
+        ],
+        float,
+    )
+
+
+def place(points: np.ndarray, position, yaw: float) -> np.ndarray:
+    """Rotate points (N, 3) by ``yaw`` about z and move them to ``position``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    return np.asarray(points) @ R.T + np.asarray(position, float)
+
+
+def render_plate(image, camera, corners, color, patch_color=None) -> np.ndarray:
+    """Draw a 3-D planar rectangle (corners (4, 3)) into ``image``; returns its mask.
+
+    With ``patch_color`` the quarter of the plate at its first two corners' end is drawn
+    in that colour (the part then has no 2-fold symmetry).
+    """
+    h, w = image.shape[:2]
+    shift = 4
+    uv = camera.project(corners)
+    cover = np.zeros((h, w), np.uint8)
+    pts = np.round(uv * (1 << shift)).astype(np.int32)
+    cv2.fillPoly(cover, [pts], 255, lineType=cv2.LINE_AA, shift=shift)
+    layer = np.zeros_like(image)
+    cv2.fillPoly(layer, [pts], color, lineType=cv2.LINE_AA, shift=shift)
+    if patch_color is not None:
+        a, b, c_, d = corners
+        q = np.stack([a, a + 0.3 * (b - a), d + 0.3 * (c_ - d), d])
+        qp = np.round(camera.project(q) * (1 << shift)).astype(np.int32)
+        cv2.fillPoly(layer, [qp], patch_color, lineType=cv2.LINE_AA, shift=shift)
+    alpha = cover.astype(np.float32)[..., None] / 255.0
+    image[:] = np.clip(image * (1 - alpha) + layer * alpha + 0.5, 0, 255).astype(np.uint8)
+    return cover >= 128
+
+
+def _part_truth(camera, corners, visible_mask, order: int) -> dict:
+    from taskverify.geometry.angles import wrap_to_symmetry
+
+    centre = corners.mean(axis=0)
+    axis = corners[1] - corners[0]
+    uv = camera.project(centre)
+    theta = float(camera.inplane_angle(centre, axis))
+    ys, xs = np.nonzero(visible_mask)
+    box = (
+        [float(xs.min()) - 0.5, float(ys.min()) - 0.5, float(xs.max()) + 0.5, float(ys.max()) + 0.5]
+        if len(xs)
+        else None
+    )
+    return {
+        "x": float(uv[0]),
+        "y": float(uv[1]),
+        "theta": float(wrap_to_symmetry(theta, order)),
+        "box": box,
+        "visible": bool(len(xs) >= 20),
+        "visible_fraction": 1.0,
+        "pixels": int(len(xs)),
+    }
+
+
+def make_recording(
+    root, task: str = "insertion", order: int = 2, frames: int = 8, success: int = 2, seed: int = 0
+) -> dict:
+    """A tiny workspace: cameras.json, one demo and ``success`` success captures.
+
+    The object is a red plate (6 x 2 cm, a yellow patch at one end) carried along a line
+    toward a grey target plate (10 x 6 cm) resting on the table; both are planar, so the
+    projection of a plate's centre is (to well under a pixel) its mask's centroid. Each
+    frame's ``truth`` follows the simulator's format.
+
+    Returns
+    -------
+    dict with ``cameras`` (name -> PinholeCamera) and ``object_positions`` ((T, 3) m),
+    ``target_position`` ((3,) m).
+    """
+    from pathlib import Path
+
+    from taskverify.dataset import EpisodeWriter, Workspace, write_cameras
+
+    rng = np.random.default_rng(seed)
+    ws = Workspace(root)
+    ws.create(profile="quick", seed=0)
+    cams = cameras_3d()
+    write_cameras(ws.cameras_json(task), cams)
+    backgrounds = {c: background(rng, clutter=4) for c in cams}
+    obj = plate(0.06, 0.02)
+    tgt = plate(0.10, 0.06)
+    tgt_pos = np.array([0.0, 0.0, 0.0])
+    start = np.array([-0.06, -0.05, 0.08])
+    goal = np.array([0.0, 0.0, 0.01])
+    positions = start + (goal - start) * np.linspace(0, 1, frames)[:, None]
+    yaws = np.linspace(0.5, 0.0, frames)
+    labels = {"object": 1, "target": 2, "hand": 3}
+
+    def frame(o_pos, o_yaw, t_pos, t_yaw):
+        images, masks, views = {}, {}, {}
+        for name, cam in cams.items():
+            img = backgrounds[name].copy()
+            tc = place(tgt, t_pos, t_yaw)
+            oc = place(obj, o_pos, o_yaw)
+            tm = render_plate(img, cam, tc, (150, 150, 160))
+            om = render_plate(img, cam, oc, (200, 30, 25), (240, 210, 30))
+            tm &= ~om
+            lab = np.zeros(img.shape[:2], np.uint8)
+            lab[tm] = labels["target"]
+            lab[om] = labels["object"]
+            images[name], masks[name] = img, lab
+            views[name] = {
+                "object": _part_truth(cam, oc, om, order),
+                "target": _part_truth(cam, tc, tm, order),
+                "success": {"box": None, "visible": False},
+            }
+        return images, masks, views
+
+    demo = Path(ws.episodes_dir(task, "demo")) / "plate_000"
+    with EpisodeWriter(
+        demo,
+        task=task,
+        instance="plate",
+        split="learned",
+        kind="demo",
+        cameras=list(cams),
+        mask_labels=labels,
+    ) as ew:
+        for i in range(frames):
+            images, masks, views = frame(positions[i], yaws[i], tgt_pos, 0.0)
+            ew.add_frame(
+                i * 0.1,
+                images,
+                masks,
+                {"views": views, "success": False, "phase": i / max(1, frames - 1)},
+            )
+    for j in range(success):
+        p = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.04, 0.04), 0.0])
+        yaw = rng.uniform(-0.4, 0.4)
+        images, masks, views = frame(p + np.array([0, 0, 0.001]), yaw, p, yaw)
+        for name in cams:
+            both = masks[name] > 0
+            ys, xs = np.nonzero(both)
+            views[name]["success"] = {
+                "box": [
+                    float(xs.min()) - 0.5,
+                    float(ys.min()) - 0.5,
+                    float(xs.max()) + 0.5,
+                    float(ys.max()) + 0.5,
+                ],
+                "visible": True,
+            }
+        with EpisodeWriter(
+            Path(ws.episodes_dir(task, "success")) / f"plate_{j:03d}",
+            task=task,
+            instance="plate",
+            split="learned",
+            kind="success",
+            cameras=list(cams),
+            mask_labels=labels,
+        ) as ew:
+            ew.add_frame(0.0, images, masks, {"views": views, "success": True, "phase": 1.0})
+    return {"cameras": cams, "object_positions": positions, "target_position": tgt_pos}

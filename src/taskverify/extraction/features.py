@@ -10,7 +10,7 @@ Three kinds of feature, each as a density over position and (where it has one) o
 
 An image's edge and gradient features are stored as orientation-binned maps blurred by a
 Gaussian: the value of bin ``b`` at pixel ``p`` is the kernel density estimate of features
-near ``p`` with orientation near bin ``b`` (a Gaussian kernel in position, a triangular one
+near ``p`` with orientation near bin ``b`` (a Gaussian kernel in position, a Gaussian one
 in orientation, from the soft binning). Correlating a model point set with an image then
 costs one trilinear look-up per model point (:func:`sample_binned`), independent of the
 image's feature count: that is what makes scoring O(model points).
@@ -22,6 +22,7 @@ axis while clamping the others; both would also need the whole channel stack per
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -56,10 +57,10 @@ class FeatureParams:
         Gaussian smoothing of the Lab image before colour look-ups, pixels.
     """
 
-    edge_bins: int = 12
+    edge_bins: int = 16
     gradient_bins: int = 16
-    canny_low: float = 40.0
-    canny_high: float = 100.0
+    canny_low: float = 20.0
+    canny_high: float = 50.0
     blur_coarse_px: float = 3.0
     blur_fine_px: float = 1.2
     gradient_ref: float = 120.0
@@ -139,27 +140,72 @@ def _soft_bin(
     n_bins: int,
     period: float,
     shape: tuple[int, int],
+    sigma_bins: float = 1.25,
+    reach: int = 3,
 ) -> np.ndarray:
     """Accumulate weighted samples into ``n_bins`` circular orientation maps (H, W, n_bins).
 
-    Each sample (one per pixel at most) is split between its two nearest bin centres
-    (``(b + 0.5) * period / n``) in proportion to its distance: a triangular kernel.
+    Each sample (one per pixel at most) is spread over the ``2 * reach + 1`` bins around
+    its angle with a Gaussian of ``sigma_bins`` bins (bin ``b`` centred on
+    ``(b + 0.5) * period / n``). A kernel this smooth makes the linear interpolation
+    between bins at look-up time (:func:`sample_binned`) nearly shift-invariant (within
+    about 2% for 1.25 bins), so a match scores the same at every rotation; the narrower
+    two-bin (triangular) split would score a match at a bin boundary half as high as one
+    at a bin centre.
     """
     u = np.mod(angle, period) * (n_bins / period) - 0.5
-    b0 = np.floor(u)
-    f = (u - b0).astype(np.float32)
-    b0 = b0.astype(np.int64) % n_bins
-    b1 = (b0 + 1) % n_bins
+    b0 = np.round(u)
+    frac = (u - b0).astype(np.float32)
+    b0 = b0.astype(np.int64)
     maps = np.zeros((shape[0] * shape[1], n_bins), np.float32)
     wt = np.asarray(weight, np.float32)
-    maps[flat_index, b0] = wt * (1.0 - f)
-    maps[flat_index, b1] = wt * f
+    for k in range(-reach, reach + 1):
+        g = np.exp(-((k - frac) ** 2) / (2.0 * sigma_bins**2))
+        maps[flat_index, (b0 + k) % n_bins] = wt * g
     return maps.reshape(shape[0], shape[1], n_bins)
 
 
 def _blur(stack: np.ndarray, sigma: float) -> np.ndarray:
     out = cv2.GaussianBlur(stack, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
     return out.reshape(stack.shape)
+
+
+def _edge_maps(
+    flat_index: np.ndarray, angle: np.ndarray, shape: tuple[int, int], p: FeatureParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fine (full resolution) and coarse (1 / COARSE) edge density maps of edge pixels."""
+    h, w = shape
+    edge_maps = _soft_bin(flat_index, angle, np.ones(flat_index.size), p.edge_bins, np.pi, shape)
+    # A straight edge blurred by a unit-sum Gaussian peaks at 1 / (sqrt(2 pi) sigma); the
+    # maps are scaled so that it peaks near 1. The coarse map is smooth enough to keep at
+    # half resolution (4x less to blur); scores are ratios to the model's own values in
+    # the same map, so its scale does not matter.
+    fine = _blur(edge_maps, p.blur_fine_px) * (np.sqrt(2 * np.pi) * p.blur_fine_px)
+    half = cv2.resize(edge_maps, (w // COARSE, h // COARSE), interpolation=cv2.INTER_AREA)
+    coarse = _blur(half.reshape(h // COARSE, w // COARSE, -1), p.blur_coarse_px / COARSE)
+    coarse *= np.sqrt(2 * np.pi) * p.blur_coarse_px
+    return fine, coarse
+
+
+def without_edges(feats: ImageFeatures, explained: np.ndarray) -> ImageFeatures:
+    """The same features with the edge pixels under ``explained`` (H, W) bool removed.
+
+    Used to *explain away* the edges another part accounts for (the target's, where the
+    tracker has found it), so that they cannot be mistaken for the object's: a peg's
+    bottom, hidden in the hole, must not be matched to the hole's rim.
+    """
+    keep = ~explained[feats.edge_xy[:, 1].astype(int), feats.edge_xy[:, 0].astype(int)]
+    xy, ang = feats.edge_xy[keep], feats.edge_angle[keep]
+    idx = xy[:, 1].astype(np.int64) * feats.width + xy[:, 0].astype(np.int64)
+    fine, coarse = _edge_maps(idx, ang, (feats.height, feats.width), feats.params)
+    return dataclasses.replace(
+        feats,
+        edges_fine=fine,
+        edges_coarse=coarse,
+        edge_xy=xy,
+        edge_angle=ang,
+        edge_mask=feats.edge_mask & ~explained,
+    )
 
 
 def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> ImageFeatures:
@@ -193,15 +239,7 @@ def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> 
     edge_mask = edges > 0
     idx = np.flatnonzero(edge_mask)
     edge_angle = np.mod(direction.ravel()[idx], np.pi).astype(np.float32)
-    edge_maps = _soft_bin(idx, edge_angle, np.ones(idx.size), p.edge_bins, np.pi, (h, w))
-    # A straight edge blurred by a unit-sum Gaussian peaks at 1 / (sqrt(2 pi) sigma); the
-    # maps are scaled so that it peaks near 1. The coarse map is smooth enough to keep at
-    # half resolution (4x less to blur); scores are ratios to the model's own values in
-    # the same map, so its scale does not matter.
-    fine = _blur(edge_maps, p.blur_fine_px) * (np.sqrt(2 * np.pi) * p.blur_fine_px)
-    half = cv2.resize(edge_maps, (w // COARSE, h // COARSE), interpolation=cv2.INTER_AREA)
-    coarse = _blur(half.reshape(h // COARSE, w // COARSE, -1), p.blur_coarse_px / COARSE)
-    coarse *= np.sqrt(2 * np.pi) * p.blur_coarse_px
+    fine, coarse = _edge_maps(idx, edge_angle, (h, w), p)
     strength = np.minimum(mag / p.gradient_ref, 1.0).ravel()
     strong = np.flatnonzero(strength > 0.05)
     grads = _soft_bin(
@@ -211,6 +249,8 @@ def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> 
         p.gradient_bins,
         2 * np.pi,
         (h, w),
+        sigma_bins=1.0,
+        reach=2,
     )
     grads = _blur(grads, p.blur_fine_px)
     ys, xs = np.divmod(idx, w)

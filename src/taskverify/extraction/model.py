@@ -80,7 +80,8 @@ class AppearanceModel:
         The part's labelled centre in the model view: the centroid of its mask, pixels.
     theta0 : float
         Image angle of the part's principal axis in the model view, radians, wrapped to
-        the symmetry order.
+        the symmetry order: the mask's major axis (:func:`principal_axis`) refined by the
+        edges along it (:func:`edge_axis`).
     symmetry_order : int
         Order of the part's in-plane symmetry (used to wrap reported angles).
     edge_xy : array (Ne, 2) float32
@@ -92,6 +93,9 @@ class AppearanceModel:
         Colour-point offsets; ``color_lab`` (Nc, 3) their weighted Lab colour.
     hough_index : array (Nh,) int
         Indices of the edge points that vote for proposals.
+    edge_all_xy : array (Na, 2) float32
+        Offsets of *all* the model view's edge pixels on the part (before subsampling):
+        where the part's edges are, to explain them away (:meth:`edge_mask`).
     weights : array (3,)
         Normalised weights of the edge, gradient and colour terms.
     color_sigma : float
@@ -121,6 +125,7 @@ class AppearanceModel:
     color_xy: np.ndarray
     color_lab: np.ndarray
     hough_index: np.ndarray
+    edge_all_xy: np.ndarray
     weights: np.ndarray
     color_sigma: float
     radius: float
@@ -159,6 +164,35 @@ class AppearanceModel:
         return warped >= 128
 
 
+def _pose_matrix(pose) -> tuple[float, float, float, float]:
+    x, y, a, s = (float(v) for v in pose)
+    return x, y, math.cos(a) * s, math.sin(a) * s
+
+
+def edge_mask(model: AppearanceModel, pose, size: tuple[int, int], radius: int = 2) -> np.ndarray:
+    """Pixels within ``radius`` of the part's edges when it is at ``pose``, (H, W) bool.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    pose : array (4,)
+        ``(x, y, alpha, scale)``.
+    size : (width, height)
+    radius : int
+        Dilation, pixels.
+    """
+    x, y, c, s = _pose_matrix(pose)
+    o = model.edge_all_xy
+    u = np.round(x + c * o[:, 0] - s * o[:, 1]).astype(int)
+    v = np.round(y + s * o[:, 0] + c * o[:, 1]).astype(int)
+    w, h = size
+    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    out = np.zeros((h, w), np.uint8)
+    out[v[ok], u[ok]] = 1
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return cv2.dilate(out, k) > 0
+
+
 def principal_axis(mask: np.ndarray, order: int = 1) -> tuple[np.ndarray, float]:
     """Centroid and principal-axis angle of a binary mask.
 
@@ -187,6 +221,44 @@ def principal_axis(mask: np.ndarray, order: int = 1) -> tuple[np.ndarray, float]
         if np.mean(along**3) < 0:
             theta += math.pi
     return np.array([cx, cy]), float(wrap_to_symmetry(theta, order))
+
+
+def edge_axis(
+    theta: float, edge_angles: np.ndarray, window: float = 0.3, iterations: int = 2
+) -> float:
+    """Refine a principal-axis angle with the part's edges that run nearly along it.
+
+    The second moments of a mask are biased as an axis estimate wherever the silhouette
+    is not symmetric about the axis: under perspective (a rectangle becomes a general
+    quadrilateral), or where something covers one end. The part's long edges (a peg's
+    sides, a tray's long walls) run along the projected axis in both cases, so the axis
+    is moved to the circular mean direction of the edges within ``window`` of it.
+
+    Parameters
+    ----------
+    theta : float
+        Starting axis angle (from the moments), radians.
+    edge_angles : array (N,)
+        Undirected gradient angles of the part's edge points, radians (the edge tangent
+        is perpendicular).
+    window : float
+        Half-width of the window of tangent directions used, radians.
+    iterations : int
+        Re-centre the window this many times.
+
+    Returns
+    -------
+    theta : float, radians (unchanged when fewer than 5 edges fall in the window)
+    """
+    tangent = np.asarray(edge_angles, float) + math.pi / 2.0
+    out = float(theta)
+    for _ in range(iterations):
+        d = np.mod(tangent - out + math.pi / 2.0, math.pi) - math.pi / 2.0
+        sel = np.abs(d) < window
+        if sel.sum() < 5:
+            break
+        out += float(np.mean(d[sel]))
+    return out
 
 
 def _farthest_points(xy: np.ndarray, n: int) -> np.ndarray:
@@ -261,7 +333,7 @@ def learn_model(
     feats = features or compute_features(image, fp)
     if m.sum() < 9:
         raise InputError(None, f"mask has only {int(m.sum())} pixels; too small to model", "mask")
-    center, theta0 = principal_axis(m, symmetry_order)
+    center, theta_m = principal_axis(m, symmetry_order)
     m8 = m.astype(np.uint8)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
     near = cv2.dilate(m8, kernel) > 0  # the silhouette's edges lie on or just outside it
@@ -279,6 +351,7 @@ def learn_model(
             "too small, too blurred or too low in contrast to localise",
             "mask",
         )
+    theta0 = float(wrap_to_symmetry(edge_axis(theta_m, feats.edge_angle[on]), symmetry_order))
     sel = np.flatnonzero(on)[_subsample(int(on.sum()), p.edge_points, rng)]
     e_xy = feats.edge_xy[sel].astype(np.float64)
     e_ang = feats.edge_angle[sel].astype(np.float64)
@@ -321,6 +394,7 @@ def learn_model(
         color_xy=(c_xy - center).astype(np.float32),
         color_lab=c_lab,
         hough_index=_farthest_points(e_off, p.hough_points),
+        edge_all_xy=(feats.edge_xy[on].astype(np.float64) - center).astype(np.float32),
         weights=w,
         color_sigma=float(p.color_sigma),
         radius=radius,

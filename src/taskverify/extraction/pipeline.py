@@ -25,8 +25,8 @@ from taskverify.dataset import Episode, Workspace, find_episodes, read_cameras, 
 from taskverify.errors import InputError
 from taskverify.extraction.accuracy import task_accuracy
 from taskverify.extraction.cutouts import cut_out, mask_box, write_rgba
-from taskverify.extraction.features import FeatureParams, compute_features
-from taskverify.extraction.model import AppearanceModel, ModelParams, learn_model
+from taskverify.extraction.features import FeatureParams, compute_features, without_edges
+from taskverify.extraction.model import AppearanceModel, ModelParams, edge_mask, learn_model
 from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose
 from taskverify.extraction.tracking import PoseTracker, TrackParams
 from taskverify.extraction.trajectory import (
@@ -66,7 +66,8 @@ def track_params(cfg: ExtractConfig, role: str) -> TrackParams:
     return TrackParams(
         reseed_fraction=cfg.reseed_fraction,
         lost_score=cfg.lost_score,
-        motion=(m, 0.04 * m / 3.0, 0.03 * m / 3.0),
+        motion=(m, 0.04 * m / 3.0, 0.015 * m / 3.0),
+        prior_weight=cfg.prior_weight,
         search_radius_px=cfg.search_radius_px if role == "object" else 2.0 * m + 4.0,
     )
 
@@ -230,7 +231,15 @@ def extract_demo(
             image = image0 if i == 0 else ep.image(i, cam)
             t0 = time.perf_counter()
             feats = f0 if i == 0 else compute_features(image, fp)
-            ests = {role: trackers[role].update(feats) for role in ROLES}
+            # the target first; its edges, where it was found, are explained away for
+            # the object (a hidden peg's bottom must not match the hole's rim)
+            ests = {"target": trackers["target"].update(feats)}
+            if not ests["target"].lost and i > 0:
+                size = (feats.width, feats.height)
+                known = edge_mask(models[(cam, "target")], ests["target"].pose, size)
+                ests["object"] = trackers["object"].update(without_edges(feats, known))
+            else:
+                ests["object"] = trackers["object"].update(feats)
             seconds += time.perf_counter() - t0
             views[i][cam] = {role: _view(e) for role, e in ests.items()}
             for role, e in ests.items():

@@ -70,6 +70,11 @@ class SearchParams:
         Inverse temperature of the reported posterior (its covariance).
     mode_ratio : float
         A refined pose is a mode if its score is at least this fraction of the best.
+    polish : int
+        At most this many candidate modes get a final refinement with all particles.
+    min_contrast : float
+        A detection must beat the background level around it by this much (see
+        :func:`background_score`), else it is flagged lost.
     """
 
     particles: int = 200
@@ -88,6 +93,8 @@ class SearchParams:
     anneal_beta: tuple[float, ...] = (20.0, 40.0, 80.0, 160.0)
     posterior_beta: float = 200.0
     mode_ratio: float = 0.8
+    polish: int = 3
+    min_contrast: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -117,7 +124,12 @@ class PoseEstimate:
     modes : list of Mode
         Distinct modes, best first (the first is ``pose``); several for a symmetric part.
     lost : bool
-        True when ``score`` is below the caller's threshold.
+        True when ``score`` is below the caller's threshold, or does not stand out from
+        the ``background``.
+    background : float
+        The score the model gets around the found pose, off the part (the 90th
+        percentile over shifted and turned copies of the pose, see
+        :func:`background_score`): how well clutter alone matches.
     """
 
     pose: np.ndarray
@@ -126,6 +138,12 @@ class PoseEstimate:
     covariance: np.ndarray
     modes: list[Mode] = field(default_factory=list)
     lost: bool = False
+    background: float = 0.0
+
+    @property
+    def contrast(self) -> float:
+        """``score - background``: how clearly the part stands out from its surroundings."""
+        return float(self.score - self.background)
 
     @property
     def x(self) -> float:
@@ -171,23 +189,27 @@ def score_poses(
     """
     poses = np.asarray(poses, np.float64).reshape(-1, 4)
     w = model.weights
-    total = np.zeros(len(poses))
+    terms = []
     if w[0] > 0:
         x, y = _transform(model.edge_xy, poses)
         ref = model.edge_self_fine if fine else model.edge_self_coarse
         v = sample_edges(feats, x, y, model.edge_angle[None] + poses[:, 2:3], fine)
-        total += w[0] * np.minimum(v / ref, 1.0).mean(axis=1)
+        terms.append((w[0], np.minimum(v / ref, 1.0).mean(axis=1)))
     if w[1] > 0:
         x, y = _transform(model.grad_xy, poses)
         v = sample_binned(feats.gradients, x, y, model.grad_angle[None] + poses[:, 2:3], TWO_PI)
-        total += w[1] * np.minimum(v / model.grad_self, 1.0).mean(axis=1)
+        terms.append((w[1], np.minimum(v / model.grad_self, 1.0).mean(axis=1)))
     if w[2] > 0:
         x, y = _transform(model.color_xy, poses)
         lab, inside = sample_bilinear(feats.lab, x, y)
         d2 = np.sum((lab - model.color_lab[None]) ** 2, axis=2)
         k = np.exp(-d2 / (2.0 * model.color_sigma**2)) * inside
-        total += w[2] * k.mean(axis=1)
-    return total / model.self_score
+        terms.append((w[2], k.mean(axis=1)))
+    # weighted geometric mean: as the arithmetic one when the terms agree (a part partly
+    # hidden loses the same share of each), but a shape of the wrong colour, or a colour
+    # without the shape, scores low
+    log = sum(wk * np.log(np.maximum(t, 1e-3)) for wk, t in terms)
+    return np.exp(log) / model.self_score
 
 
 def hough_proposals(
@@ -376,6 +398,35 @@ def perturb(
     return out
 
 
+@dataclass(frozen=True)
+class MotionPrior:
+    """A Gaussian prior on the pose (the tracker's prediction), as a score penalty.
+
+    The objective maximised is ``score - weight * d2`` with ``d2`` the squared Mahalanobis
+    distance of ``(x, y, alpha, log scale)`` from ``mean`` under the per-axis standard
+    deviations ``sigma = (xy px, alpha rad, log scale)``: the log-posterior of a Gaussian
+    motion model, with ``weight`` the ratio of the likelihood's temperature to the
+    prior's. It keeps the estimate where the motion model puts it along directions the
+    image does not fix (a part mostly hidden), and costs nothing where it does.
+    """
+
+    mean: np.ndarray
+    sigma: tuple[float, float, float]
+    weight: float
+
+    def penalty(self, poses: np.ndarray) -> np.ndarray:
+        m, (sxy, sa, ss) = self.mean, self.sigma
+        d2 = ((poses[:, 0] - m[0]) ** 2 + (poses[:, 1] - m[1]) ** 2) / sxy**2
+        d2 = d2 + (wrap_angle(poses[:, 2] - m[2]) / sa) ** 2
+        d2 = d2 + (np.log(poses[:, 3] / m[3]) / ss) ** 2
+        return self.weight * d2
+
+
+def _objective(model, feats, poses, fine, prior):
+    s = score_poses(model, feats, poses, fine=fine)
+    return (s if prior is None else s - prior.penalty(poses)), s
+
+
 def anneal(
     model: AppearanceModel,
     feats: ImageFeatures,
@@ -385,13 +436,15 @@ def anneal(
     stages: int | None = None,
     first_scored: np.ndarray | None = None,
     start: int = 0,
+    prior: MotionPrior | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Annealed importance resampling from the particles, coarse kernel first.
 
-    Each stage resamples by ``exp(beta * score)``, perturbs with that stage's sigma and
-    re-scores; the best particle ever seen is kept (elitism). The result is the best
+    Each stage resamples by ``exp(beta * objective)``, perturbs with that stage's sigma
+    and re-scores; the best particle ever seen is kept (elitism). The result is the best
     particle, improved by a mean-shift step (the posterior-weighted mean of the last
-    stage's particles) when that scores higher.
+    stage's particles) when that does better. The objective is the score, minus the
+    ``prior``'s penalty when one is given.
 
     Parameters
     ----------
@@ -400,16 +453,19 @@ def anneal(
     stages : int, optional
         Use only the first ``stages`` stages of the schedule.
     first_scored : array (P,), optional
-        Scores of ``particles`` if already computed (coarse ones when ``start`` is 0).
+        Objective values of ``particles`` if already computed (with the coarse kernel
+        when ``start`` is 0).
     start : int
         Begin at this stage of the schedule (a polish of a pose already close).
+    prior : MotionPrior, optional
 
     Returns
     -------
     best : array (4,)
     particles : array (P, 4), the last stage's particles
-    scores : array (P,), their fine scores
+    scores : array (P,), their objective values (fine kernel)
     best_score : float
+        The best pose's score (without the prior's penalty).
     """
     end = stages or len(params.anneal_sigma)
     sig = params.anneal_sigma[start:end]
@@ -418,33 +474,34 @@ def anneal(
     P = np.asarray(particles, float).copy()
     S = first_scored
     if S is None:
-        S = score_poses(model, feats, P, fine=start > 0)
-    fine_prev = False
-    best, best_s = P[int(np.argmax(S))].copy(), -1.0
+        S, _ = _objective(model, feats, P, start > 0, prior)
+    best, best_o, best_s = P[int(np.argmax(S))].copy(), -np.inf, 0.0
+    have_fine = False
     if start > 0:
-        best_s = float(S.max())
-        fine_prev = True
+        i = int(np.argmax(S))
+        best_o, best_s = float(S[i]), float(score_poses(model, feats, P[i : i + 1])[0])
+        have_fine = True
     for st, (sg, beta) in enumerate(zip(sig, betas, strict=True), start=start):
         idx = systematic_resample(np.exp(beta * (S - S.max())), n, rng)
         P = perturb(P[idx], sg, rng)
         fine = st > 0
-        P[0] = best if fine_prev else P[0]
-        S = score_poses(model, feats, P, fine=fine)
+        if have_fine:
+            P[0] = best
+        S, raw = _objective(model, feats, P, fine, prior)
         if fine:
             i = int(np.argmax(S))
-            if S[i] > best_s:
-                best, best_s = P[i].copy(), float(S[i])
-        fine_prev = fine
-    if best_s < 0:  # a one-stage schedule: rescore its best with the fine kernel
+            if S[i] > best_o:
+                best, best_o, best_s = P[i].copy(), float(S[i]), float(raw[i])
+            have_fine = True
+    if not have_fine:  # a coarse-only schedule: rescore with the fine kernel
+        S, raw = _objective(model, feats, P, True, prior)
         i = int(np.argmax(S))
-        best = P[i].copy()
-        best_s = float(score_poses(model, feats, best[None])[0])
-        S = score_poses(model, feats, P)
+        best, best_o, best_s = P[i].copy(), float(S[i]), float(raw[i])
     w = np.exp(params.posterior_beta * (S - S.max()))
     mean = _weighted_mean(P, w)
-    ms = float(score_poses(model, feats, mean[None])[0])
-    if ms > best_s:
-        best, best_s = mean, ms
+    mo, ms = _objective(model, feats, mean[None], True, prior)
+    if mo[0] > best_o:
+        best, best_s = mean, float(ms[0])
     return best, P, S, best_s
 
 
@@ -486,6 +543,33 @@ def posterior_covariance(
     return (dd * w[:, None]).T @ dd + np.diag([1e-4, 1e-4, 1e-8, 1e-8])
 
 
+def background_score(
+    model: AppearanceModel,
+    feats: ImageFeatures,
+    pose: np.ndarray,
+    rng: np.random.Generator,
+    n: int = 48,
+) -> float:
+    """How well the model matches the surroundings of ``pose``, off the part.
+
+    Scores ``n`` copies of the pose moved 1.2 to 3 model radii away in random directions
+    (half of them also turned by a random angle) whose centres stay in the image, and
+    returns their 90th-percentile score: the level a match must clear to be a detection
+    rather than clutter.
+    """
+    r = model.radius * float(pose[3])
+    d = rng.uniform(1.2 * r, 3.0 * r, n)
+    a = rng.uniform(0.0, TWO_PI, n)
+    P = np.repeat(np.asarray(pose, float)[None], n, axis=0)
+    P[:, 0] += d * np.cos(a)
+    P[:, 1] += d * np.sin(a)
+    P[n // 2 :, 2] += rng.uniform(0.0, TWO_PI, n - n // 2)
+    inside = (P[:, 0] >= 0) & (P[:, 0] < feats.width) & (P[:, 1] >= 0) & (P[:, 1] < feats.height)
+    if inside.sum() < 4:
+        return 0.0
+    return float(np.percentile(score_poses(model, feats, P[inside]), 90))
+
+
 def make_estimate(
     model: AppearanceModel,
     best: np.ndarray,
@@ -495,21 +579,32 @@ def make_estimate(
     params: SearchParams,
     lost_score: float,
     modes: list[Mode] | None = None,
+    feats: ImageFeatures | None = None,
+    rng: np.random.Generator | None = None,
 ) -> PoseEstimate:
-    """Assemble a :class:`PoseEstimate` from a refined pose and its particle cloud."""
+    """Assemble a :class:`PoseEstimate` from a refined pose and its particle cloud.
+
+    With ``feats`` (and ``rng``) the background level is measured and a score that does
+    not clear it by ``params.min_contrast`` is flagged lost too.
+    """
     best = np.asarray(best, float).copy()
     best[2] = float(wrap_angle(best[2]))
     theta = float(wrap_to_symmetry(model.theta0 + best[2], model.symmetry_order))
     cov = posterior_covariance(
         np.asarray(particles), np.asarray(scores), best, params.posterior_beta
     )
+    bg = 0.0
+    if feats is not None:
+        bg = background_score(model, feats, best, rng or np.random.default_rng(0))
+    lost = score < lost_score or (feats is not None and score - bg < params.min_contrast)
     return PoseEstimate(
         pose=best,
         theta=theta,
         score=float(score),
         covariance=cov,
         modes=modes if modes is not None else [Mode(best, float(score))],
-        lost=bool(score < lost_score),
+        lost=bool(lost),
+        background=bg,
     )
 
 
@@ -553,7 +648,7 @@ def estimate_pose(
     coarse = score_poses(model, feats, props, fine=False)
     order = np.argsort(-coarse, kind="stable")
     seeds = _suppress(props[order], params.seeds, 6.0, 0.25, 0.1)
-    per_seed = max(16, params.particles // max(1, len(seeds)))
+    per_seed = max(32, 2 * params.particles // max(1, len(seeds)))
     results = []
     for seed in seeds:
         start = perturb(np.repeat(seed[None], per_seed, axis=0), params.anneal_sigma[0], rng)
@@ -561,12 +656,17 @@ def estimate_pose(
         best, P, S, s = anneal(model, feats, start, params, rng)
         results.append((s, best, P, S))
     results.sort(key=lambda r: -r[0])
-    s0, b0, _, _ = results[0]
-    polish = perturb(np.repeat(b0[None], params.particles, axis=0), params.anneal_sigma[1], rng)
-    polish[0] = b0
-    best, P, S, s = anneal(model, feats, polish, params, rng, start=1)
-    if s >= s0:
-        results[0] = (s, best, P, S)
+    # polish the candidate modes (the best and any close to it) with all the particles
+    top = results[0][0]
+    for j, (s0, b0, _, _) in enumerate(results[: params.polish]):
+        if s0 < 0.9 * params.mode_ratio * top:
+            continue
+        polish = perturb(np.repeat(b0[None], params.particles, axis=0), params.anneal_sigma[1], rng)
+        polish[0] = b0
+        best, P, S, s = anneal(model, feats, polish, params, rng, start=1)
+        if s >= s0:
+            results[j] = (s, best, P, S)
+    results.sort(key=lambda r: -r[0])
     modes: list[Mode] = []
     for s, best, _, _ in results:
         if s < params.mode_ratio * results[0][0]:
@@ -580,4 +680,4 @@ def estimate_pose(
         b[2] = float(wrap_angle(b[2]))
         modes.append(Mode(b, float(s)))
     s, best, P, S = results[0]
-    return make_estimate(model, best, s, P, S, params, lost_score, modes)
+    return make_estimate(model, best, s, P, S, params, lost_score, modes, feats, rng)

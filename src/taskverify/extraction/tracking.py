@@ -18,6 +18,7 @@ import numpy as np
 from taskverify.extraction.features import ImageFeatures
 from taskverify.extraction.model import AppearanceModel
 from taskverify.extraction.pose import (
+    MotionPrior,
     PoseEstimate,
     SearchParams,
     anneal,
@@ -49,15 +50,20 @@ class TrackParams:
         ... and within this rotation of the predicted rotation.
     search_log_scale : float
         ... and at the predicted scale times ``exp(-this, 0, +this)``.
+    prior_weight : float
+        Weight of the motion prior (:class:`~taskverify.extraction.pose.MotionPrior`,
+        with ``motion`` as its standard deviations): the score a pose one standard
+        deviation from the prediction gives up.
     """
 
     reseed_fraction: float = 0.2
     lost_score: float = 0.3
-    motion: tuple[float, float, float] = (3.0, 0.04, 0.03)
+    motion: tuple[float, float, float] = (3.0, 0.04, 0.015)
     velocity_damping: float = 0.8
     search_radius_px: float = 32.0
     search_angle_rad: float = 0.4
     search_log_scale: float = 0.1
+    prior_weight: float = 0.005
 
 
 class PoseTracker:
@@ -126,9 +132,12 @@ class PoseTracker:
                 alpha_range=(pred[2], self.track.search_angle_rad),
             )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
-        S = score_poses(self.model, feats, P, fine=False)
-        best, P, S, s = anneal(self.model, feats, P, self.search, rng, first_scored=S)
-        est = make_estimate(self.model, best, s, P, S, self.search, self.track.lost_score)
+        prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
+        S = score_poses(self.model, feats, P, fine=False) - prior.penalty(P)
+        best, P, S, s = anneal(self.model, feats, P, self.search, rng, first_scored=S, prior=prior)
+        est = make_estimate(
+            self.model, best, s, P, S, self.search, self.track.lost_score, feats=feats, rng=rng
+        )
         w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
         self.particles = P[systematic_resample(w, n, rng)]
         if est.lost:

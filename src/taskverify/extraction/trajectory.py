@@ -56,14 +56,19 @@ def triangulate_track(
 
 
 def reject_jumps(points: np.ndarray, max_jump_m: float, window: int = 2) -> np.ndarray:
-    """NaN out points farther than ``max_jump_m`` from the median of their neighbours.
+    """NaN out points farther than ``max_jump_m`` from where their neighbours put them.
+
+    Each pair of valid neighbours within ``window`` frames (the point itself excluded)
+    predicts the point by linear inter- or extrapolation in the frame index; the
+    prediction is the component-wise median over the pairs, so one bad neighbour does
+    not hide a jump, and steady motion (also at the ends of the track) is not one.
 
     Parameters
     ----------
     points : array (T, 3), metres (NaN = missing)
     max_jump_m : float
     window : int
-        Neighbours on each side considered (the point itself excluded).
+        Neighbours on each side considered.
 
     Returns
     -------
@@ -71,13 +76,19 @@ def reject_jumps(points: np.ndarray, max_jump_m: float, window: int = 2) -> np.n
     """
     out = points.copy()
     T = len(points)
+    valid = np.all(np.isfinite(points), axis=1)
     for i in range(T):
-        lo, hi = max(0, i - window), min(T, i + window + 1)
-        nb = np.concatenate([points[lo:i], points[i + 1 : hi]])
-        nb = nb[np.all(np.isfinite(nb), axis=1)]
-        if len(nb) < 2 or not np.all(np.isfinite(points[i])):
+        if not valid[i]:
             continue
-        if np.linalg.norm(points[i] - np.median(nb, axis=0)) > max_jump_m:
+        nb = [j for j in range(max(0, i - window), min(T, i + window + 1)) if j != i and valid[j]]
+        preds = [
+            points[j] + (points[k] - points[j]) * (i - j) / (k - j)
+            for a, j in enumerate(nb)
+            for k in nb[a + 1 :]
+        ]
+        if len(preds) < 2:
+            continue
+        if np.linalg.norm(points[i] - np.median(preds, axis=0)) > max_jump_m:
             out[i] = np.nan
     return out
 

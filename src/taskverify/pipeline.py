@@ -17,7 +17,7 @@ from taskverify.config import Config
 from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task
 
-STAGES = ("record", "extract", "synth", "train", "evaluate")
+STAGES = ("record", "extract", "synth", "train", "evaluate", "report")
 
 
 def run_pipeline(
@@ -42,10 +42,12 @@ def run_pipeline(
         log(f"[{stage}] ...")
         t0 = time.perf_counter()
         summary = _STAGE_FUNCS[stage](ws, specs, cfg, progress)
-        timing[stage] = time.perf_counter() - t0
-        log(f"[{stage}] {summary} ({timing[stage]:.1f} s)")
-    if ws.metrics_json.exists() or "evaluate" in stages:
-        update_metrics(ws.metrics_json, profile=cfg.profile_name, timing_s=timing)
+        seconds = time.perf_counter() - t0
+        log(f"[{stage}] {summary} ({seconds:.1f} s)")
+        if "up to date" not in summary:  # keep the time of the run that did the work
+            timing[stage] = seconds
+        if (timing and ws.metrics_json.exists()) or stage == "evaluate":
+            update_metrics(ws.metrics_json, profile=cfg.profile_name, timing_s=timing)
     return timing
 
 
@@ -55,7 +57,12 @@ def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -
     parts = []
     for spec in specs:
         s = record_task(ws, spec, cfg.record, seed=cfg.seed, progress=progress)
-        parts.append(f"{spec.name}: {s}")
+        parts.append(
+            f"{spec.name}: {s.recorded} episodes recorded, {s.skipped} up to date "
+            f"({s.frames} frames)"
+            if s.recorded
+            else f"{spec.name}: up to date"
+        )
     return "; ".join(parts)
 
 
@@ -104,6 +111,7 @@ def _evaluate(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool)
     from taskverify.evaluation import evaluate_workspace
 
     doc = evaluate_workspace(ws, specs, progress=progress, profile=cfg.profile_name)
+    # (evaluation always runs: it is cheap and its result depends on the model)
     return ", ".join(
         f"{t} F1 {v.get('all', float('nan')):.2f}" for t, v in doc["success_f1"].items()
     )

@@ -22,6 +22,7 @@ VERBS = (
     "train",
     "evaluate",
     "assess",
+    "report",
     "validate",
     "tasks",
 )

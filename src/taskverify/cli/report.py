@@ -1,0 +1,24 @@
+"""``taskverify report DIR``: rebuild ``DIR/report`` (index.html, report.md, figures) from
+the workspace's evaluation results."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from taskverify.dataset import Workspace
+
+
+def register(sub) -> None:
+    p = sub.add_parser("report", help="write the HTML/Markdown report", description=__doc__)
+    p.add_argument("dir", metavar="DIR", help="workspace folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.evaluation.report import write_report
+
+    ws = Workspace(Path(args.dir))
+    ws.check()
+    print(f"report: {write_report(ws)}")
+    return 0

@@ -1,0 +1,323 @@
+"""The report: tables beside the paper's numbers, figures, timings (``DIR/report``).
+
+``index.html`` and ``report.md`` with PNG figures beside them (no external resources):
+
+* Tables I-III and the guidance table from ``evaluation/metrics.json``, each beside the
+  paper's numbers (:mod:`taskverify.evaluation.paper`);
+* detection and pose overlays on evaluation frames, learned and novel (the paper's Fig. 8),
+  from ``evaluation/predictions.json``;
+* the demonstrated relative trajectories and the learned ProMP (the paper's Fig. 5);
+* the status confusion per task; the time each stage took.
+
+Report writing is kept apart from evaluation (it only reads what evaluation wrote).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskverify.dataset import Episode, Workspace, read_json, write_image, write_text
+from taskverify.errors import InputError
+from taskverify.evaluation import paper
+
+ROLE_COLORS = {"object": (230, 60, 60), "target": (40, 140, 255), "success": (40, 200, 60)}
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def tables(metrics: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, header, rows) of every table, measured beside the paper."""
+    out = []
+    rows = []
+    for task, splits in sorted(metrics.get("success_f1", {}).items()):
+        ref = paper.SUCCESS_F1.get(task, {})
+        rows.append(
+            [task]
+            + [f"{_fmt(splits.get(s))} ({_fmt(ref.get(s))})" for s in ("learned", "novel", "all")]
+        )
+    out.append(("Table I: success F1, measured (paper)", ["task", "learned", "novel", "all"], rows))
+    rows = []
+    for task, splits in sorted(metrics.get("position_error_px", {}).items()):
+        ref = paper.POSITION_ERROR_PX.get(task, {})
+        for s in ("learned", "novel", "all"):
+            m, r = splits.get(s, {}), ref.get(s, {})
+            rows.append(
+                [
+                    task,
+                    s,
+                    f"{_fmt(m.get('detector'), 1)} ({_fmt(r.get('detector'), 1)})",
+                    f"{_fmt(m.get('regression'), 1)} ({_fmt(r.get('regression'), 1)})",
+                ]
+            )
+    out.append(
+        (
+            "Table II: object position error in pixels, measured (paper)",
+            ["task", "split", "detector box centre", "detector + regression"],
+            rows,
+        )
+    )
+    rows = []
+    for task, splits in sorted(metrics.get("orientation_error_rad", {}).items()):
+        ref = paper.ORIENTATION_ERROR_RAD.get(task, {})
+        rows.append(
+            [task]
+            + [
+                f"{_fmt(splits.get(s))} ({_fmt(ref.get(s), 2)})"
+                for s in ("learned", "novel", "all")
+            ]
+        )
+    out.append(
+        (
+            "Table III: orientation error in radians, measured (paper)",
+            ["task", "learned", "novel", "all"],
+            rows,
+        )
+    )
+    rows = []
+    for task, conds in sorted(metrics.get("guidance", {}).items()):
+        for cond, g in sorted(conds.items()):
+            ref = paper.GUIDANCE.get(task, {}).get(cond)
+            ref_s = f"{ref[0] / ref[1]:.0%} of {ref[1]}" if ref else "–"
+            rows.append(
+                [
+                    task,
+                    cond,
+                    f"{g.get('rate', float('nan')):.0%} of {g.get('trials')}",
+                    _fmt(g.get("open_loop_rate"), 2),
+                    _fmt(g.get("mean_steps"), 1),
+                    ref_s,
+                ]
+            )
+    if rows:
+        out.append(
+            (
+                "Robot guidance: closed-loop success rate (open loop, same trials)",
+                ["task", "condition", "closed loop", "open loop", "mean steps", "paper"],
+                rows,
+            )
+        )
+    timing = metrics.get("timing_s", {})
+    if timing:
+        out.append(
+            ("Time per stage (seconds)", list(timing), [[f"{v:.0f}" for v in timing.values()]])
+        )
+    return out
+
+
+def overlay(
+    image: np.ndarray, status: dict[str, Any], camera: str, truth: dict[str, Any] | None = None
+) -> np.ndarray:
+    """Detections (boxes), regressed centres and angles, and the true centre (white ring)."""
+    import cv2
+
+    out = image.copy()
+    for det in status.get("detections", {}).get(camera, []):
+        col = ROLE_COLORS.get(det["label"], (255, 255, 0))
+        x0, y0, x1, y1 = (int(round(v)) for v in det["box"])
+        cv2.rectangle(out, (x0, y0), (x1, y1), col, 1)
+        cv2.putText(
+            out,
+            f"{det['label']} {det['score']:.2f}",
+            (x0, max(9, y0 - 3)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.33,
+            col,
+            1,
+            cv2.LINE_AA,
+        )
+        pose = det.get("pose")
+        if pose:
+            cx, cy, th = pose["x"], pose["y"], pose["theta"]
+            L = 0.4 * max(x1 - x0, y1 - y0)
+            cv2.arrowedLine(
+                out,
+                (int(cx), int(cy)),
+                (int(cx + L * math.cos(th)), int(cy + L * math.sin(th))),
+                col,
+                1,
+                tipLength=0.25,
+            )
+            cv2.drawMarker(out, (int(round(cx)), int(round(cy))), col, cv2.MARKER_CROSS, 7, 1)
+    if truth:
+        o = truth.get("views", {}).get(camera, {}).get("object")
+        if o and o.get("visible"):
+            cv2.circle(out, (int(round(o["x"])), int(round(o["y"]))), 4, (255, 255, 255), 1)
+    label = status.get("status", "")
+    cv2.putText(
+        out,
+        f"{camera}: {label}",
+        (4, 12),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.4,
+        (255, 255, 255),
+        1,
+        cv2.LINE_AA,
+    )
+    return out
+
+
+def overlay_figure(
+    ws: Workspace, predictions: list[dict], task: str, per_split: int = 2
+) -> np.ndarray | None:
+    """Rows of (base, side) overlays: in-progress frames of learned and novel instances."""
+    rows = []
+    for split in ("learned", "novel"):
+        cand = [
+            p
+            for p in predictions
+            if p["task"] == task
+            and p["split"] == split
+            and p["status"] == "in_progress"
+            and not p["truth_success"]
+        ]
+        step = max(1, len(cand) // max(1, per_split))
+        for p in cand[::step][:per_split]:
+            ep = Episode.load(ws.root / p["episode"])
+            truth = ep.truth(p["frame"])
+            rows.append(
+                np.hstack([overlay(ep.image(p["frame"], c), p, c, truth) for c in ep.cameras])
+            )
+    return np.vstack(rows) if rows else None
+
+
+def trajectory_figure(ws: Workspace, task: str, path: Path) -> bool:
+    """Demonstrated relative trajectories (x-z and y-z) with the learned ProMP's mean and
+    2-sigma band, like the paper's Fig. 5a."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from taskverify.motion import ProMP
+    from taskverify.status.pipeline import relative_trajectories
+
+    traj_path = ws.extraction(task) / "trajectories.json"
+    promp_path = ws.models / "promp" / f"{task}.npz"
+    if not traj_path.is_file():
+        return False
+    trajs, _ = relative_trajectories(traj_path)
+    if not trajs:
+        return False
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    k = np.linspace(0, 1, 100)
+    promp = ProMP.load(promp_path) if promp_path.is_file() else None
+    for ax, dim, name in ((axes[0], 0, "x"), (axes[1], 1, "y")):
+        for t in trajs:
+            ax.plot(1e3 * t[:, dim], 1e3 * t[:, 2], color="0.6", lw=1)
+        if promp is not None:
+            m, s = promp.mean(k), promp.std(k)
+            ax.plot(1e3 * m[:, dim], 1e3 * m[:, 2], color="C0", lw=2, label="ProMP mean")
+            ax.fill_betweenx(
+                1e3 * m[:, 2],
+                1e3 * (m[:, dim] - 2 * s[:, dim]),
+                1e3 * (m[:, dim] + 2 * s[:, dim]),
+                color="C0",
+                alpha=0.2,
+                label="±2 std",
+            )
+        ax.set_xlabel(f"object - target, {name} (mm)")
+        ax.set_ylabel("object - target, z (mm)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{task}: demonstrated trajectories relative to the target")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
+    """Write ``report/index.html`` and ``report/report.md``; returns the HTML path."""
+    if not ws.metrics_json.is_file():
+        raise InputError(ws.metrics_json, f"missing: run `taskverify evaluate {ws.root}` first")
+    metrics = read_json(ws.metrics_json)
+    tasks = list(tasks or metrics.get("success_f1", {}).keys())
+    pred_path = ws.evaluation / "predictions.json"
+    predictions = read_json(pred_path) if pred_path.is_file() else []
+    out = ws.report
+    out.mkdir(parents=True, exist_ok=True)
+    figures: list[tuple[str, str]] = []
+    for task in tasks:
+        img = overlay_figure(ws, predictions, task)
+        if img is not None:
+            write_image(out / f"overlays_{task}.png", img)
+            figures.append(
+                (
+                    f"{task}: detections and regressed poses on evaluation frames "
+                    "(rows: learned, learned, novel, novel; white ring: true centre)",
+                    f"overlays_{task}.png",
+                )
+            )
+        if trajectory_figure(ws, task, out / f"trajectories_{task}.png"):
+            figures.append((f"{task}: trajectories and ProMP", f"trajectories_{task}.png"))
+    tabs = tables(metrics)
+    details = metrics.get("evaluation_details", {})
+    conf_rows = []
+    for task, splits in sorted(details.items()):
+        sc = splits.get("all", {}).get("status_counts", {})
+        for truth_key, counts in sc.items():
+            conf_rows.append(
+                [task, truth_key.replace("_", " ")]
+                + [str(counts.get(s, 0)) for s in ("success", "in_progress", "unknown")]
+            )
+    if conf_rows:
+        tabs.append(
+            (
+                "Estimated status by true outcome (all evaluation frames)",
+                ["task", "truth", "success", "in progress", "unknown"],
+                conf_rows,
+            )
+        )
+    title = f"taskverify report ({metrics.get('profile', '?')} profile)"
+    write_text(out / "report.md", _markdown(title, tabs, figures))
+    write_text(out / "index.html", _html(title, tabs, figures))
+    return out / "index.html"
+
+
+def _markdown(title, tabs, figures) -> str:
+    lines = [f"# {title}", ""]
+    for name, header, rows in tabs:
+        lines += [f"## {name}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        lines.append("")
+    for caption, file in figures:
+        lines += [f"![{caption}]({file})", "", f"*{caption}*", ""]
+    return "\n".join(lines)
+
+
+def _html(title, tabs, figures) -> str:
+    e = html.escape
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{e(title)}</title>",
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;}"
+        "table{border-collapse:collapse;margin-bottom:1.5em}"
+        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}"
+        "th{background:#eee}td:first-child{text-align:left}"
+        "figure{margin:1em 0}img{max-width:100%}</style></head><body>",
+        f"<h1>{e(title)}</h1>",
+    ]
+    for name, header, rows in tabs:
+        parts.append(
+            f"<h2>{e(name)}</h2><table><tr>" + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr>"
+        )
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows]
+        parts.append("</table>")
+    for caption, file in figures:
+        parts.append(
+            f"<figure><img src='{e(file)}' alt='{e(caption)}'>"
+            f"<figcaption>{e(caption)}</figcaption></figure>"
+        )
+    parts.append("</body></html>")
+    return "\n".join(parts)

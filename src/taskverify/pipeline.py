@@ -69,9 +69,10 @@ def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -
 def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
     from taskverify.extraction import extract_task
 
-    parts = []
+    parts, work = [], False
     for spec in specs:
         r = extract_task(ws, spec, cfg)
+        work |= not r.get("skipped")
         acc = (r.get("accuracy") or {}).get(spec.name, {})
         parts.append(
             f"{spec.name}: {'up to date' if r.get('skipped') else 'done'}"
@@ -82,7 +83,7 @@ def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) 
                 else ""
             )
         )
-    return "; ".join(parts)
+    return "; ".join(parts) if work else "up to date"
 
 
 def _synth(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:

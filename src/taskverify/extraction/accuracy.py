@@ -8,6 +8,15 @@ exact; it needs no simulator import).
 
 Errors are over the camera-frames where the truth says the object is visible; those the
 estimator flagged lost count toward ``lost_fraction`` and not toward the errors.
+
+The labelled centre and axis come from the model view's mask (its centroid and major
+axis), which differ from the truth's (the projection of the part's full 3-D centre and
+axis) wherever the mask is not the whole part: a hand covering the top of a held peg
+moves the centroid down the peg by a quarter of the covered length. That offset is fixed
+in the part's frame, so it is measured once (``labelled_centre_offset_px``, the model
+view's error) and the ``tracking_*`` errors are measured with it removed, carried along by
+the true rotation and the estimated scale (and for 3-D, as displacements from frame 0):
+they are the estimator's own errors, the others include the annotation's.
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from taskverify.geometry.angles import angular_distance
+from taskverify.geometry.angles import angular_difference, angular_distance, wrap_angle
 from taskverify.geometry.triangulate import triangulate
 from taskverify.tasks.spec import TaskSpec
 
@@ -58,16 +67,35 @@ def task_accuracy(
         ``lost_fraction``, ``frames_per_s``; also ``target_position_px``,
         ``position_px_p90``, ``orientation_rad_p90``, ``relative_position_mm_p90``,
         ``relative_missing_fraction`` (frames with truth but no relative position),
+        ``labelled_centre_offset_px`` (model view: labelled centre vs the truth's),
+        ``tracking_position_px``, ``tracking_orientation_rad``,
+        ``tracking_relative_position_mm`` (the same errors without the annotation's
+        offset, see the module docstring),
         ``success_box_iou`` (median), ``success_lost_fraction``, ``camera_frames``.
     """
     order = spec.symmetry_order
+    period = 2 * np.pi / order
     pos, ori, tpos, rel = [], [], [], []
+    offset0, track_pos, track_ori, track_rel = [], [], [], []
     n_vis = n_lost = 0
     n_rel_truth = n_rel_missing = 0
     any_truth = False
     for ep, demo in demos:
         cams = [c for c in cameras if c in demo["frames"][0]["views"]]
         cam_list = [cameras[c] for c in cams]
+        truth0 = ep.truth(0)
+        ref: dict[str, Any] = {}
+        if truth0 and "views" in truth0:
+            for cam in cams:
+                t0, e0 = truth0["views"][cam]["object"], demo["frames"][0]["views"][cam]["object"]
+                if t0.get("x") is None:
+                    continue
+                off = np.array([e0["x"] - t0["x"], e0["y"] - t0["y"]])
+                offset0.append(float(np.linalg.norm(off)))
+                c, s_ = np.cos(-t0["theta"]), np.sin(-t0["theta"])
+                local = np.array([c * off[0] - s_ * off[1], s_ * off[0] + c * off[1]])
+                ref[cam] = (local, t0["theta"], e0["theta"])
+        rel0 = None
         for i, fr in enumerate(demo["frames"]):
             truth = ep.truth(i)
             if not truth or "views" not in truth:
@@ -84,6 +112,18 @@ def task_accuracy(
                     else:
                         pos.append(float(np.hypot(eo["x"] - to["x"], eo["y"] - to["y"])))
                         ori.append(float(angular_distance(eo["theta"], to["theta"], order)))
+                        if cam in ref:
+                            local, th_t0, th_e0 = ref[cam]
+                            dt = float(angular_difference(to["theta"], th_t0, order))
+                            th = th_t0 + dt
+                            c, s_ = np.cos(th) * eo["scale"], np.sin(th) * eo["scale"]
+                            carried = np.array(
+                                [c * local[0] - s_ * local[1], s_ * local[0] + c * local[1]]
+                            )
+                            want = np.array([to["x"], to["y"]]) + carried
+                            track_pos.append(float(np.hypot(eo["x"] - want[0], eo["y"] - want[1])))
+                            de = float(angular_difference(eo["theta"], th_e0, order))
+                            track_ori.append(abs(float(wrap_angle(de - dt, period))))
                 tt = tv.get(cam, {}).get("target", {})
                 et = fr["views"][cam]["target"]
                 if tt.get("visible") and tt.get("x") is not None and not et["lost"]:
@@ -99,13 +139,18 @@ def task_accuracy(
             both = all(np.isfinite(true_px[r]).all(axis=1).sum() >= 2 for r in true_px)
             if both:
                 n_rel_truth += 1
+                true_rel = triangulate(cam_list, true_px["object"]) - triangulate(
+                    cam_list, true_px["target"]
+                )
                 if fr["relative_position"] is None:
                     n_rel_missing += 1
                 else:
-                    o = triangulate(cam_list, true_px["object"])
-                    t = triangulate(cam_list, true_px["target"])
-                    err = np.asarray(fr["relative_position"]) - (o - t)
-                    rel.append(1000.0 * float(np.linalg.norm(err)))
+                    est_rel = np.asarray(fr["relative_position"])
+                    rel.append(1000.0 * float(np.linalg.norm(est_rel - true_rel)))
+                    if rel0 is None:
+                        rel0 = (est_rel, true_rel)
+                    d = (est_rel - rel0[0]) - (true_rel - rel0[1])
+                    track_rel.append(1000.0 * float(np.linalg.norm(d)))
     if not any_truth:
         return None
     ious, s_lost, s_vis = [], 0, 0
@@ -138,6 +183,10 @@ def task_accuracy(
         "orientation_rad_p90": p90(ori),
         "relative_position_mm_p90": p90(rel),
         "relative_missing_fraction": n_rel_missing / n_rel_truth if n_rel_truth else 0.0,
+        "labelled_centre_offset_px": _median(offset0),
+        "tracking_position_px": _median(track_pos),
+        "tracking_orientation_rad": _median(track_ori),
+        "tracking_relative_position_mm": _median(track_rel),
         "success_box_iou": _median(ious),
         "success_lost_fraction": s_lost / s_vis if s_vis else None,
         "camera_frames": n_vis,

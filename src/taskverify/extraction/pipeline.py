@@ -30,6 +30,7 @@ from taskverify.extraction.model import AppearanceModel, ModelParams, edge_mask,
 from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose
 from taskverify.extraction.tracking import PoseTracker, TrackParams
 from taskverify.extraction.trajectory import (
+    anchored_cameras,
     axis_direction,
     axis_yaw,
     phases,
@@ -263,7 +264,9 @@ def extract_demo(
     cam_list = [cameras[c] for c in cams]
     pos = {}
     for role in ROLES:
-        p, _ = triangulate_track(cam_list, pixels[role], cfg.max_reprojection_px)
+        centres = np.stack([models[(c, role)].center for c in cams])
+        anchored, _ = anchored_cameras(cam_list, centres)
+        p, _ = triangulate_track(anchored, pixels[role], cfg.max_reprojection_px)
         pos[role] = reject_jumps(p, cfg.max_jump_m)
     k = phases([fr["time"] for fr in ep.frames])
     frames = []

@@ -5,7 +5,8 @@ motion noise), part of them is **re-seeded** from fresh Hough proposals near the
 (from the whole image while the part is lost), so the filter recovers from a wrong turn
 without a restart, then all are **re-weighted** by the kernel-correlation score and refined
 by the annealing schedule of :func:`taskverify.extraction.pose.anneal`. A frame whose
-best score falls below ``lost_score`` is flagged ``lost``: its pose is not trusted, the
+best score falls below ``lost_score`` (or, where the motion model expected the part,
+below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, the
 filter keeps its previous state and searches wider at the next frame.
 """
 
@@ -54,6 +55,9 @@ class TrackParams:
         Weight of the motion prior (:class:`~taskverify.extraction.pose.MotionPrior`,
         with ``motion`` as its standard deviations): the score a pose one standard
         deviation from the prediction gives up.
+    continue_factor : float
+        While the part is tracked, a pose within three standard deviations of the
+        prediction is lost only below ``continue_factor * lost_score``.
     """
 
     reseed_fraction: float = 0.2
@@ -64,6 +68,7 @@ class TrackParams:
     search_angle_rad: float = 0.4
     search_log_scale: float = 0.1
     prior_weight: float = 0.005
+    continue_factor: float = 0.5
 
 
 class PoseTracker:
@@ -135,9 +140,13 @@ class PoseTracker:
         prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
         S = score_poses(self.model, feats, P, fine=False) - prior.penalty(P)
         best, P, S, s = anneal(self.model, feats, P, self.search, rng, first_scored=S, prior=prior)
-        est = make_estimate(
-            self.model, best, s, P, S, self.search, self.track.lost_score, feats=feats, rng=rng
+        # a weak match where the motion model expects the part (a part mostly hidden, as
+        # a peg in its hole) is evidence; the same match anywhere else is not
+        expected = not self.lost and float(prior.penalty(best[None])[0]) <= (
+            9.0 * self.track.prior_weight
         )
+        threshold = self.track.lost_score * (self.track.continue_factor if expected else 1.0)
+        est = make_estimate(self.model, best, s, P, S, self.search, threshold, feats=feats, rng=rng)
         w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
         self.particles = P[systematic_resample(w, n, rng)]
         if est.lost:

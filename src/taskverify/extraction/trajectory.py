@@ -24,6 +24,45 @@ from taskverify.geometry.camera import PinholeCamera
 from taskverify.geometry.triangulate import triangulate
 
 
+def anchored_cameras(
+    cameras: Sequence[PinholeCamera], pixels0: np.ndarray
+) -> tuple[list[PinholeCamera], np.ndarray]:
+    """Cameras adjusted so that each one's labelled centre is one 3-D point of the part.
+
+    A part's labelled centre (its model-view mask centroid) is, in each camera, the image
+    of a *different* 3-D point whenever the masks differ from the projections of the
+    part's centre, as they do when a hand covers part of it: triangulating them directly
+    would give points that the cameras disagree on (and reject). Here ``X0`` is the
+    least-squares point of the model-view centres, and camera ``c`` is taken to see the
+    point ``P_c`` of its own ray closest to ``X0``: it is moved by ``-delta_c``, with
+    ``delta_c = P_c - X0``, so that it sees ``X0 + t`` where the part has moved by ``t``.
+    Triangulating with these cameras recovers ``X0`` carried by the part's translation,
+    with a reprojection error that measures how well the cameras agree (the part's
+    rotation in 3-D, which turns the offsets, is neglected).
+
+    Parameters
+    ----------
+    cameras : sequence of PinholeCamera, length C >= 2
+    pixels0 : array (C, 2)
+        The labelled centre in each camera's model view, pixels.
+
+    Returns
+    -------
+    cameras : list of PinholeCamera
+        Same intrinsics and rotation, translation ``t + R @ delta_c``.
+    X0 : array (3,)
+        The anchor point, metres.
+    """
+    X0 = np.asarray(triangulate(cameras, pixels0), float)
+    out = []
+    for cam, uv in zip(cameras, pixels0, strict=True):
+        d = cam.ray_directions(np.asarray(uv, float)[None])[0]
+        c = cam.center
+        delta = c + d * float(np.dot(X0 - c, d)) - X0
+        out.append(cam.with_extrinsics(cam.R, cam.t + cam.R @ delta))
+    return out, X0
+
+
 def triangulate_track(
     cameras: Sequence[PinholeCamera], pixels: np.ndarray, max_error_px: float
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -47,14 +47,15 @@ def test_pose_is_recovered(model, angle, scale, occlusion):
     img, _ = scene(rng, ASYMMETRIC, pose, occlusion=occlusion)
     est = estimate_pose(model, compute_features(img), rng=np.random.default_rng(0))
     assert not est.lost
-    assert np.hypot(*(est.pose[:2] - true_center(model, pose))) < 1.5
+    # a cover over 30 % of the part hides the edges that fix its length: looser there
+    assert np.hypot(*(est.pose[:2] - true_center(model, pose))) < (2.0 if occlusion else 1.0)
     assert angular_distance(est.pose[2], angle) < 0.03
     # theta is the model-view axis carried along: theta0 + rotation, wrapped (order 1)
     assert angular_distance(est.theta, model.theta0 + angle) < 0.03
-    assert abs(math.log(est.scale / scale)) < 0.03
+    assert abs(math.log(est.scale / scale)) < (0.05 if occlusion else 0.02)
     assert est.score > (0.6 if occlusion else 0.85)
     cov = est.covariance
-    assert cov.shape == (4, 4) and np.all(np.linalg.eigvalsh(cov) > 0)
+    assert cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(cov) > 0)
     assert np.sqrt(cov[0, 0]) < 2.0  # a confident estimate is a tight one
 
 
@@ -121,7 +122,12 @@ def test_score_is_one_at_the_model_view_and_falls_off(model):
     f = compute_features(img)
     c = model.center
     poses = np.array(
-        [[c[0], c[1], 0, 1], [c[0] + 2, c[1], 0, 1], [c[0], c[1], 0.1, 1], [c[0] + 15, c[1], 0, 1]]
+        [
+            [c[0], c[1], 0, 1, 0, 0],
+            [c[0] + 2, c[1], 0, 1, 0, 0],
+            [c[0], c[1], 0.1, 1, 0, 0],
+            [c[0] + 15, c[1], 0, 1, 0, 0],
+        ]
     )
     s = score_poses(model, f, poses)
     assert s[0] == pytest.approx(1.0, abs=1e-3)

@@ -136,37 +136,75 @@ class AppearanceModel:
     self_score: float = 1.0
 
     @property
+    def edge_ax(self) -> np.ndarray:
+        """Edge offsets in the axis frame (rotated by ``-theta0``), (Ne, 2)."""
+        return _to_axis(self.edge_xy, self.theta0)
+
+    @property
+    def grad_ax(self) -> np.ndarray:
+        return _to_axis(self.grad_xy, self.theta0)
+
+    @property
+    def color_ax(self) -> np.ndarray:
+        return _to_axis(self.color_xy, self.theta0)
+
+    @property
+    def edge_beta(self) -> np.ndarray:
+        """Edge normal angles in the axis frame, (Ne,) radians."""
+        return self.edge_angle.astype(np.float64) - self.theta0
+
+    @property
+    def grad_beta(self) -> np.ndarray:
+        return self.grad_angle.astype(np.float64) - self.theta0
+
+    @property
     def n_points(self) -> int:
         return len(self.edge_xy) + len(self.grad_xy) + len(self.color_xy)
 
-    def warped_mask(self, pose, size: tuple[int, int]) -> np.ndarray:
-        """The model mask moved to ``pose`` in an image of ``size`` = (width, height).
+    def linear_map(self, pose) -> np.ndarray:
+        """The 2x2 map (model-view offsets -> image offsets) of ``pose`` (6,).
 
-        Parameters
-        ----------
-        pose : array (4,)
-            ``(x, y, alpha, scale)``: where the model centre goes (pixels), the rotation
-            from the model view (radians) and the scale.
+        ``scale * R(theta0 + alpha) @ [[exp(u), v], [0, exp(-u)]] @ R(-theta0)``: the
+        deformation acts in the part's axis frame (see :mod:`taskverify.extraction.pose`).
+        """
+        _, _, a, sc, u, v = (float(t) for t in pose)
+        return (
+            sc
+            * _rot(self.theta0 + a)
+            @ np.array([[math.exp(u), v], [0.0, math.exp(-u)]])
+            @ _rot(-self.theta0)
+        )
+
+    def affine(self, pose) -> np.ndarray:
+        """The 2x3 map from model-view pixels to image pixels of ``pose`` (6,)."""
+        A = self.linear_map(pose)
+        t = np.array([float(pose[0]), float(pose[1])]) - A @ self.center
+        return np.hstack([A, t[:, None]])
+
+    def warped_mask(self, pose, size: tuple[int, int]) -> np.ndarray:
+        """The model mask moved to ``pose`` (6,) in an image of ``size`` = (width, height).
 
         Returns
         -------
         mask : array (H, W) bool
         """
-        x, y, a, s = (float(v) for v in pose)
-        c, sn = math.cos(a) * s, math.sin(a) * s
-        # source pixel p -> centre-relative offset -> rotated, scaled -> image position
-        ox = self.mask_origin[0] - self.center[0]
-        oy = self.mask_origin[1] - self.center[1]
-        m = np.array([[c, -sn, x + c * ox - sn * oy], [sn, c, y + sn * ox + c * oy]], np.float64)
+        m = self.affine(pose)
+        m[:, 2] += m[:, :2] @ self.mask_origin  # the mask is stored cropped
         warped = cv2.warpAffine(
             self.mask.astype(np.uint8) * 255, m, tuple(size), flags=cv2.INTER_LINEAR
         )
         return warped >= 128
 
 
-def _pose_matrix(pose) -> tuple[float, float, float, float]:
-    x, y, a, s = (float(v) for v in pose)
-    return x, y, math.cos(a) * s, math.sin(a) * s
+def _to_axis(xy: np.ndarray, theta0: float) -> np.ndarray:
+    c, s = math.cos(theta0), math.sin(theta0)
+    x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    return np.stack([c * x + s * y, -s * x + c * y], axis=1)
+
+
+def _rot(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
 
 
 def edge_mask(model: AppearanceModel, pose, size: tuple[int, int], radius: int = 2) -> np.ndarray:
@@ -175,16 +213,15 @@ def edge_mask(model: AppearanceModel, pose, size: tuple[int, int], radius: int =
     Parameters
     ----------
     model : AppearanceModel
-    pose : array (4,)
-        ``(x, y, alpha, scale)``.
+    pose : array (6,)
     size : (width, height)
     radius : int
         Dilation, pixels.
     """
-    x, y, c, s = _pose_matrix(pose)
-    o = model.edge_all_xy
-    u = np.round(x + c * o[:, 0] - s * o[:, 1]).astype(int)
-    v = np.round(y + s * o[:, 0] + c * o[:, 1]).astype(int)
+    A = model.linear_map(pose)
+    q = model.edge_all_xy.astype(np.float64) @ A.T + np.array([pose[0], pose[1]], float)
+    u = np.round(q[:, 0]).astype(int)
+    v = np.round(q[:, 1]).astype(int)
     w, h = size
     ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     out = np.zeros((h, w), np.uint8)

@@ -67,7 +67,7 @@ def track_params(cfg: ExtractConfig, role: str) -> TrackParams:
     return TrackParams(
         reseed_fraction=cfg.reseed_fraction,
         lost_score=cfg.lost_score,
-        motion=(m, 0.04 * m / 3.0, 0.015 * m / 3.0),
+        motion=(m, 0.04 * m / 3.0, 0.015 * m / 3.0, 0.02 * m / 3.0, 0.02 * m / 3.0),
         prior_weight=cfg.prior_weight,
         search_radius_px=cfg.search_radius_px if role == "object" else 2.0 * m + 4.0,
     )

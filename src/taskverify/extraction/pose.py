@@ -1,8 +1,15 @@
 """Probabilistic appearance-based pose estimation in the image plane (PAPE, paper II-A).
 
-A pose is ``(x, y, alpha, scale)``: where the model's centre lands (pixels), the rotation
-from the model view (radians, unwrapped) and the scale. The part's reported angle is
-``theta = theta0 + alpha`` wrapped to its symmetry period.
+A pose is ``(x, y, alpha, scale, u, v)``: where the model's centre lands (pixels), the
+rotation from the model view (radians, unwrapped), the scale, and a small area-preserving
+deformation in the part's axis frame, ``[[exp(u), v], [0, exp(-u)]]`` (a stretch along the
+axis and a shear across it): the change of a 3-D part's silhouette when it turns out of
+the image plane (a square peg turning about its axis shows a wider face, a tray seen from
+another side is foreshortened differently). The deformation keeps the axis direction, so
+the part's reported angle is ``theta = theta0 + alpha`` wrapped to its symmetry period.
+Hough proposals are similarity transforms (``u = v = 0``, or the tracker's current
+deformation); the refinement and the tracker estimate all six, with a Gaussian prior that
+keeps the deformation small (``SearchParams.shape_sigma``).
 
 The estimate reads as the method:
 
@@ -40,6 +47,12 @@ from taskverify.extraction.model import AppearanceModel
 from taskverify.geometry.angles import angular_distance, wrap_angle, wrap_to_symmetry
 
 TWO_PI = 2.0 * math.pi
+POSE_DIM = 6  # x, y, alpha, scale, u, v
+
+
+def identity_pose(model: AppearanceModel) -> np.ndarray:
+    """The model view's own pose: centre at the labelled centre, no rotation, scale 1."""
+    return np.array([model.center[0], model.center[1], 0.0, 1.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -62,8 +75,9 @@ class SearchParams:
         At most this many image edge points vote (a random subset).
     seeds : int
         Distinct proposals refined separately in a global search (the candidate modes).
-    anneal_sigma : tuple of (float, float, float)
-        Per refinement stage, the perturbation of ``(x and y px, alpha rad, log scale)``.
+    anneal_sigma : tuple of (float, float, float, float, float)
+        Per refinement stage, the perturbation of ``(x and y px, alpha rad, log scale,
+        u, v)``.
     anneal_beta : tuple of float
         Per stage, the inverse temperature of the resampling weights ``exp(beta score)``.
     posterior_beta : float
@@ -75,6 +89,9 @@ class SearchParams:
     min_contrast : float
         A detection must beat the background level around it by this much (see
         :func:`background_score`), else it is flagged lost.
+    shape_sigma, shape_weight : float
+        The deformation prior: a pose gives up ``shape_weight * (u**2 + v**2) /
+        shape_sigma**2`` of its score.
     """
 
     particles: int = 200
@@ -84,22 +101,24 @@ class SearchParams:
     hough_angle_bins: int = 36
     hough_image_points: int = 1500
     seeds: int = 6
-    anneal_sigma: tuple[tuple[float, float, float], ...] = (
-        (2.0, 0.05, 0.03),
-        (0.8, 0.02, 0.012),
-        (0.3, 0.007, 0.005),
-        (0.12, 0.003, 0.002),
+    anneal_sigma: tuple[tuple[float, ...], ...] = (
+        (2.0, 0.05, 0.03, 0.0, 0.0),
+        (0.8, 0.02, 0.012, 0.01, 0.01),
+        (0.3, 0.007, 0.005, 0.005, 0.005),
+        (0.12, 0.003, 0.002, 0.002, 0.002),
     )
     anneal_beta: tuple[float, ...] = (20.0, 40.0, 80.0, 160.0)
     posterior_beta: float = 200.0
     mode_ratio: float = 0.8
     polish: int = 3
     min_contrast: float = 0.1
+    shape_sigma: float = 0.3
+    shape_weight: float = 0.05
 
 
 @dataclass(frozen=True)
 class Mode:
-    """One mode of the pose posterior: ``pose`` (4,) = (x, y, alpha, scale), its ``score``."""
+    """One mode of the pose posterior: ``pose`` (6,) as in the module docstring, its score."""
 
     pose: np.ndarray
     score: float
@@ -111,16 +130,16 @@ class PoseEstimate:
 
     Attributes
     ----------
-    pose : array (4,)
-        Best ``(x, y, alpha, scale)``: centre (pixels), rotation from the model view
-        (radians), scale.
+    pose : array (6,)
+        Best ``(x, y, alpha, scale, u, v)``: centre (pixels), rotation from the model view
+        (radians), scale, deformation (see the module docstring).
     theta : float
         Image angle of the part's principal axis, radians, wrapped to its symmetry order.
     score : float
         Detection score: the kernel correlation normalised by the model's self-match (1 is
         a perfect match; about 0 no evidence).
-    covariance : array (4, 4)
-        Covariance of ``(x, y, alpha, log scale)`` under the annealed posterior.
+    covariance : array (6, 6)
+        Covariance of ``(x, y, alpha, log scale, u, v)`` under the annealed posterior.
     modes : list of Mode
         Distinct modes, best first (the first is ``pose``); several for a symmetric part.
     lost : bool
@@ -158,12 +177,32 @@ class PoseEstimate:
         return float(self.pose[3])
 
 
-def _transform(offsets: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Model offsets (N, 2) moved by poses (P, 4) -> image x, y arrays (P, N)."""
-    c = np.cos(poses[:, 2:3]) * poses[:, 3:4]
-    s = np.sin(poses[:, 2:3]) * poses[:, 3:4]
-    ox, oy = offsets[None, :, 0], offsets[None, :, 1]
+def _transform(
+    model: AppearanceModel, offsets_ax: np.ndarray, poses: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Model offsets in the axis frame (N, 2) moved by poses (P, 6) -> image x, y (P, N)."""
+    ox, oy = offsets_ax[None, :, 0], offsets_ax[None, :, 1]
+    u, v = poses[:, 4:5], poses[:, 5:6]
+    if np.any(u) or np.any(v):
+        ox, oy = np.exp(u) * ox + v * oy, np.exp(-u) * oy
+    ang = poses[:, 2:3] + model.theta0
+    c = np.cos(ang) * poses[:, 3:4]
+    s = np.sin(ang) * poses[:, 3:4]
     return poses[:, 0:1] + c * ox - s * oy, poses[:, 1:2] + s * ox + c * oy
+
+
+def _normal_angle(model: AppearanceModel, beta: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Image angle (P, N) of model normals at axis-frame angles ``beta`` (N,) under poses.
+
+    Normals map by the inverse transpose of the deformation,
+    ``[[exp(-u), 0], [-v, exp(u)]]``, then rotate with the pose.
+    """
+    u, v = poses[:, 4:5], poses[:, 5:6]
+    base = poses[:, 2:3] + model.theta0
+    if not (np.any(u) or np.any(v)):
+        return beta[None] + base
+    cb, sb = np.cos(beta)[None], np.sin(beta)[None]
+    return np.arctan2(-v * cb + np.exp(u) * sb, np.exp(-u) * cb) + base
 
 
 def score_poses(
@@ -176,8 +215,8 @@ def score_poses(
     model : AppearanceModel
     feats : ImageFeatures
         The image's features (same :class:`FeatureParams` as the model's).
-    poses : array (P, 4)
-        ``(x, y, alpha, scale)`` per pose.
+    poses : array (P, 6)
+        Poses (see the module docstring).
     fine : bool
         Use the fine edge kernel (refinement) rather than the coarse one (search).
 
@@ -187,20 +226,21 @@ def score_poses(
         Weighted mean over the model's points of each point's truncated density ratio
         (edges, gradients) or colour kernel, divided by the self-match; in [0, 1].
     """
-    poses = np.asarray(poses, np.float64).reshape(-1, 4)
+    poses = np.asarray(poses, np.float64).reshape(-1, POSE_DIM)
     w = model.weights
     terms = []
     if w[0] > 0:
-        x, y = _transform(model.edge_xy, poses)
+        x, y = _transform(model, model.edge_ax, poses)
         ref = model.edge_self_fine if fine else model.edge_self_coarse
-        v = sample_edges(feats, x, y, model.edge_angle[None] + poses[:, 2:3], fine)
+        v = sample_edges(feats, x, y, _normal_angle(model, model.edge_beta, poses), fine)
         terms.append((w[0], np.minimum(v / ref, 1.0).mean(axis=1)))
     if w[1] > 0:
-        x, y = _transform(model.grad_xy, poses)
-        v = sample_binned(feats.gradients, x, y, model.grad_angle[None] + poses[:, 2:3], TWO_PI)
+        x, y = _transform(model, model.grad_ax, poses)
+        ang = _normal_angle(model, model.grad_beta, poses)
+        v = sample_binned(feats.gradients, x, y, ang, TWO_PI)
         terms.append((w[1], np.minimum(v / model.grad_self, 1.0).mean(axis=1)))
     if w[2] > 0:
-        x, y = _transform(model.color_xy, poses)
+        x, y = _transform(model, model.color_ax, poses)
         lab, inside = sample_bilinear(feats.lab, x, y)
         d2 = np.sum((lab - model.color_lab[None]) ** 2, axis=2)
         k = np.exp(-d2 / (2.0 * model.color_sigma**2)) * inside
@@ -222,6 +262,7 @@ def hough_proposals(
     radius: float | None = None,
     scales: tuple[float, ...] | None = None,
     alpha_range: tuple[float, float] | None = None,
+    shape: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """Pose proposals from edge-point pairings voting in a Hough accumulator.
 
@@ -240,12 +281,14 @@ def hough_proposals(
         Scales to vote for (default ``params.scales``).
     alpha_range : (centre, half-width), optional
         Only rotations within ``half-width`` radians of ``centre`` are voted for.
+    shape : (u, v)
+        The deformation given to the proposals (the votes are for similarity poses).
 
     Returns
     -------
-    poses : array (K, 4), K <= n
-        ``(x, y, alpha, scale)`` at accumulator cell centres, most votes first, with
-        duplicates (neighbouring cells) suppressed. Empty when nothing votes.
+    poses : array (K, 6), K <= n
+        Poses at accumulator cell centres, most votes first, with duplicates
+        (neighbouring cells) suppressed. Empty when nothing votes.
     """
     n = params.proposals if n is None else n
     scales = np.asarray(scales or params.scales, float)
@@ -258,7 +301,7 @@ def hough_proposals(
         keep = np.hypot(q[:, 0] - cx0, q[:, 1] - cy0) <= (radius or 0.0) + reach
         q, psi = q[keep], psi[keep]
     if len(q) == 0 or len(r) == 0:
-        return np.zeros((0, 4))
+        return np.zeros((0, POSE_DIM))
     if len(q) > params.hough_image_points:
         pick = rng.choice(len(q), size=params.hough_image_points, replace=False)
         q, psi = q[pick], psi[pick]
@@ -294,7 +337,7 @@ def hough_proposals(
         flat_all.append(((k * na + ia[ok]) * hc + iy[ok]) * wc + ix[ok])
     flat = np.concatenate(flat_all)
     if flat.size == 0:
-        return np.zeros((0, 4))
+        return np.zeros((0, POSE_DIM))
     acc = np.bincount(flat, minlength=len(scales) * na * hc * wc)
     cells = _local_maxima(acc, (len(scales), na, hc, wc), 6 * n)[:n]
     ix = cells % wc
@@ -307,6 +350,8 @@ def hough_proposals(
             y_lo + (iy + 0.5) * cell,
             (ia_ + 0.5) * (TWO_PI / na),
             scales[ik],
+            np.full(len(cells), float(shape[0])),
+            np.full(len(cells), float(shape[1])),
         ],
         axis=1,
     )
@@ -386,15 +431,20 @@ def systematic_resample(weights: np.ndarray, n: int, rng: np.random.Generator) -
     return np.searchsorted(c, u, side="left")
 
 
-def perturb(
-    poses: np.ndarray, sigma: tuple[float, float, float], rng: np.random.Generator
-) -> np.ndarray:
-    """Gaussian moves of ``(x, y)`` px, ``alpha`` rad and ``log scale`` (P, 4) -> (P, 4)."""
+def perturb(poses: np.ndarray, sigma, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian moves of poses (P, 6).
+
+    ``sigma`` = ``(x and y px, alpha rad, log scale[, u, v])``; without the last two the
+    deformation is left as it is.
+    """
     out = poses.copy()
     n = len(poses)
     out[:, 0:2] += rng.normal(0.0, sigma[0], (n, 2))
     out[:, 2] += rng.normal(0.0, sigma[1], n)
     out[:, 3] *= np.exp(rng.normal(0.0, sigma[2], n))
+    if len(sigma) > 3:
+        out[:, 4] += rng.normal(0.0, sigma[3], n)
+        out[:, 5] += rng.normal(0.0, sigma[4], n)
     return out
 
 
@@ -403,28 +453,36 @@ class MotionPrior:
     """A Gaussian prior on the pose (the tracker's prediction), as a score penalty.
 
     The objective maximised is ``score - weight * d2`` with ``d2`` the squared Mahalanobis
-    distance of ``(x, y, alpha, log scale)`` from ``mean`` under the per-axis standard
-    deviations ``sigma = (xy px, alpha rad, log scale)``: the log-posterior of a Gaussian
+    distance of ``(x, y, alpha, log scale, u, v)`` from ``mean`` under the per-axis
+    standard deviations ``sigma = (xy px, alpha rad, log scale, u, v)``: the log-posterior
+    of a Gaussian
     motion model, with ``weight`` the ratio of the likelihood's temperature to the
     prior's. It keeps the estimate where the motion model puts it along directions the
     image does not fix (a part mostly hidden), and costs nothing where it does.
     """
 
     mean: np.ndarray
-    sigma: tuple[float, float, float]
+    sigma: tuple[float, ...]
     weight: float
 
     def penalty(self, poses: np.ndarray) -> np.ndarray:
-        m, (sxy, sa, ss) = self.mean, self.sigma
+        m, (sxy, sa, ss, su, sv) = self.mean, self.sigma
         d2 = ((poses[:, 0] - m[0]) ** 2 + (poses[:, 1] - m[1]) ** 2) / sxy**2
         d2 = d2 + (wrap_angle(poses[:, 2] - m[2]) / sa) ** 2
         d2 = d2 + (np.log(poses[:, 3] / m[3]) / ss) ** 2
+        d2 = d2 + ((poses[:, 4] - m[4]) / su) ** 2 + ((poses[:, 5] - m[5]) / sv) ** 2
         return self.weight * d2
 
 
-def _objective(model, feats, poses, fine, prior):
+def shape_penalty(poses: np.ndarray, params: SearchParams) -> np.ndarray:
+    """The deformation prior's cost per pose (P,), in score units."""
+    return params.shape_weight * (poses[:, 4] ** 2 + poses[:, 5] ** 2) / params.shape_sigma**2
+
+
+def _objective(model, feats, poses, fine, prior, params):
     s = score_poses(model, feats, poses, fine=fine)
-    return (s if prior is None else s - prior.penalty(poses)), s
+    o = s - shape_penalty(poses, params)
+    return (o if prior is None else o - prior.penalty(poses)), s
 
 
 def anneal(
@@ -437,6 +495,7 @@ def anneal(
     first_scored: np.ndarray | None = None,
     start: int = 0,
     prior: MotionPrior | None = None,
+    deform: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Annealed importance resampling from the particles, coarse kernel first.
 
@@ -448,7 +507,7 @@ def anneal(
 
     Parameters
     ----------
-    particles : array (P, 4)
+    particles : array (P, 6)
         Starting poses.
     stages : int, optional
         Use only the first ``stages`` stages of the schedule.
@@ -458,11 +517,13 @@ def anneal(
     start : int
         Begin at this stage of the schedule (a polish of a pose already close).
     prior : MotionPrior, optional
+    deform : bool
+        Refine the deformation ``(u, v)`` too (else it is kept as it is).
 
     Returns
     -------
-    best : array (4,)
-    particles : array (P, 4), the last stage's particles
+    best : array (6,)
+    particles : array (P, 6), the last stage's particles
     scores : array (P,), their objective values (fine kernel)
     best_score : float
         The best pose's score (without the prior's penalty).
@@ -474,7 +535,7 @@ def anneal(
     P = np.asarray(particles, float).copy()
     S = first_scored
     if S is None:
-        S, _ = _objective(model, feats, P, start > 0, prior)
+        S, _ = _objective(model, feats, P, start > 0, prior, params)
     best, best_o, best_s = P[int(np.argmax(S))].copy(), -np.inf, 0.0
     have_fine = False
     if start > 0:
@@ -483,23 +544,23 @@ def anneal(
         have_fine = True
     for st, (sg, beta) in enumerate(zip(sig, betas, strict=True), start=start):
         idx = systematic_resample(np.exp(beta * (S - S.max())), n, rng)
-        P = perturb(P[idx], sg, rng)
+        P = perturb(P[idx], sg if deform else sg[:3], rng)
         fine = st > 0
         if have_fine:
             P[0] = best
-        S, raw = _objective(model, feats, P, fine, prior)
+        S, raw = _objective(model, feats, P, fine, prior, params)
         if fine:
             i = int(np.argmax(S))
             if S[i] > best_o:
                 best, best_o, best_s = P[i].copy(), float(S[i]), float(raw[i])
             have_fine = True
     if not have_fine:  # a coarse-only schedule: rescore with the fine kernel
-        S, raw = _objective(model, feats, P, True, prior)
+        S, raw = _objective(model, feats, P, True, prior, params)
         i = int(np.argmax(S))
         best, best_o, best_s = P[i].copy(), float(S[i]), float(raw[i])
     w = np.exp(params.posterior_beta * (S - S.max()))
     mean = _weighted_mean(P, w)
-    mo, ms = _objective(model, feats, mean[None], True, prior)
+    mo, ms = _objective(model, feats, mean[None], True, prior, params)
     if mo[0] > best_o:
         best, best_s = mean, float(ms[0])
     return best, P, S, best_s
@@ -515,6 +576,8 @@ def _weighted_mean(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
             np.sum(w * poses[:, 1]),
             a0 + np.sum(w * da),
             math.exp(np.sum(w * np.log(poses[:, 3]))),
+            np.sum(w * poses[:, 4]),
+            np.sum(w * poses[:, 5]),
         ]
     )
 
@@ -522,7 +585,7 @@ def _weighted_mean(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 def posterior_covariance(
     poses: np.ndarray, scores: np.ndarray, center: np.ndarray, beta: float
 ) -> np.ndarray:
-    """Covariance (4, 4) of ``(x, y, alpha, log scale)`` under weights ``exp(beta score)``.
+    """Covariance (6, 6) of ``(x, y, alpha, log scale, u, v)`` under ``exp(beta score)``.
 
     Angles are taken relative to ``center``'s (wrapped), so the covariance is meaningful
     across the +-pi seam.
@@ -535,12 +598,14 @@ def posterior_covariance(
             poses[:, 1] - center[1],
             wrap_angle(poses[:, 2] - center[2]),
             np.log(poses[:, 3] / center[3]),
+            poses[:, 4] - center[4],
+            poses[:, 5] - center[5],
         ],
         axis=1,
     )
     mu = w @ d
     dd = d - mu
-    return (dd * w[:, None]).T @ dd + np.diag([1e-4, 1e-4, 1e-8, 1e-8])
+    return (dd * w[:, None]).T @ dd + np.diag([1e-4, 1e-4, 1e-8, 1e-8, 1e-8, 1e-8])
 
 
 def background_score(
@@ -643,7 +708,7 @@ def estimate_pose(
     rng = rng or np.random.default_rng(0)
     props = hough_proposals(model, feats, params, rng, center=center, radius=radius, scales=scales)
     if len(props) == 0:
-        at = np.array([feats.width / 2.0, feats.height / 2.0, 0.0, 1.0])
+        at = np.array([feats.width / 2.0, feats.height / 2.0, 0.0, 1.0, 0.0, 0.0])
         return make_estimate(model, at, 0.0, at[None], np.zeros(1), params, lost_score)
     coarse = score_poses(model, feats, props, fine=False)
     order = np.argsort(-coarse, kind="stable")
@@ -653,7 +718,7 @@ def estimate_pose(
     for seed in seeds:
         start = perturb(np.repeat(seed[None], per_seed, axis=0), params.anneal_sigma[0], rng)
         start[0] = seed
-        best, P, S, s = anneal(model, feats, start, params, rng)
+        best, P, S, s = anneal(model, feats, start, params, rng, deform=False)
         results.append((s, best, P, S))
     results.sort(key=lambda r: -r[0])
     # polish the candidate modes (the best and any close to it) with all the particles

@@ -24,6 +24,7 @@ from taskverify.extraction.pose import (
     SearchParams,
     anneal,
     hough_proposals,
+    identity_pose,
     make_estimate,
     perturb,
     score_poses,
@@ -41,8 +42,8 @@ class TrackParams:
         Share of the particles replaced by fresh proposals each frame.
     lost_score : float
         Normalised score below which a frame is flagged lost.
-    motion : (float, float, float)
-        Diffusion per frame of ``(x and y px, alpha rad, log scale)``.
+    motion : (float, float, float, float, float)
+        Diffusion per frame of ``(x and y px, alpha rad, log scale, u, v)``.
     velocity_damping : float
         The predicted image velocity is the last displacement times this factor.
     search_radius_px : float
@@ -62,7 +63,7 @@ class TrackParams:
 
     reseed_fraction: float = 0.2
     lost_score: float = 0.3
-    motion: tuple[float, float, float] = (3.0, 0.04, 0.015)
+    motion: tuple[float, float, float, float, float] = (3.0, 0.04, 0.015, 0.02, 0.02)
     velocity_damping: float = 0.8
     search_radius_px: float = 32.0
     search_angle_rad: float = 0.4
@@ -80,9 +81,10 @@ class PoseTracker:
     search : SearchParams
     track : TrackParams
     rng : numpy Generator
-    initial : array (4,), optional
-        Starting pose ``(x, y, alpha, scale)``; default the model view's own pose (the
-        model centre, no rotation, scale 1), right for the model view's episode.
+    initial : array (6,), optional
+        Starting pose (see :mod:`taskverify.extraction.pose`); default the model view's
+        own pose (the model centre, no rotation, scale 1, no deformation), right for the
+        model view's episode.
     """
 
     def __init__(
@@ -97,11 +99,7 @@ class PoseTracker:
         self.search = search
         self.track = track
         self.rng = rng
-        start = (
-            np.array([model.center[0], model.center[1], 0.0, 1.0])
-            if initial is None
-            else np.asarray(initial, float).copy()
-        )
+        start = identity_pose(model) if initial is None else np.asarray(initial, float).copy()
         self.pose = start
         self.velocity = np.zeros(2)
         self.lost = False
@@ -135,6 +133,7 @@ class PoseTracker:
                 radius=self.track.search_radius_px,
                 scales=tuple(pred[3] * np.exp([-ls, 0.0, ls])),
                 alpha_range=(pred[2], self.track.search_angle_rad),
+                shape=(pred[4], pred[5]),
             )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
         prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)

@@ -104,8 +104,8 @@ class TrainConfig:
     """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
-    detector_min_size: int = 320  # internal resolution (shorter side), pixels
-    detector_max_size: int = 400  # internal resolution (longer side at most), pixels
+    detector_min_size: int = 160  # internal resolution (shorter side), pixels
+    detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     detector_iterations: int = 1500
     detector_batch: int = 4
     detector_lr: float = 0.01
@@ -116,14 +116,14 @@ class TrainConfig:
     detector_head_dim: int = 256  # box head MLP width (4096 in the paper's ZF net)
     detector_roi_pool: str = "pool"  # "pool" (RoI max-pooling, as the paper) or "align"
     detector_roi_size: int = 7  # pooled side (6 in the paper's ZF net)
-    detector_rois_per_image: int = 128  # sampled RoIs per image for the box head
+    detector_rois_per_image: int = 64  # sampled RoIs per image for the box head
     detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
     detector_rpn_post_nms: int = 500  # (halved at inference)
     detector_hflip: bool = True  # random horizontal flips in training
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
-    regressor_iterations: int = 1500
+    regressor_iterations: int = 600
     regressor_batch: int = 32
     regressor_lr: float = 0.01
     regressor_warmup: int = 100
@@ -154,16 +154,41 @@ class StatusConfig:
 
 @dataclass(frozen=True)
 class GuideConfig:
-    """Closed-loop guidance (paper II-B)."""
+    """Closed-loop guidance (paper II-B, III-C) and the robot trials; see
+    :mod:`taskverify.control` for how each setting is used. Metres, radians, m^2."""
 
-    dk: float = 0.1
-    observation_variance: float = 1e-4
-    max_steps: int = 30
-    random_motion_m: float = 0.002
+    # the loop
+    dk: float = 0.1  # phase step along the plan (paper)
+    observation_variance: float = 1e-4  # ProMP conditioning on each observation (paper)
+    goal_variance: float = 1e-6  # conditioning of the plan's end on the goal estimate
+    max_steps: int = 40  # control steps (commands or holds) before failure is declared
+    success_confirmations: int = 1  # consecutive verified observations that end the loop
+    align_phase: float = 0.7  # phase by which the tool has the goal orientation
+    # the goal: cameras fused with the robot's prior, per axis
+    goal_window: int = 6  # last visual goal estimates averaged
+    vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
+    prior_std_m: tuple[float, ...] = (0.006, 0.006, 0.0015)  # spread of the goal prior (x, y, z)
+    # bad observations: hold and look again
+    jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion
+    max_rejections: int = 3  # consecutive jumps after which the new value is accepted
+    # the end: attempts at the goal, then small random motions
+    settle_attempts: int = 2  # straight attempts at the goal estimate first
+    random_motion_m: float = 0.0015  # radius of the random lateral offsets (paper: 1e-4)
+    random_yaw_rad: float = 0.04  # range of their turn about the vertical
+    lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
+    press_m: float = 0.003  # descents aim this far below the goal (contact stops them)
+    # calibration error of the trials (taskverify.world.calibration)
     calibration_error_m: float = 0.008
     calibration_error_rad: float = 0.05
-    trials: int = 20
+    # safety limits (taskverify.control.safety), checked before every command
     max_step_m: float = 0.05
+    max_rotation_rad: float = 0.3
+    joint_margin_rad: float = 0.05
+    workspace_min: tuple[float, ...] = (0.25, -0.45, 0.0)  # box around the table workspace
+    workspace_max: tuple[float, ...] = (0.95, 0.45, 0.40)
+    # trials
+    trials: int = 20  # per task and condition
+    frames_of_trial: int = 0  # the trial whose frames are saved as PNGs (-1: none)
 
 
 @dataclass(frozen=True)
@@ -204,11 +229,25 @@ class Config:
                     detector_iterations=20000,
                     detector_batch=2,
                     detector_lr=0.001,
+                    detector_warmup=500,
+                    detector_lr_steps=(0.5,),
+                    detector_head_dim=4096,
+                    detector_roi_size=6,
+                    detector_rois_per_image=128,
+                    detector_rpn_pre_nms=6000,
+                    detector_rpn_post_nms=2000,
                     regressor_backbone="alexnet",
                     regressor_crop=227,
+                    regressor_head_dim=4096,
                     regressor_iterations=20000,
                     regressor_batch=64,
                     regressor_lr=1e-3,
+                    regressor_warmup=500,
+                    regressor_lr_steps=(0.5,),
+                    val_every=1000,
+                    checkpoint_every=1000,
+                    val_images=200,
+                    workers=4,
                 ),
                 guide=GuideConfig(trials=20),
             )

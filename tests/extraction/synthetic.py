@@ -215,7 +215,7 @@ def make_recording(
     obj = plate(0.06, 0.02)
     tgt = plate(0.10, 0.06)
     tgt_pos = np.array([0.0, 0.0, 0.0])
-    start = np.array([-0.06, -0.05, 0.08])
+    start = np.array([0.08, -0.07, 0.08])  # clear of the target in both views
     goal = np.array([0.0, 0.0, 0.01])
     positions = start + (goal - start) * np.linspace(0, 1, frames)[:, None]
     yaws = np.linspace(0.5, 0.0, frames)

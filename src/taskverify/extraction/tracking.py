@@ -1,13 +1,15 @@
 """Tracking a part through an episode: a particle filter over image-plane poses.
 
 Each frame the particles are **diffused** (constant-velocity prediction plus Gaussian
-motion noise), part of them is **re-seeded** from fresh Hough proposals near the prediction
-(from the whole image while the part is lost), so the filter recovers from a wrong turn
-without a restart, then all are **re-weighted** by the kernel-correlation score and refined
-by the annealing schedule of :func:`taskverify.extraction.pose.anneal`. A frame whose
-best score falls below ``lost_score`` (or, where the motion model expected the part,
-below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, the
-filter keeps its previous state and searches wider at the next frame.
+motion noise), part of them is **re-seeded** from fresh Hough proposals near the
+prediction, so the filter recovers from a wrong turn without a restart, then all are
+**re-weighted** by the kernel-correlation score (with the motion model as a prior) and
+refined by the annealing schedule of :func:`taskverify.extraction.pose.anneal`. A frame
+whose best score falls below ``lost_score`` (or, where the motion model expected the part,
+below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, and
+from the next frame on the whole image is searched
+(:func:`taskverify.extraction.pose.estimate_pose`) until the part is found again, where
+the filter restarts.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from taskverify.extraction.pose import (
     PoseEstimate,
     SearchParams,
     anneal,
+    estimate_pose,
     hough_proposals,
     identity_pose,
     make_estimate,
@@ -110,6 +113,8 @@ class PoseTracker:
 
     def update(self, feats: ImageFeatures) -> PoseEstimate:
         """Track into the next frame; returns its estimate (``lost`` set when unsure)."""
+        if self.lost:
+            return self._redetect(feats)
         n = self.search.particles
         rng = self.rng
         pred = self.pose.copy()
@@ -119,22 +124,19 @@ class PoseTracker:
         moved = perturb(moved, self.track.motion, rng)
         moved[0] = pred
         k = round(self.track.reseed_fraction * n)
-        if self.lost:
-            fresh = hough_proposals(self.model, feats, self.search, rng, n=k)
-        else:
-            ls = self.track.search_log_scale
-            fresh = hough_proposals(
-                self.model,
-                feats,
-                self.search,
-                rng,
-                n=k,
-                center=pred[:2],
-                radius=self.track.search_radius_px,
-                scales=tuple(pred[3] * np.exp([-ls, 0.0, ls])),
-                alpha_range=(pred[2], self.track.search_angle_rad),
-                shape=(pred[4], pred[5]),
-            )
+        ls = self.track.search_log_scale
+        fresh = hough_proposals(
+            self.model,
+            feats,
+            self.search,
+            rng,
+            n=k,
+            center=pred[:2],
+            radius=self.track.search_radius_px,
+            scales=tuple(pred[3] * np.exp([-ls, 0.0, ls])),
+            alpha_range=(pred[2], self.track.search_angle_rad),
+            shape=(pred[4], pred[5]),
+        )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
         prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
         S = score_poses(self.model, feats, P, fine=False) - prior.penalty(P)
@@ -150,12 +152,27 @@ class PoseTracker:
         self.particles = P[systematic_resample(w, n, rng)]
         if est.lost:
             self.lost = True
-            self.velocity *= 0.5
+            self.velocity[:] = 0.0
         else:
             step = est.pose[:2] - self.pose[:2]
             self.velocity = self.track.velocity_damping * step if not self.lost else 0 * step
             self.pose = est.pose.copy()
             self.lost = False
+        return est
+
+    def _redetect(self, feats: ImageFeatures) -> PoseEstimate:
+        """While lost: search the whole image; restart the filter where the part is found."""
+        est = estimate_pose(self.model, feats, self.search, self.rng, self.track.lost_score)
+        if not est.lost:
+            self.pose = est.pose.copy()
+            self.velocity[:] = 0.0
+            self.lost = False
+            self.particles = perturb(
+                np.repeat(est.pose[None], self.search.particles, axis=0),
+                self.track.motion,
+                self.rng,
+            )
+            self.particles[0] = est.pose
         return est
 
 

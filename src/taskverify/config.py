@@ -167,7 +167,7 @@ class GuideConfig:
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 6  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
-    prior_std_m: tuple[float, ...] = (0.006, 0.006, 0.0015)  # spread of the goal prior (x, y, z)
+    prior_std_m: tuple[float, ...] = (0.008, 0.008, 0.003)  # spread of the goal prior (x, y, z)
     # bad observations: hold and look again
     jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion
     max_rejections: int = 3  # consecutive jumps after which the new value is accepted
@@ -177,8 +177,9 @@ class GuideConfig:
     random_yaw_rad: float = 0.04  # range of their turn about the vertical
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)
-    # calibration error of the trials (taskverify.world.calibration)
-    calibration_error_m: float = 0.008
+    # calibration error of the trials (taskverify.world.calibration): drawn in [e/2, e]; 15 mm
+    # so that the plier (8 mm tolerance) misses open-loop too, as the peg (1 mm clearance) does
+    calibration_error_m: float = 0.015
     calibration_error_rad: float = 0.05
     # safety limits (taskverify.control.safety), checked before every command
     max_step_m: float = 0.05

@@ -21,6 +21,7 @@ VERBS = (
     "synth",
     "train",
     "evaluate",
+    "guide",
     "assess",
     "report",
     "validate",

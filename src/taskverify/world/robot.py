@@ -186,6 +186,19 @@ class KukaRobot:
         self.set_joints(q0)
         return None
 
+    def preview_ik(self, tool: Pose3D) -> np.ndarray | None:
+        """Joint angles (7,) radians that would put the tool at ``tool``, solved from the
+        current configuration as :meth:`move_to` does, or None; the arm does not move.
+
+        What a safety layer checks against the joint limits before it lets a command run.
+        """
+        q0 = self.joint_positions()
+        try:
+            q = self.solve_ik(tool)
+        finally:
+            self.set_joints(q0)
+        return None if q is None else np.asarray(q, float)
+
     # ------------------------------------------------------------------ motion
     def teleport(self, tool: Pose3D) -> bool:
         """Put the tool at ``tool`` without a path or contact checks (scene set-up)."""

@@ -1,0 +1,73 @@
+"""``taskverify guide DIR``: robot trials in the simulator, the closed loop (estimator +
+ProMP + inverse kinematics) beside the open-loop baseline under the same calibration error;
+per-trial JSON lines in ``DIR/guidance/<task>/<condition>.jsonl`` and the rates in
+``DIR/evaluation/metrics.json`` under ``guidance``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from taskverify.cli.common import add_config_args, config_from_args
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "guide", help="robot trials: closed-loop guidance vs open loop", description=__doc__
+    )
+    p.add_argument("dir", metavar="DIR", help="workspace folder (with a trained model)")
+    p.add_argument(
+        "--task",
+        action="append",
+        dest="tasks",
+        metavar="NAME",
+        help="guided task(s) (default: insertion and plier_strip)",
+    )
+    p.add_argument("--trials", type=int, default=None, help="trials per task and condition")
+    p.add_argument(
+        "--condition",
+        action="append",
+        dest="conditions",
+        metavar="C",
+        help="same, background, novel or camera (default: insertion in same, background and "
+        "novel; plier_strip in camera)",
+    )
+    p.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="run only the open-loop baseline (the plan from the miscalibrated prior, no camera)",
+    )
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="developer option: a ground-truth estimator (with pixel noise) instead of the "
+        "model; results under DIR/guidance/oracle and metrics key guidance_oracle",
+    )
+    p.add_argument(
+        "--pixel-noise",
+        type=float,
+        default=1.0,
+        help="with --oracle: noise of the image centres, pixels (default 1)",
+    )
+    add_config_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.control.trials import run_guidance
+
+    cfg = config_from_args(args)
+    run_guidance(
+        Path(args.dir),
+        args.tasks,
+        cfg,
+        conditions=args.conditions,
+        trials=args.trials,
+        modes=("open",) if args.open_loop else ("closed", "open"),
+        oracle=args.oracle,
+        pixel_noise=args.pixel_noise,
+        progress=sys.stderr.isatty(),
+        log=print,
+    )
+    return 0

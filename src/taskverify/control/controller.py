@@ -1,0 +1,567 @@
+"""The guidance loop of the paper (II-B, III-C): observe, plan with the ProMP, step, re-plan.
+
+:meth:`GuidanceController.run` reads as the paper's loop::
+
+    status = observe()                            # both cameras -> the estimator
+    plan   = ProMP | start (k = 0) | goal (k = 1)  # object relative to target
+    until success is verified or N steps:
+        if k < 1:  step dk along the plan through inverse kinematics
+        else:      a small random motion near the goal (lift, shift, descend)
+        status = observe();  k = phase on the plan;  plan = plan | (k, observed)
+
+The ProMP models the position of the object's centre relative to the target's centre (world
+frame, metres), as the estimator's ``relative_position`` measures it. A step commands the
+tool pose ``current + (desired relative position - observed relative position)``: the
+observation closes the loop, so the robot need not know where the target is. What it cannot
+see it takes from its own prior of the goal tool pose (``goal_prior``, off by the calibration
+error): the tool's orientation (reached by phase ``align_phase``), and, weighed against the
+cameras per axis, the goal position (see :func:`fuse_goal`).
+
+Rules (documented choices):
+
+* **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
+  ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
+  observed relative position ``r_i`` becomes the learned goal ``r_goal`` (the ProMP's mean at
+  k = 1). The mean of the last ``goal_window`` of them, with covariance ``cov_promp(1) +
+  vision_std_m^2 / n``, is fused with the prior (covariance ``diag(prior_std_m^2)``). The
+  cameras dominate across the table; the prior dominates in height when the demonstrated
+  instances disagree about the goal height (the ProMP's ``cov(1)``), as for the pliers.
+* **Phase.** The controller's phase is where the observed point lies on its current plan
+  (:meth:`ProMP.estimate_phase`, searched between the last phase and one step beyond the
+  commanded one; it never decreases). The estimator's own ``phase`` is measured on the
+  unconditioned demonstrations and is not used for control. A move stopped by contact
+  during the approach ends the approach (the object sits on the target).
+* **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
+  jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
+  and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
+  It never moves on a guess.
+* **Steps.** Each control step is one command (or a hold) and one observation; commands are
+  clipped to 0.9 of the safety limits' step length and rotation, and every command passes
+  :class:`~taskverify.control.safety.SafeRobot` first. A refused command is a hold.
+* **End.** After the plan's end (k = 1) without verified success: ``settle_attempts``
+  attempts at the goal estimate, then random ones around it. An attempt lifts the tool by
+  ``lift_m``, moves across to the attempt's position (offset uniformly within a disc of
+  radius ``random_motion_m``, turned by up to ``random_yaw_rad`` about the vertical), and
+  descends to ``press_m`` below the goal. The lift is needed because the kinematic contact
+  model stops a jammed peg instead of letting it slide into the hole. The paper's random
+  motions are +-0.1 mm; here they span what the hole's clearance resolves. Failure after
+  ``max_steps`` steps without verified success.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from taskverify.config import GuideConfig
+from taskverify.control.safety import SafeRobot, SafetyLimits
+from taskverify.errors import InputError, SafetyError
+from taskverify.motion import ProMP
+from taskverify.types import Pose3D, Status
+from taskverify.world.protocols import MoveResult, Robot
+
+# ------------------------------------------------------------------------------ maths
+
+
+def clip_step(current: Pose3D, target: Pose3D, max_m: float, max_rad: float) -> Pose3D:
+    """``target``, or the pose that far along the way from ``current`` that neither the
+    translation exceeds ``max_m`` (metres) nor the rotation ``max_rad`` (radians)."""
+    d = target.position - current.position
+    dist = float(np.linalg.norm(d))
+    r0, r1 = Rotation.from_quat(current.quaternion), Rotation.from_quat(target.quaternion)
+    turn = float((r0.inv() * r1).magnitude())
+    s = 1.0
+    if dist > max_m:
+        s = min(s, max_m / dist)
+    if turn > max_rad:
+        s = min(s, max_rad / turn)
+    if s >= 1.0:
+        return target
+    q = Slerp([0.0, 1.0], Rotation.from_quat(np.stack([current.quaternion, target.quaternion])))
+    return Pose3D(current.position + s * d, q([s]).as_quat()[0])
+
+
+def fuse_goal(
+    prior: np.ndarray, prior_cov: np.ndarray, visual: np.ndarray, visual_cov: np.ndarray
+) -> np.ndarray:
+    """Product of two Gaussian estimates of the goal position, its mean, shape (3,) metres.
+
+    ``(P^-1 + V^-1)^-1 (P^-1 p + V^-1 v)``, computed as ``p + P (P + V)^-1 (v - p)``.
+
+    Parameters
+    ----------
+    prior, visual : array, shape (3,), metres
+    prior_cov, visual_cov : array, shape (3, 3), m^2
+    """
+    p, v = np.asarray(prior, float), np.asarray(visual, float)
+    P, V = np.asarray(prior_cov, float), np.asarray(visual_cov, float)
+    return p + P @ np.linalg.solve(P + V, v - p)
+
+
+def relative_of(status: Any) -> np.ndarray | None:
+    """The status's relative position (3,) metres when it is usable, else None.
+
+    Usable: the status is neither ``unknown`` nor ``success``, and the relative position is
+    three finite numbers. Works on any object with ``status`` and ``relative_position``.
+    """
+    if str(getattr(status, "status", "unknown")) not in (Status.IN_PROGRESS, "in_progress"):
+        return None
+    rel = getattr(status, "relative_position", None)
+    if rel is None:
+        return None
+    try:
+        arr = np.asarray(rel, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        return None
+    return arr
+
+
+# ------------------------------------------------------------------------------ records
+
+
+@dataclass
+class StepRecord:
+    """One control step: what was commanded and what was seen afterwards.
+
+    Attributes
+    ----------
+    step : int
+        0 for the first observation, then 1, 2, ...
+    action : str
+        ``"observe"`` (the first), ``"plan"`` (a step along the plan), ``"settle"`` /
+        ``"random"`` (end attempts), ``"hold"`` (no usable observation), ``"refused"`` (the
+        safety check refused the command), ``"reject"`` (an observation jumped).
+    status : str
+        The estimator's status after the step.
+    confidence : float
+    phase : float or None
+        The controller's phase after the step.
+    command : list of 3 floats or None
+        The last commanded tool position, metres.
+    move : str or None
+        How the last move ended: ``"reached"``, ``"contact"``, ``"unreachable"``.
+    relative_position : list of 3 floats or None
+        The observed relative position, metres.
+    seconds : float
+        Wall time of the step (command, render, assessment).
+    """
+
+    step: int
+    action: str
+    status: str
+    confidence: float
+    phase: float | None = None
+    command: list[float] | None = None
+    move: str | None = None
+    relative_position: list[float] | None = None
+    seconds: float = 0.0
+
+
+@dataclass
+class GuidanceResult:
+    """What a guided (or open-loop) execution ended with.
+
+    Attributes
+    ----------
+    status : Status
+        ``SUCCESS`` when the estimator verified success, ``FAILURE`` after ``max_steps``;
+        ``UNKNOWN`` for the open loop, which has no way to know.
+    steps : int
+        Control steps used (commands and holds).
+    records : list of StepRecord
+    safety : dict
+        ``checked``, ``refused`` and ``refused_by`` of the safety layer.
+    goal_estimate : list of 3 floats or None
+        The final goal tool position the controller believed in, metres.
+    seconds : float
+    """
+
+    status: Status
+    steps: int
+    records: list[StepRecord] = field(default_factory=list)
+    safety: dict[str, Any] = field(default_factory=dict)
+    goal_estimate: list[float] | None = None
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "status": str(self.status),
+            "steps": self.steps,
+            "safety": self.safety,
+            "goal_estimate": self.goal_estimate,
+            "seconds": self.seconds,
+            "records": [asdict(r) for r in self.records],
+        }
+
+
+# ------------------------------------------------------------------------------ controller
+
+
+class GuidanceController:
+    """Closed-loop guidance of a robot by the task status estimator and a ProMP.
+
+    Parameters
+    ----------
+    robot : Robot
+        The arm; its tool is the held object's part frame. Wrapped in a
+        :class:`~taskverify.control.safety.SafeRobot` unless it is one.
+    estimator : object with ``assess(frames, task=...) -> TaskStatus``
+        E.g. :class:`~taskverify.status.TaskStatusEstimator`.
+    promp : ProMP
+        The task's ProMP of the object's centre relative to the target's (3-D, metres).
+    frames : callable () -> dict camera name -> (H, W, 3) uint8
+        Grabs one frame per camera (``world.render`` in the simulator).
+    task : str
+        The task the estimator assesses.
+    cfg : GuideConfig, optional
+    goal_prior : Pose3D, optional
+        The robot's prior of the tool pose that completes the task (its calibration). Gives
+        the goal orientation and is fused with the cameras' goal; without it the orientation
+        is kept and the goal comes from the cameras alone. Required by :meth:`run_open_loop`.
+    centre_in_tool : array (3,), metres
+        The object's labelled centre in the tool frame (the grasp is known to the robot);
+        lets a rotation of the tool keep the centre where the plan wants it.
+    limits : SafetyLimits, optional
+        Default: from ``cfg``.
+    rng : numpy Generator or int, optional
+        Draws the random end motions.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        estimator,
+        promp: ProMP,
+        frames: Callable[[], Mapping[str, np.ndarray]],
+        task: str,
+        *,
+        cfg: GuideConfig | None = None,
+        goal_prior: Pose3D | None = None,
+        centre_in_tool=(0.0, 0.0, 0.0),
+        limits: SafetyLimits | None = None,
+        rng: np.random.Generator | int | None = None,
+    ):
+        self.cfg = cfg or GuideConfig()
+        if not (0.0 < self.cfg.dk <= 1.0):
+            raise InputError(None, f"must be in (0, 1], got {self.cfg.dk}", "guide.dk")
+        if promp.n_dims != 3 or not promp.is_fitted:
+            raise InputError(None, f"needs a fitted 3-D ProMP, got {promp!r}", "promp")
+        limits = limits or SafetyLimits.from_config(self.cfg)
+        self.robot = robot if isinstance(robot, SafeRobot) else SafeRobot(robot, limits)
+        self.estimator = estimator
+        self.promp = promp
+        self.frames = frames
+        self.task = task
+        self.goal_prior = goal_prior
+        self.centre_in_tool = np.asarray(centre_in_tool, float).reshape(3)
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self.r_goal = promp.mean(1.0)[0]  # the learned goal, relative position (3,)
+        self.goal_cov = promp.cov(1.0)[0]  # its spread over the demonstrations (3, 3)
+        self._reset()
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> GuidanceResult:
+        """Guide the robot until success is verified or ``max_steps`` steps have passed."""
+        self._reset()
+        self._first_observation()
+        plan = self._plan() if self.fresh else None
+        while not self.verified and self.step < self.cfg.max_steps:
+            if not self.fresh:
+                action, res = self._hold()
+            elif self.k < 1.0:
+                action, res = self._step_along(plan)
+            else:
+                action, res = self._end_attempt()
+            self._observe(action, res)
+            if self.fresh:
+                plan = self._plan()
+        return self._finish(Status.SUCCESS if self.verified else Status.FAILURE)
+
+    def run_open_loop(self) -> GuidanceResult:
+        """Execute the plan from the goal prior alone, without looking (the baseline).
+
+        The ProMP is conditioned on the relative position the robot *believes* it starts at
+        (its tool pose against ``goal_prior``) and on the learned goal; the robot steps dk
+        along it, then makes one straight attempt at the prior goal (lift, across, descend
+        to ``press_m`` below). Nothing is observed, so nothing is verified: the status is
+        ``UNKNOWN`` and only the world knows the outcome.
+        """
+        if self.goal_prior is None:
+            raise InputError(None, "the open loop needs the robot's goal prior", "goal_prior")
+        self._reset()
+        t0 = time.perf_counter()
+        start = self.robot.end_effector_pose()
+        self.start_rotation = Rotation.from_quat(start.quaternion)
+        goal_centre = self._centre(self.goal_prior)
+        rel0 = self._centre(start) - goal_centre + self.r_goal  # what it believes it sees
+        plan = self.promp.condition_many([0.0, 1.0], np.stack([rel0, self.r_goal]), self._covs(2))
+        self.records.append(StepRecord(0, "start", "unknown", 0.0, 0.0))
+        k = 0.0
+        while k < 1.0 - 1e-9 and self.step < self.cfg.max_steps:
+            k = min(1.0, k + self.cfg.dk)
+            centre = goal_centre - self.r_goal + plan.mean(k)[0]
+            rot = self._rotation_at(k)
+            res = self._command(self._tool_at(centre, rot))
+            self._record_blind("plan", k, res)
+        goal = self.goal_prior
+        for _ in range(3):  # clipped steps may leave it short of the prior goal
+            if self.step >= self.cfg.max_steps:
+                break
+            if (
+                float(np.linalg.norm(self.robot.end_effector_pose().position - goal.position))
+                < 1e-3
+            ):
+                break
+            res = self._command(goal)
+            self._record_blind("plan", 1.0, res)
+            if res is not None and res.stopped_by_contact:
+                break
+        if self.step < self.cfg.max_steps:
+            res = self._attempt(goal.position, 0.0)
+            self._record_blind("settle", 1.0, res)
+        self.goal_estimate = goal.position.copy()
+        return self._finish(Status.UNKNOWN, t0)
+
+    # ------------------------------------------------------------------ state
+    def _reset(self) -> None:
+        self.step = 0
+        self.k = 0.0
+        self.records: list[StepRecord] = []
+        self.phases: list[float] = []  # conditioned observations: phases (m,)
+        self.points: list[np.ndarray] = []  # and relative positions (m, 3)
+        self.goal_samples: deque[np.ndarray] = deque(maxlen=max(1, self.cfg.goal_window))
+        self.rel: np.ndarray | None = None  # the last accepted observation
+        self.tool_at_rel: Pose3D | None = None  # the tool pose when it was seen
+        self.rejections = 0
+        self.fresh = False
+        self.verified = False
+        self.end_attempts = 0
+        self.confirmations = 0
+        self.goal_estimate: np.ndarray | None = None
+        self.start_rotation: Rotation | None = None
+        self.last_command: list[float] | None = None
+        self._t0 = self._step_t0 = time.perf_counter()
+
+    # ------------------------------------------------------------------ observing
+    def _assess(self):
+        return self.estimator.assess(self.frames(), task=self.task)
+
+    def _first_observation(self) -> None:
+        """Observe until the object and target are seen (holding in place); k = 0 there."""
+        self._begin_step(count=False)
+        self.start_rotation = Rotation.from_quat(self.robot.end_effector_pose().quaternion)
+        self._observe("observe", None)
+        while not self.fresh and not self.verified and self.step < self.cfg.max_steps:
+            self._observe(*self._hold())
+
+    def _observe(self, action: str, res: MoveResult | None) -> None:
+        """Observe after a step: verify success, gate the observation, update the phase.
+
+        Sets ``verified`` and ``fresh`` (a new observation was accepted since the last
+        move).
+        """
+        status = self._assess()
+        ok = str(getattr(status, "status", "")) == Status.SUCCESS
+        self.confirmations = self.confirmations + 1 if ok else 0
+        self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
+        rel = relative_of(status)
+        self.fresh = False
+        if rel is not None and self.rel is not None:
+            tool = self.robot.end_effector_pose()
+            predicted = self.rel + self._centre(tool) - self._centre(self.tool_at_rel)
+            if np.linalg.norm(rel - predicted) > self.cfg.jump_gate_m:
+                self.rejections += 1
+                if self.rejections < self.cfg.max_rejections:
+                    self.records.append(self._record("reject", status, rel, res))
+                    return
+                self.goal_samples.clear()  # the scene is not what it was: start afresh
+        if rel is not None:
+            self.rejections = 0
+            if self.rel is None:
+                self.k = 0.0
+            elif self.k < 1.0:
+                if res is not None and res.stopped_by_contact:
+                    self.k = 1.0  # it sits on the target: the approach is over
+                else:
+                    self.k = self._phase_of(rel)
+            self._accept(rel, self.k)
+        self.records.append(self._record(action, status, rel, res))
+
+    def _accept(self, rel: np.ndarray, phase: float) -> None:
+        tool = self.robot.end_effector_pose()
+        self.rel, self.tool_at_rel = rel, tool
+        self.phases.append(float(phase))
+        self.points.append(rel)
+        self.goal_samples.append(
+            self._centre(tool)
+            + (self.r_goal - rel)
+            - self._goal_rotation().apply(self.centre_in_tool)
+        )
+        self.fresh = True
+
+    def _phase_of(self, rel: np.ndarray) -> float:
+        plan = self._plan()
+        hi = min(1.0, self.k + 2.0 * self.cfg.dk)
+        grid = np.linspace(self.k, hi, 41) if hi > self.k else np.array([self.k])
+        k = plan.estimate_phase(rel, grid=grid, cov=self.cfg.observation_variance)
+        k = max(self.k, float(k))
+        return 1.0 if k > 1.0 - 1e-6 else k
+
+    # ------------------------------------------------------------------ planning
+    def _covs(self, m: int) -> np.ndarray:
+        covs = np.repeat(np.eye(3)[None] * self.cfg.observation_variance, m, axis=0)
+        covs[-1] = np.eye(3) * self.cfg.goal_variance
+        return covs
+
+    def _plan(self) -> ProMP:
+        """The ProMP conditioned on every accepted observation and on the current goal."""
+        goal_rel = self.rel + self._centre(self._goal_pose()) - self._centre(self.tool_at_rel)
+        phases = [*self.phases, 1.0]
+        ys = np.stack([*self.points, goal_rel])
+        return self.promp.condition_many(phases, ys, self._covs(len(phases)))
+
+    def _goal_rotation(self) -> Rotation:
+        if self.goal_prior is not None:
+            return Rotation.from_quat(self.goal_prior.quaternion)
+        return self.start_rotation or Rotation.identity()
+
+    def _goal_pose(self) -> Pose3D:
+        """The fused goal tool pose (see the module docstring)."""
+        samples = np.stack(self.goal_samples)
+        visual = samples.mean(axis=0)
+        if self.goal_prior is None:
+            pos = visual
+        else:
+            vis_cov = self.goal_cov + np.eye(3) * self.cfg.vision_std_m**2 / len(samples)
+            prior_cov = np.diag(np.asarray(self.cfg.prior_std_m, float) ** 2)
+            pos = fuse_goal(self.goal_prior.position, prior_cov, visual, vis_cov)
+        self.goal_estimate = pos
+        return Pose3D(pos, self._goal_rotation().as_quat())
+
+    def _rotation_at(self, k: float) -> Rotation:
+        s = 1.0 if self.cfg.align_phase <= 0 else min(1.0, k / self.cfg.align_phase)
+        pair = Rotation.from_quat(
+            np.stack([self.start_rotation.as_quat(), self._goal_rotation().as_quat()])
+        )
+        return Slerp([0.0, 1.0], pair)([s])[0]
+
+    def _centre(self, tool: Pose3D) -> np.ndarray:
+        """The object's centre (3,) metres when the tool is at ``tool``."""
+        return tool.position + Rotation.from_quat(tool.quaternion).apply(self.centre_in_tool)
+
+    def _tool_at(self, centre: np.ndarray, rot: Rotation) -> Pose3D:
+        """The tool pose that puts the object's centre at ``centre`` with orientation ``rot``."""
+        return Pose3D(centre - rot.apply(self.centre_in_tool), rot.as_quat())
+
+    # ------------------------------------------------------------------ acting
+    def _step_along(self, plan: ProMP) -> tuple[str, MoveResult | None]:
+        """Step dk along the plan: current tool + (desired - observed) relative position."""
+        self._begin_step()
+        k_next = min(1.0, self.k + self.cfg.dk)
+        desired = plan.mean(k_next)[0]
+        tool = self.robot.end_effector_pose()
+        centre = self._centre(tool) + (desired - self.rel)
+        return "plan", self._command(self._tool_at(centre, self._rotation_at(k_next)))
+
+    def _hold(self) -> tuple[str, None]:
+        """No usable observation since the last move: stay, and look again."""
+        self._begin_step()
+        return "hold", None
+
+    def _end_attempt(self) -> tuple[str, MoveResult | None]:
+        """One attempt at the goal: straight for the first few, then small random motions."""
+        self._begin_step()
+        goal = self._goal_pose().position
+        n = self.end_attempts
+        self.end_attempts += 1
+        if n < self.cfg.settle_attempts:
+            return "settle", self._attempt(goal, 0.0)
+        r = self.cfg.random_motion_m * math.sqrt(self.rng.uniform())
+        a = self.rng.uniform(-math.pi, math.pi)
+        offset = np.array([r * math.cos(a), r * math.sin(a), 0.0])
+        yaw = self.rng.uniform(-1.0, 1.0) * self.cfg.random_yaw_rad
+        return "random", self._attempt(goal + offset, yaw)
+
+    def _attempt(self, position: np.ndarray, yaw: float) -> MoveResult | None:
+        """Lift by ``lift_m``, move across to ``position`` (turned by ``yaw`` about the
+        vertical), descend to ``press_m`` below it. Returns the last move's result (None if
+        a command was refused)."""
+        rot = Rotation.from_rotvec([0.0, 0.0, yaw]) * self._goal_rotation()
+        q = rot.as_quat()
+        now = self.robot.end_effector_pose()
+        up = Pose3D(now.position + np.array([0.0, 0.0, self.cfg.lift_m]), now.quaternion)
+        high = max(up.position[2], position[2])
+        across = Pose3D(np.array([position[0], position[1], high]), q)
+        down = Pose3D(position - np.array([0.0, 0.0, self.cfg.press_m]), q)
+        res = None
+        for pose in (up, across, down):
+            res = self._command(pose)
+            if res is None:
+                return None
+        return res
+
+    def _command(self, pose: Pose3D) -> MoveResult | None:
+        """Send one command (clipped to 0.9 of the safety limits); None if refused."""
+        lim = self.robot.limits
+        now = self.robot.end_effector_pose()
+        pose = clip_step(now, pose, 0.9 * lim.max_step_m, 0.9 * lim.max_rotation_rad)
+        self.last_command = pose.position.tolist()
+        try:
+            return self.robot.move_to(pose)
+        except SafetyError:
+            return None
+
+    def _begin_step(self, count: bool = True) -> None:
+        self.step += int(count)
+        self._step_t0 = time.perf_counter()
+        self.last_command = None
+
+    # ------------------------------------------------------------------ results
+    def _record(self, action: str, status, rel, res: MoveResult | None) -> StepRecord:
+        moved = action in ("plan", "settle", "random")
+        return StepRecord(
+            step=self.step,
+            action="refused" if moved and res is None else action,
+            status=str(getattr(status, "status", "unknown")),
+            confidence=float(np.nan_to_num(getattr(status, "confidence", 0.0) or 0.0)),
+            phase=None if self.rel is None else float(self.k),
+            command=self.last_command,
+            move=None if res is None else res.reason,
+            relative_position=None if rel is None else [float(v) for v in rel],
+            seconds=time.perf_counter() - self._step_t0,
+        )
+
+    def _record_blind(self, action: str, k: float, res: MoveResult | None) -> None:
+        self.step += 1
+        self.records.append(
+            StepRecord(
+                self.step,
+                action if res is not None else "refused",
+                "unknown",
+                0.0,
+                k,
+                self.last_command,
+                None if res is None else res.reason,
+            )
+        )
+
+    def _finish(self, status: Status, t0: float | None = None) -> GuidanceResult:
+        return GuidanceResult(
+            status=status,
+            steps=self.step,
+            records=self.records,
+            safety=self.robot.counts(),
+            goal_estimate=None
+            if self.goal_estimate is None
+            else np.asarray(self.goal_estimate).tolist(),
+            seconds=time.perf_counter() - (self._t0 if t0 is None else t0),
+        )

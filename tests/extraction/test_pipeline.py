@@ -1,0 +1,162 @@
+"""extract_task end to end on a tiny synthetic recording (two planar parts, two cameras),
+and the ``taskverify extract`` verb."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from taskverify.cli.main import main
+from taskverify.config import Config, config_hash
+from taskverify.dataset import Episode, Workspace, read_json
+from taskverify.errors import InputError
+from taskverify.extraction import extract_task
+
+from .synthetic import make_recording
+
+VIEW_KEYS = {"x", "y", "theta", "scale", "score", "lost"}
+
+
+@pytest.fixture(scope="module")
+def extracted(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ws")
+    info = make_recording(root, frames=6, success=2)
+    result = extract_task(root, "insertion", Config.profile("quick"))
+    return root, info, result
+
+
+def test_outputs_follow_the_format(extracted):
+    root, _, result = extracted
+    folder = Workspace(root).extraction("insertion")
+    assert not result["skipped"] and result["demos"] == 1 and result["success_captures"] == 2
+    doc = read_json(folder / "trajectories.json")
+    assert doc["task"] == "insertion" and doc["symmetry_order"] == 2
+    assert doc["cameras"] == ["base", "side"]
+    (demo,) = doc["demos"]
+    assert demo["episode"] == "recordings/insertion/demo/plate_000"
+    assert demo["instance"] == "plate" and len(demo["frames"]) == 6
+    phases = [f["phase"] for f in demo["frames"]]
+    assert phases[0] == 0.0 and phases[-1] == 1.0 and np.all(np.diff(phases) > 0)
+    for fr in demo["frames"]:
+        assert set(fr) == {
+            "index",
+            "time",
+            "phase",
+            "views",
+            "object_position",
+            "target_position",
+            "relative_position",
+            "relative_yaw",
+        }
+        for cam in ("base", "side"):
+            for role in ("object", "target"):
+                assert set(fr["views"][cam][role]) == VIEW_KEYS
+        if fr["relative_position"] is not None:
+            o, t = np.array(fr["object_position"]), np.array(fr["target_position"])
+            assert np.allclose(fr["relative_position"], o - t)
+    assert all(fr["relative_position"] is not None for fr in demo["frames"])
+    for s in doc["success"]:
+        assert s["episode"].startswith("recordings/insertion/success/")
+        for fr in s["frames"]:
+            for v in fr["views"].values():
+                assert set(v) == {"box", "center", "theta", "score", "lost"}
+                assert not v["lost"] and len(v["box"]) == 4
+
+
+def test_trajectory_is_accurate(extracted):
+    root, info, result = extracted
+    acc = result["accuracy"]
+    assert acc == read_json(Workspace(root).extraction("insertion") / "accuracy.json")["insertion"]
+    assert acc["position_px"] < 1.5
+    assert acc["orientation_rad"] < 0.05
+    assert acc["relative_position_mm"] < 3.0
+    assert acc["lost_fraction"] == 0.0
+    assert acc["success_box_iou"] > 0.9
+    doc = read_json(Workspace(root).extraction("insertion") / "trajectories.json")
+    rel = np.array([f["relative_position"] for f in doc["demos"][0]["frames"]])
+    truth = info["object_positions"] - info["target_position"]
+    assert np.median(np.linalg.norm(rel - truth, axis=1)) < 0.003
+
+
+def test_cutouts_are_rgba_crops_with_centres(extracted):
+    root, _, _ = extracted
+    folder = Workspace(root).extraction("insertion")
+    entries = read_json(folder / "cutouts.json")
+    roles = {(e["camera"], e["role"]) for e in entries}
+    assert roles == {(c, r) for c in ("base", "side") for r in ("object", "target", "success")}
+    for e in entries:
+        assert set(e) == {"instance", "camera", "role", "file", "center", "theta", "source", "box"}
+        img = cv2.imread(str(folder / e["file"]), cv2.IMREAD_UNCHANGED)
+        assert img.ndim == 3 and img.shape[2] == 4
+        assert set(np.unique(img[..., 3])) <= {0, 255}
+        x0, y0, x1, y1 = e["box"]
+        assert img.shape[1] == round(x1 - x0) and img.shape[0] == round(y1 - y0)
+        cx, cy = e["center"]
+        assert 0 <= cx < img.shape[1] and 0 <= cy < img.shape[0]
+        assert -np.pi / 2 <= e["theta"] < np.pi / 2  # wrapped to order 2
+        assert (
+            e["file"] == f"cutouts/plate/{e['camera']}_{e['role']}_" + e["file"].rsplit("_", 1)[1]
+        )
+    # the model-view cut-out's centre is the labelled centre: the centroid of its alpha
+    first = next(e for e in entries if e["role"] == "object" and e["file"].endswith("_0.png"))
+    alpha = cv2.imread(str(folder / first["file"]), cv2.IMREAD_UNCHANGED)[..., 3] > 0
+    assert np.allclose(np.argwhere(alpha)[:, ::-1].mean(axis=0), first["center"], atol=1e-6)
+    ep = Episode.load(root / first["source"]["episode"])
+    assert ep.kind == "demo" and first["source"]["frame"] == 0
+
+
+def test_second_run_is_skipped_and_a_new_config_redone(extracted):
+    root, _, _ = extracted
+    ws = Workspace(root)
+    cfg = Config.profile("quick")
+    assert ws.is_done("extraction", config_hash(cfg.extract), key="insertion")
+    again = extract_task(root, "insertion", cfg)
+    assert again["skipped"] and again["accuracy"]["position_px"] < 1.5
+
+
+def test_a_missing_model_view_mask_is_an_input_error(tmp_path):
+    make_recording(tmp_path, frames=3, success=0)
+    ep_json = tmp_path / "recordings/insertion/demo/plate_000/episode.json"
+    meta = json.loads(ep_json.read_text())
+    del meta["frames"][0]["masks"]
+    ep_json.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="no mask"):
+        extract_task(tmp_path, "insertion", Config.profile("quick"))
+
+
+def test_cli_extract(tmp_path, capsys):
+    assert main(["extract", str(tmp_path)]) == 2  # no recordings
+    assert "no recorded tasks" in capsys.readouterr().err
+    make_recording(tmp_path, frames=3, success=1)
+    assert (
+        main(
+            [
+                "extract",
+                str(tmp_path),
+                "--task",
+                "insertion",
+                "--set",
+                "extract.particles=60",
+                "--set",
+                "extract.proposals=60",
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "extract insertion: done" in out and "position_px" in out
+    assert (
+        main(
+            [
+                "extract",
+                str(tmp_path),
+                "--set",
+                "extract.particles=60",
+                "--set",
+                "extract.proposals=60",
+            ]
+        )
+        == 0
+    )
+    assert "up to date" in capsys.readouterr().out

@@ -89,6 +89,19 @@ def test_other_settings_start_over(toy_coco, tiny_cfg, tmp_path):
     assert saved["train"]["detector_lr"] == 0.005
 
 
+def test_other_data_start_over(toy_coco, tiny_cfg, tmp_path):
+    # Same number of images, one annotation moved: the checkpoint must not be reused.
+    first = train_detector(toy_coco, tmp_path / "det", tiny_cfg)
+    doc = json.loads(toy_coco.read_text())
+    doc["annotations"][0]["bbox"][0] += 1.0
+    other = tmp_path / "coco.json"
+    other.write_text(json.dumps(doc))
+    again = train_detector(other, tmp_path / "det", tiny_cfg, image_dir=toy_coco.parent)
+    assert first.seconds > 0 and again.seconds > 0
+    same = train_detector(other, tmp_path / "det", tiny_cfg, image_dir=toy_coco.parent)
+    assert same.seconds == 0.0  # now complete for this data
+
+
 def test_seed_changes_the_result(toy_coco, tiny_cfg, tmp_path):
     a = train_regressor(toy_coco, tmp_path / "a", TOY_SYMMETRY_ORDERS, tiny_cfg, seed=0)
     b = train_regressor(toy_coco, tmp_path / "b", TOY_SYMMETRY_ORDERS, tiny_cfg, seed=1)

@@ -13,6 +13,7 @@ Both are plain ``torch.utils.data.Dataset``-compatible objects.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -52,7 +53,11 @@ class Sample:
 
 @runtime_checkable
 class SampleSource(Protocol):
-    """What the training functions read samples from."""
+    """What the training functions read samples from.
+
+    A source may also have a ``fingerprint() -> str`` method naming its content; training
+    resumes a checkpoint only for the same fingerprint (see :func:`fingerprint`).
+    """
 
     class_names: Sequence[str]
 
@@ -101,6 +106,7 @@ class CocoSamples:
     ):
         self.path = Path(coco_path)
         doc = read_coco(self.path)
+        self._digest = hashlib.sha256(self.path.read_bytes()).hexdigest()[:16]
         self.image_dir = Path(image_dir) if image_dir is not None else self.path.parent
         cats = {c["id"]: c for c in doc["categories"]}
         per_image: dict[int, list[dict]] = {im["id"]: [] for im in doc["images"]}
@@ -135,6 +141,10 @@ class CocoSamples:
 
     def __len__(self) -> int:
         return len(self._images)
+
+    def fingerprint(self) -> str:
+        """The annotation file's content hash (images are taken to follow it)."""
+        return f"coco:{self._digest}:{self.image_dir.resolve()}"
 
     def labels(self, index: int) -> np.ndarray:
         """Class labels of image ``index``, shape (N,), without reading the image."""
@@ -184,6 +194,10 @@ class GeneratedSamples:
     def __len__(self) -> int:
         return self.length
 
+    def fingerprint(self) -> str:
+        fn = getattr(self.fn, "__qualname__", type(self.fn).__qualname__)
+        return f"generated:{getattr(self.fn, '__module__', '')}.{fn}:{self.seed}:{self.length}"
+
     def __getitem__(self, index: int) -> Sample:
         if not 0 <= index < self.length:
             raise IndexError(index)
@@ -200,12 +214,24 @@ class Subset:
     def __len__(self) -> int:
         return len(self.indices)
 
+    def fingerprint(self) -> str:
+        idx = hashlib.sha256(np.asarray(self.indices, np.int64).tobytes()).hexdigest()[:16]
+        return f"subset:{fingerprint(self.source)}:{idx}"
+
     def __getitem__(self, index: int) -> Sample:
         return self.source[self.indices[index]]
 
     def labels(self, index: int) -> np.ndarray | None:
         fn = getattr(self.source, "labels", None)
         return None if fn is None else fn(self.indices[index])
+
+
+def fingerprint(source: SampleSource) -> str:
+    """What identifies a source's content: its ``fingerprint()``, else its type and size."""
+    fn = getattr(source, "fingerprint", None)
+    if callable(fn):
+        return str(fn())
+    return f"{type(source).__module__}.{type(source).__qualname__}:{len(source)}"
 
 
 def split_train_val(

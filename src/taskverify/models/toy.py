@@ -218,6 +218,9 @@ class ToySamples:
     def __len__(self) -> int:
         return self.n
 
+    def fingerprint(self) -> str:
+        return f"toy:{self.n}:{self.seed}:{self.width}x{self.height}:{self.length_range}"
+
     def __getitem__(self, index: int) -> Sample:
         if not 0 <= index < self.n:
             raise IndexError(index)

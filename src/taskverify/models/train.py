@@ -36,7 +36,7 @@ from taskverify.config import TrainConfig, config_hash
 from taskverify.errors import InputError
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.models import checkpoint as ckpt
-from taskverify.models.data import SampleSource, open_samples, split_train_val
+from taskverify.models.data import SampleSource, fingerprint, open_samples, split_train_val
 from taskverify.models.detector import build_detector
 from taskverify.models.losses import pose_loss
 from taskverify.models.metrics import detection_metrics, pose_errors
@@ -70,9 +70,10 @@ class TrainResult:
         One entry per validation: ``step``, ``train_loss`` (mean since the last entry),
         ``lr``, ``val_loss`` and the kind's measures (see ``taskverify.models.metrics``).
     seconds : float
-        Wall time of this call's training steps (0 when the checkpoint was complete).
+        Wall time of this call (0 when the checkpoint was complete).
     samples_per_second : float
-        Training images (detector) or crops (regressor) per second in this call.
+        Training images (detector) or crops (regressor) per second of training steps
+        (validation and checkpoint writing excluded).
     """
 
     model: nn.Module
@@ -259,7 +260,7 @@ def _run(
     from tqdm.auto import tqdm
 
     bar = tqdm(total=job.iterations, initial=start, desc=f"train {job.kind}", disable=not show)
-    step, consistent, seen, t0 = start, True, 0, time.perf_counter()
+    step, consistent, seen, t0, t_aside = start, True, 0, time.perf_counter(), 0.0
     try:
         for batch in loader:
             lr = learning_rate(step, job.lr, job.iterations, job.warmup, job.drops)
@@ -287,6 +288,7 @@ def _run(
             bar.update(1)
             bar.set_postfix(loss=f"{running[0] / running[1]:.4f}", refresh=False)
             done = step >= job.iterations
+            t_pause = time.perf_counter()
             if done or step % cfg.val_every == 0:
                 entry = {"step": step, "train_loss": running[0] / running[1], "lr": lr}
                 entry |= job.validate()
@@ -297,6 +299,7 @@ def _run(
                 log.info("%s step %d: %s", job.kind, step, _fmt(entry))
             if done or step % cfg.checkpoint_every == 0:
                 save(step)
+            t_aside += time.perf_counter() - t_pause
             if on_step is not None:
                 on_step(step, {"loss": float(loss.detach()), "lr": lr})
     except BaseException:
@@ -309,7 +312,8 @@ def _run(
         bar.close()
     seconds = time.perf_counter() - t0
     model.eval()
-    return TrainResult(model, out_dir, step, history, seconds, seen / max(seconds, 1e-9))
+    rate = seen / max(seconds - t_aside, 1e-9)
+    return TrainResult(model, out_dir, step, history, seconds, rate)
 
 
 def _identity(batch):
@@ -448,7 +452,7 @@ def train_detector(
                 "iterations": cfg.detector_iterations,
                 "train_images": len(train_src),
                 "val_images": 0 if val_src is None else len(val_src),
-                "config_hash": _hash("detector", cfg, names, seed, len(train_src)),
+                "config_hash": _hash("detector", cfg, names, seed, fingerprint(train_src)),
             },
         )
         return _run(job, cfg, Path(out_dir), seed, device, resume, progress, on_step)
@@ -651,7 +655,13 @@ def train_regressor(
                 "classes": None if classes is None else list(classes),
                 "train_images": len(train_src),
                 "config_hash": _hash(
-                    "regressor", cfg, names, net.symmetry_orders, seed, len(train_src), classes
+                    "regressor",
+                    cfg,
+                    names,
+                    net.symmetry_orders,
+                    seed,
+                    fingerprint(train_src),
+                    classes,
                 ),
             },
         )

@@ -40,6 +40,8 @@ class RecordConfig:
     demos_per_instance: int = 1
     demo_frames: int = 30  # frames per demonstration episode
     success_captures: int = 8  # completed-assembly captures per instance
+    background_episodes: int = 4  # empty-scene captures per task (synthesis backgrounds)
+    background_frames: int = 3  # frames per empty-scene capture
     eval_episodes_per_instance: int = 1
     eval_frames: int = 20  # frames per evaluation episode
     width: int = 400
@@ -218,6 +220,7 @@ class Config:
                     demos_per_instance=1,
                     demo_frames=80,
                     success_captures=40,
+                    background_episodes=20,
                     eval_episodes_per_instance=10,
                     eval_frames=170,
                 ),

@@ -33,6 +33,7 @@ TINY = RecordConfig(
     success_captures=2,
     eval_episodes_per_instance=1,
     eval_frames=4,
+    background_episodes=0,
     workers=1,
 )
 

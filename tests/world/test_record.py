@@ -46,6 +46,7 @@ def test_output_does_not_depend_on_the_number_of_workers(tmp_path):
         success_captures=0,
         eval_episodes_per_instance=1,
         eval_frames=2,
+        background_episodes=0,
     )
     one = record_task(tmp_path / "one", spec, cfg, seed=3, workers=1, progress=False)
     two = record_task(tmp_path / "two", spec, cfg, seed=3, workers=2, progress=False)
@@ -75,7 +76,7 @@ def test_a_worker_that_dies_does_not_hang_the_run(tmp_path, monkeypatch):
 
     monkeypatch.setattr(record, "_RUNNER", die_once)
     spec = small_spec("toolbox", ("red_toolbox",))
-    cfg = TINY.__class__(demo_frames=2, success_captures=1, eval_frames=2)
+    cfg = TINY.__class__(demo_frames=2, success_captures=1, eval_frames=2, background_episodes=0)
     s = record_task(tmp_path, spec, cfg, seed=1, workers=2, progress=False)
     assert (Workspace(tmp_path).recordings(spec.name) / "killed").exists()
     assert s.recorded == 3
@@ -160,3 +161,28 @@ def test_success_captures_place_the_assembly_around_the_table(planning_world):
         w.set_target_pose(st.target_pose)
         w.set_object_pose(st.object_pose)
         assert w.is_success() and not w.in_contact() and st.phase == 1.0
+
+
+def test_background_captures_show_the_empty_scene(tmp_path):
+    import dataclasses
+
+    spec = small_spec("insertion", ("red_square_peg", "green_chair_leg"))
+    cfg = dataclasses.replace(
+        TINY,
+        demos_per_instance=0,
+        success_captures=0,
+        eval_episodes_per_instance=0,
+        background_episodes=2,
+        background_frames=2,
+    )
+    s = record_task(tmp_path, spec, cfg, seed=3, progress=False)
+    assert s.recorded == 2 and s.frames == 4  # one set per task, not per instance
+    eps = find_episodes(Workspace(tmp_path).episodes_dir(spec.name, "background"))
+    assert [e.root.name for e in eps] == ["empty-same-00", "empty-same-01"]
+    for ep in eps:
+        assert ep.kind == "background" and ep.split == "learned"
+        for cam in ep.cameras:
+            mask = ep.mask(0, cam)
+            labels = ep.meta["mask_labels"]
+            assert not np.isin(mask, [labels["object"], labels["target"], labels["hand"]]).any()
+            assert ep.image(0, cam).std() > 2  # a table, not a blank frame

@@ -30,6 +30,8 @@ def procedural_background(
     """A random cloth-like texture under a random light gradient, (H, W, 3) uint8."""
     kind = rng.integers(0, 5)
     c0 = rng.uniform(0, 255, 3).astype(np.float32)
+    if rng.random() < 0.6:  # most table cloths are muted: pull toward their grey
+        c0 = c0.mean() + rng.uniform(0.2, 0.6) * (c0 - c0.mean())
     c1 = np.clip(c0 + rng.normal(0, 60, 3), 0, 255).astype(np.float32)
     yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
     if kind == 0:  # smooth blotches

@@ -107,15 +107,17 @@ class SynthGenerator:
         ``(seed, j)``, so every worker process makes the same pool.
         """
         j = int(rng.integers(self.N_CLOTHS))
-        if j not in self._cloths:
+        if j not in self._cloths:  # 1.5 x the image size, so that crops differ
             crng = np.random.default_rng([self.seed, 7919, j])
-            self._cloths[j] = procedural_background(crng, self.width, self.height)
-        img = self._cloths[j]
+            self._cloths[j] = procedural_background(crng, self.width * 3 // 2, self.height * 3 // 2)
+        big = self._cloths[j]
+        y0 = int(rng.integers(big.shape[0] - self.height + 1))
+        x0 = int(rng.integers(big.shape[1] - self.width + 1))
+        img = big[y0 : y0 + self.height, x0 : x0 + self.width]
         if rng.random() < 0.5:
             img = img[:, ::-1]
         if rng.random() < 0.5:
             img = img[::-1]
-        img = np.roll(img, (int(rng.integers(self.height)), int(rng.integers(self.width))), (0, 1))
         gain = rng.uniform(0.75, 1.25, 3).astype(np.float32)
         lut = np.clip(np.arange(256, dtype=np.float32)[:, None] * gain, 0, 255).astype(np.uint8)
         return cv2.merge([cv2.LUT(img[..., c], lut[:, c]) for c in range(3)])

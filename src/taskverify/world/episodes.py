@@ -313,3 +313,19 @@ def success_plan(
                 break
         out.append(FrameState(i / FRAME_RATE, gp, tp, bool(rng.random() < 0.5), 1.0, "capture"))
     return out
+
+
+OUT_OF_VIEW = Pose3D(np.array([0.0, 0.0, -5.0]))  # far below the floor: not rendered
+
+
+def background_plan(world, rng: np.random.Generator, n_frames: int) -> list[FrameState]:
+    """``n_frames`` captures of the empty scene (no object, target or hand).
+
+    What a user records of their workspace before the demonstrations; synthesis pastes
+    the learned parts onto these frames. The look (cloth, light, sensor) is the episode's.
+    """
+    del rng  # the episode's seed already drew the scene's look
+    return [
+        FrameState(i / FRAME_RATE, OUT_OF_VIEW, OUT_OF_VIEW, False, None, "empty")
+        for i in range(n_frames)
+    ]

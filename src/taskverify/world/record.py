@@ -48,7 +48,7 @@ from taskverify.world.truth import MASK_LABELS
 
 RECORD_FORMAT = 1  # bump when the recorder's output changes for the same config
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-KINDS = ("demo", "success", "eval")
+KINDS = ("demo", "success", "eval", "background")
 
 
 @dataclass(frozen=True)
@@ -161,7 +161,9 @@ def plan_jobs(
         "demo": (cfg.demos_per_instance, cfg.demo_frames, ("learned",)),
         "success": (1 if cfg.success_captures else 0, cfg.success_captures, ("learned",)),
         "eval": (cfg.eval_episodes_per_instance, cfg.eval_frames, ("learned", "novel")),
+        "background": (cfg.background_episodes, cfg.background_frames, ("learned",)),
     }
+    first_learned = next(i.name for i in spec.instances if i.split == "learned")
     jobs = []
     for kind in KINDS:
         n_eps, n_frames, splits = counts[kind]
@@ -170,8 +172,14 @@ def plan_jobs(
         for inst in spec.instances:
             if inst.split not in splits:
                 continue
+            if kind == "background" and inst.name != first_learned:
+                continue  # the empty scene is the same for every instance
             for i in range(n_eps):
-                name = f"{inst.name}-{condition}-{i:02d}"
+                name = (
+                    f"empty-{condition}-{i:02d}"
+                    if kind == "background"
+                    else f"{inst.name}-{condition}-{i:02d}"
+                )
                 folder = workspace.episodes_dir(spec.name, kind) / name
                 jobs.append(
                     EpisodeJob(
@@ -239,7 +247,7 @@ def close_worlds() -> None:
 
 def record_episode(job: EpisodeJob, world=None) -> tuple[int, int]:
     """Record one episode (redoing it from scratch); returns (frames, bytes written)."""
-    from taskverify.world.episodes import demo_plan, eval_plan, success_plan
+    from taskverify.world.episodes import background_plan, demo_plan, eval_plan, success_plan
 
     world = world if world is not None else _world_for(job)
     folder = Path(job.folder)
@@ -247,7 +255,12 @@ def record_episode(job: EpisodeJob, world=None) -> tuple[int, int]:
         shutil.rmtree(folder)
     world.reset(job.instance, seed=job.seed, condition=job.condition)
     rng = np.random.default_rng(job.seed + 1)
-    planner = {"demo": demo_plan, "success": success_plan, "eval": eval_plan}[job.kind]
+    planner = {
+        "demo": demo_plan,
+        "success": success_plan,
+        "eval": eval_plan,
+        "background": background_plan,
+    }[job.kind]
     plan = planner(world, rng, job.frames)
     extra = {
         "config_hash": job.config_hash,

@@ -165,6 +165,45 @@ def _warped_mask_ok(model: AppearanceModel, pose: np.ndarray, size) -> np.ndarra
 
 
 # ---------------------------------------------------------------------------- demos
+class PartsTracker:
+    """Object and target of one camera tracked together, frame by frame.
+
+    The target is tracked first; where it is found, its edges are explained away
+    (:func:`~taskverify.extraction.features.without_edges`) before the object is tracked,
+    so that a peg's hidden bottom is not matched to the hole's rim. The target rests
+    during a demonstration, so it gets half the particles and less diffusion.
+
+    Parameters
+    ----------
+    models : dict role -> AppearanceModel
+        ``"object"`` and ``"target"``, learned in this camera's model view.
+    cfg : ExtractConfig
+    rng : numpy Generator
+    """
+
+    def __init__(
+        self, models: dict[str, AppearanceModel], cfg: ExtractConfig, rng: np.random.Generator
+    ):
+        sp = search_params(cfg)
+        sp_target = dataclasses.replace(sp, particles=max(32, sp.particles // 2))
+        self.models = models
+        self.trackers = {
+            r: PoseTracker(models[r], sp if r == "object" else sp_target, track_params(cfg, r), rng)
+            for r in ROLES
+        }
+
+    def update(self, feats, explain: bool = True) -> dict[str, PoseEstimate]:
+        """Estimates of ``{"target", "object"}`` in the next frame's features."""
+        ests = {"target": self.trackers["target"].update(feats)}
+        if explain and not ests["target"].lost:
+            known = edge_mask(
+                self.models["target"], ests["target"].pose, (feats.width, feats.height)
+            )
+            feats = without_edges(feats, known)
+        ests["object"] = self.trackers["object"].update(feats)
+        return ests
+
+
 def extract_demo(
     ep: Episode,
     cameras: dict,
@@ -197,7 +236,7 @@ def extract_demo(
     if len(cams) < 2:
         raise InputError(ep.path, f"need two calibrated cameras, have {cams}", "cameras")
     order = spec.symmetry_order
-    fp, mp, sp = feature_params(cfg), model_params(cfg), search_params(cfg)
+    fp, mp = feature_params(cfg), model_params(cfg)
     rng = np.random.default_rng([cfg.seed, zlib.crc32(ep.root.name.encode())])
     T = len(ep)
     if T == 0:
@@ -213,7 +252,6 @@ def extract_demo(
         masks = _label_masks(ep, cam, 0)
         t0 = time.perf_counter()
         f0 = compute_features(image0, fp)
-        trackers = {}
         for role in ROLES:
             try:
                 model = learn_model(image0, masks[role], order, mp, fp, rng, features=f0)
@@ -222,25 +260,16 @@ def extract_demo(
                     ep.path, f"{role} in camera {cam!r}, frame 0: {exc.problem}", "masks"
                 ) from exc
             models[(cam, role)] = model
-            trackers[role] = PoseTracker(model, sp, track_params(cfg, role), rng)
             if cutouts is not None:
                 cutouts.add(
                     ep.instance, cam, role, image0, masks[role], model.center, model.theta0, ep, 0
                 )
+        tracker = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
         seconds += time.perf_counter() - t0
         for i in range(T):
             image = image0 if i == 0 else ep.image(i, cam)
             t0 = time.perf_counter()
-            feats = f0 if i == 0 else compute_features(image, fp)
-            # the target first; its edges, where it was found, are explained away for
-            # the object (a hidden peg's bottom must not match the hole's rim)
-            ests = {"target": trackers["target"].update(feats)}
-            if not ests["target"].lost and i > 0:
-                size = (feats.width, feats.height)
-                known = edge_mask(models[(cam, "target")], ests["target"].pose, size)
-                ests["object"] = trackers["object"].update(without_edges(feats, known))
-            else:
-                ests["object"] = trackers["object"].update(feats)
+            ests = tracker.update(f0 if i == 0 else compute_features(image, fp), explain=i > 0)
             seconds += time.perf_counter() - t0
             views[i][cam] = {role: _view(e) for role, e in ests.items()}
             for role, e in ests.items():

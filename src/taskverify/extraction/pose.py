@@ -367,6 +367,13 @@ def _local_maxima(acc: np.ndarray, shape: tuple[int, int, int, int], top: int) -
     top = min(top, nz)
     if top == 0:
         return np.zeros(0, np.int64)
+    if acc.size <= 300_000:  # small (a tracking window): one maximum filter is cheaper
+        from scipy.ndimage import maximum_filter
+
+        a4 = acc.reshape(shape)
+        peak = a4 == maximum_filter(a4, size=3, mode=("nearest", "wrap", "nearest", "nearest"))
+        cand = np.flatnonzero(peak.ravel() & (acc > 0))
+        return cand[np.argsort(-acc[cand], kind="stable")][:top]
     cells = np.argpartition(-acc, top - 1)[:top] if top < acc.size else np.arange(acc.size)
     cells = cells[np.argsort(-acc[cells], kind="stable")]
     ns, na, nh, nw = shape

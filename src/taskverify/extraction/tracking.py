@@ -31,6 +31,7 @@ from taskverify.extraction.pose import (
     make_estimate,
     perturb,
     score_poses,
+    shape_penalty,
     systematic_resample,
 )
 
@@ -139,8 +140,11 @@ class PoseTracker:
         )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
         prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
-        S = score_poses(self.model, feats, P, fine=False) - prior.penalty(P)
-        best, P, S, s = anneal(self.model, feats, P, self.search, rng, first_scored=S, prior=prior)
+        # the diffusion is the first, coarse stage of the annealing: go on from the second
+        S = score_poses(self.model, feats, P) - prior.penalty(P) - shape_penalty(P, self.search)
+        best, P, S, s = anneal(
+            self.model, feats, P, self.search, rng, first_scored=S, prior=prior, start=1
+        )
         # a weak match where the motion model expects the part (a part mostly hidden, as
         # a peg in its hole) is evidence; the same match anywhere else is not
         expected = not self.lost and float(prior.penalty(best[None])[0]) <= (

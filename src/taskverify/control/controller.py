@@ -137,11 +137,16 @@ class StepRecord:
     step : int
         0 for the first observation, then 1, 2, ...
     action : str
-        ``"observe"`` (the first), ``"plan"`` (a step along the plan), ``"settle"`` /
-        ``"random"`` (end attempts), ``"hold"`` (no usable observation), ``"refused"`` (the
-        safety check refused the command), ``"reject"`` (an observation jumped).
+        What the robot did: ``"observe"`` (the first observation), ``"plan"`` (a step along
+        the plan), ``"settle"`` / ``"random"`` (end attempts), ``"hold"`` (nothing, after an
+        observation it could not use), ``"refused"`` (the safety layer refused the command;
+        the arm stayed), ``"start"`` (the open loop's start).
     status : str
         The estimator's status after the step.
+    observation : str
+        What the loop made of it: ``"used"``, ``"success"``, ``"unusable"`` (unknown, or no
+        finite relative position), ``"jump"`` (rejected: too far from the prediction),
+        ``"none"`` (the open loop looks at nothing).
     confidence : float
     phase : float or None
         The controller's phase after the step.
@@ -159,6 +164,7 @@ class StepRecord:
     action: str
     status: str
     confidence: float
+    observation: str = "used"
     phase: float | None = None
     command: list[float] | None = None
     move: str | None = None
@@ -303,8 +309,10 @@ class GuidanceController:
         self.start_rotation = Rotation.from_quat(start.quaternion)
         goal_centre = self._centre(self.goal_prior)
         rel0 = self._centre(start) - goal_centre + self.r_goal  # what it believes it sees
-        plan = self.promp.condition_many([0.0, 1.0], np.stack([rel0, self.r_goal]), self._covs(2))
-        self.records.append(StepRecord(0, "start", "unknown", 0.0, 0.0))
+        plan = self.promp.condition(0.0, rel0, self.cfg.observation_variance).condition(
+            1.0, self.r_goal, self.cfg.goal_variance
+        )
+        self.records.append(StepRecord(0, "start", "unknown", 0.0, "none", 0.0))
         k = 0.0
         while k < 1.0 - 1e-9 and self.step < self.cfg.max_steps:
             k = min(1.0, k + self.cfg.dk)
@@ -336,8 +344,7 @@ class GuidanceController:
         self.step = 0
         self.k = 0.0
         self.records: list[StepRecord] = []
-        self.phases: list[float] = []  # conditioned observations: phases (m,)
-        self.points: list[np.ndarray] = []  # and relative positions (m, 3)
+        self.seen = self.promp  # the ProMP conditioned on every accepted observation
         self.goal_samples: deque[np.ndarray] = deque(maxlen=max(1, self.cfg.goal_window))
         self.rel: np.ndarray | None = None  # the last accepted observation
         self.tool_at_rel: Pose3D | None = None  # the tool pose when it was seen
@@ -375,32 +382,34 @@ class GuidanceController:
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
         rel = relative_of(status)
         self.fresh = False
-        if rel is not None and self.rel is not None:
+        anchor = self.rel is None  # the first usable observation: k = 0 there
+        if rel is not None and not anchor:
             tool = self.robot.end_effector_pose()
             predicted = self.rel + self._centre(tool) - self._centre(self.tool_at_rel)
             if np.linalg.norm(rel - predicted) > self.cfg.jump_gate_m:
                 self.rejections += 1
                 if self.rejections < self.cfg.max_rejections:
-                    self.records.append(self._record("reject", status, rel, res))
+                    self.records.append(self._record(action, status, rel, res, "jump"))
                     return
-                self.goal_samples.clear()  # the scene is not what it was: start afresh
+                # it keeps seeing something else: believe it, forget the past observations
+                self.seen = self.promp
+                self.goal_samples.clear()
+                anchor = True
         if rel is not None:
             self.rejections = 0
-            if self.rel is None:
-                self.k = 0.0
-            elif self.k < 1.0:
+            if not anchor and self.k < 1.0:
                 if res is not None and res.stopped_by_contact:
                     self.k = 1.0  # it sits on the target: the approach is over
                 else:
                     self.k = self._phase_of(rel)
             self._accept(rel, self.k)
-        self.records.append(self._record(action, status, rel, res))
+        seen = "used" if rel is not None else ("success" if ok else "unusable")
+        self.records.append(self._record(action, status, rel, res, seen))
 
     def _accept(self, rel: np.ndarray, phase: float) -> None:
         tool = self.robot.end_effector_pose()
         self.rel, self.tool_at_rel = rel, tool
-        self.phases.append(float(phase))
-        self.points.append(rel)
+        self.seen = self.seen.condition(phase, rel, self.cfg.observation_variance)
         self.goal_samples.append(
             self._centre(tool)
             + (self.r_goal - rel)
@@ -417,17 +426,14 @@ class GuidanceController:
         return 1.0 if k > 1.0 - 1e-6 else k
 
     # ------------------------------------------------------------------ planning
-    def _covs(self, m: int) -> np.ndarray:
-        covs = np.repeat(np.eye(3)[None] * self.cfg.observation_variance, m, axis=0)
-        covs[-1] = np.eye(3) * self.cfg.goal_variance
-        return covs
-
     def _plan(self) -> ProMP:
-        """The ProMP conditioned on every accepted observation and on the current goal."""
+        """The ProMP conditioned on every accepted observation and on the current goal.
+
+        Conditioning is exact and order-free, so the observations accumulate in ``seen``
+        and the goal, which changes as the estimate improves, is added last.
+        """
         goal_rel = self.rel + self._centre(self._goal_pose()) - self._centre(self.tool_at_rel)
-        phases = [*self.phases, 1.0]
-        ys = np.stack([*self.points, goal_rel])
-        return self.promp.condition_many(phases, ys, self._covs(len(phases)))
+        return self.seen.condition(1.0, goal_rel, self.cfg.goal_variance)
 
     def _goal_rotation(self) -> Rotation:
         if self.goal_prior is not None:
@@ -526,13 +532,14 @@ class GuidanceController:
         self.last_command = None
 
     # ------------------------------------------------------------------ results
-    def _record(self, action: str, status, rel, res: MoveResult | None) -> StepRecord:
+    def _record(self, action, status, rel, res: MoveResult | None, seen: str) -> StepRecord:
         moved = action in ("plan", "settle", "random")
         return StepRecord(
             step=self.step,
             action="refused" if moved and res is None else action,
             status=str(getattr(status, "status", "unknown")),
             confidence=float(np.nan_to_num(getattr(status, "confidence", 0.0) or 0.0)),
+            observation=seen,
             phase=None if self.rel is None else float(self.k),
             command=self.last_command,
             move=None if res is None else res.reason,
@@ -548,6 +555,7 @@ class GuidanceController:
                 action if res is not None else "refused",
                 "unknown",
                 0.0,
+                "none",
                 k,
                 self.last_command,
                 None if res is None else res.reason,

@@ -317,6 +317,10 @@ def run_guidance(
             raise InputError(None, f"unknown mode {m!r}; modes are {MODES}", "modes")
     specs = [t if isinstance(t, TaskSpec) else load_task(t) for t in (tasks or GUIDED_TASKS)]
     root = ws.root / "guidance" / ("oracle" if oracle else "")
+    if estimator is None and not oracle and not (ws.models / "estimator.json").is_file():
+        raise InputError(
+            ws.models, f"no trained model: run `taskverify train {ws.root}` first (or --oracle)"
+        )
     if "closed" in modes and estimator is None and not oracle:
         from taskverify.status import TaskStatusEstimator
 

@@ -1,0 +1,143 @@
+"""Small fakes for the guidance loop: a point robot, a scene, scripted estimators, a ProMP.
+
+The scene: a target whose centre is at ``TARGET``; the task is done when the object's centre
+(``CENTRE_IN_TOOL`` from the tool origin) is within 1.5 mm across and 3 mm in height of
+``TARGET + GOAL_REL``. A floor (the "hole's bottom") stops the tool 2 mm below the goal.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from taskverify.motion import ProMP
+from taskverify.types import Pose3D, Status, TaskStatus
+from taskverify.world.protocols import MoveResult
+
+TARGET = np.array([0.6, 0.0, 0.02])
+GOAL_REL = np.array([0.0, 0.0, 0.03])
+CENTRE_IN_TOOL = np.array([0.0, 0.0, 0.05])
+DOWN = Rotation.from_euler("x", np.pi)  # tool z pointing down, like a gripper
+
+
+def centre_of(pose: Pose3D) -> np.ndarray:
+    return pose.position + Rotation.from_quat(pose.quaternion).apply(CENTRE_IN_TOOL)
+
+
+def goal_tool_pose(rot: Rotation = DOWN) -> Pose3D:
+    return Pose3D(TARGET + GOAL_REL - rot.apply(CENTRE_IN_TOOL), rot.as_quat())
+
+
+class PointRobot:
+    """A tool that goes where it is told; joints are (x, y, z, rotation vector away from
+    pointing down, 0).
+
+    The y joint's limits (+-0.30 m) are tighter than the usual workspace box, so the joint
+    check can refuse a command the box allows.
+    """
+
+    def __init__(self, start: Pose3D, floor_z: float | None = None):
+        self.pose = start
+        self.floor_z = floor_z
+        self.commands: list[tuple[Pose3D, Pose3D]] = []  # (pose before, command)
+        self.lo = np.array([0.0, -0.30, -1.0, -1.5, -1.5, -1.5, -1.0])
+        self.hi = np.array([2.0, 0.30, 1.0, 1.5, 1.5, 1.5, 1.0])
+
+    @staticmethod
+    def joints_of(pose: Pose3D) -> np.ndarray:
+        rv = (Rotation.from_quat(pose.quaternion) * DOWN.inv()).as_rotvec()
+        return np.array([*pose.position, *rv, 0.0])
+
+    def end_effector_pose(self) -> Pose3D:
+        return self.pose
+
+    def move_to(self, pose: Pose3D) -> MoveResult:
+        self.commands.append((self.pose, pose))
+        if self.floor_z is not None and centre_of(pose)[2] < self.floor_z:
+            lifted = pose.position + np.array([0.0, 0.0, self.floor_z - centre_of(pose)[2]])
+            self.pose = Pose3D(lifted, pose.quaternion)
+            return MoveResult(False, True, self.pose, "contact", 1)
+        self.pose = pose
+        return MoveResult(True, False, pose, "reached", 1)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.joints_of(self.pose)
+
+    def joint_limits(self):
+        return self.lo.copy(), self.hi.copy()
+
+    def preview_ik(self, pose: Pose3D):
+        q = self.joints_of(pose)
+        return None if q[0] > 5.0 else q
+
+
+def true_relative(robot: PointRobot, target=TARGET) -> np.ndarray:
+    return centre_of(robot.end_effector_pose()) - target
+
+
+def is_done(robot: PointRobot, target=TARGET) -> bool:
+    d = true_relative(robot, target) - GOAL_REL
+    return bool(np.hypot(d[0], d[1]) < 0.0015 and abs(d[2]) < 0.003)
+
+
+class ScriptedEstimator:
+    """Answers from the fake scene, each call of a kind taken from ``kinds`` (cycled):
+    ``ok`` (the truth plus ``noise_m``; ``success`` when done), ``nan`` (a relative position
+    with NaN, as a duck-typed status), ``unknown``, ``jump`` (the truth plus up to +-0.5 m)."""
+
+    def __init__(
+        self, robot: PointRobot, kinds=("ok",), noise_m: float = 0.0, seed: int = 0, target=TARGET
+    ):
+        self.robot = robot
+        self.target = np.asarray(target, float)
+        self.kinds = list(kinds)
+        self.noise_m = noise_m
+        self.rng = np.random.default_rng(seed)
+        self.calls = 0
+        self.given: list[str] = []
+
+    def assess(self, frames, task=None):
+        kind = self.kinds[self.calls % len(self.kinds)]
+        self.calls += 1
+        self.given.append(kind)
+        task = task or "fake"
+        if kind == "unknown":
+            return TaskStatus(Status.UNKNOWN, 0.0, task)
+        if kind == "nan":
+            return SimpleNamespace(
+                status=Status.IN_PROGRESS, confidence=0.5, relative_position=[np.nan, 0.0, 0.0]
+            )
+        if is_done(self.robot, self.target) and kind == "ok":
+            return TaskStatus(Status.SUCCESS, 0.95, task, phase=1.0)
+        rel = true_relative(self.robot, self.target)
+        if kind == "jump":
+            rel = rel + self.rng.uniform(-0.5, 0.5, 3)
+        elif self.noise_m:
+            rel = rel + self.rng.normal(0.0, self.noise_m, 3)
+        return TaskStatus(Status.IN_PROGRESS, 0.8, task, relative_position=rel)
+
+
+def fake_promp(n_demos: int = 8, seed: int = 0) -> ProMP:
+    """Demonstrations in the fake scene: from 10-20 cm away and 8-14 cm up, over to 4 cm
+    above the goal, then straight down."""
+    rng = np.random.default_rng(seed)
+    trajs = []
+    pre = GOAL_REL + np.array([0.0, 0.0, 0.04])
+    for _ in range(n_demos):
+        a, r = rng.uniform(-np.pi, np.pi), rng.uniform(0.10, 0.20)
+        start = np.array([r * np.cos(a), r * np.sin(a), rng.uniform(0.08, 0.14)])
+        s = np.linspace(0.0, 1.0, 30)[:, None]
+        approach = start + (pre - start) * s**0.8
+        descent = pre + (GOAL_REL - pre) * np.linspace(0.0, 1.0, 12)[1:, None]
+        trajs.append(np.concatenate([approach, descent, np.repeat(GOAL_REL[None], 4, 0)]))
+    return ProMP(3, n_basis=12).fit(trajs)
+
+
+def start_pose(rng: np.random.Generator) -> Pose3D:
+    """A start like the demonstrations', tilted and turned a little."""
+    a, r = rng.uniform(-np.pi, np.pi), rng.uniform(0.10, 0.20)
+    centre = TARGET + np.array([r * np.cos(a), r * np.sin(a), rng.uniform(0.10, 0.16)])
+    rot = Rotation.from_rotvec(rng.normal(0.0, 0.15, 3)) * DOWN
+    return Pose3D(centre - rot.apply(CENTRE_IN_TOOL), rot.as_quat())

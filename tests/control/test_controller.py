@@ -1,0 +1,235 @@
+"""The guidance loop with fake robots and estimators: it finishes, it fails after N steps, and
+no estimator output (NaN, unknown, wild jumps) ever gets a command past the safety limits."""
+
+from __future__ import annotations
+
+import itertools
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from taskverify.config import GuideConfig
+from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
+from taskverify.control.controller import relative_of
+from taskverify.types import Pose3D, Status, TaskStatus
+
+from .fakes import (
+    CENTRE_IN_TOOL,
+    GOAL_REL,
+    TARGET,
+    PointRobot,
+    ScriptedEstimator,
+    fake_promp,
+    goal_tool_pose,
+    is_done,
+    start_pose,
+    true_relative,
+)
+
+FLOOR = (TARGET + GOAL_REL)[2] - 0.002
+PROMP = fake_promp()
+CFG = GuideConfig()
+LIMITS = SafetyLimits.from_config(CFG)
+
+
+def _controller(robot, est, prior=None, cfg=CFG, seed=0):
+    return GuidanceController(
+        robot,
+        est,
+        PROMP,
+        dict,
+        "fake",
+        cfg=cfg,
+        goal_prior=prior,
+        centre_in_tool=CENTRE_IN_TOOL,
+        rng=seed,
+    )
+
+
+def _prior(rng, sigma=0.006) -> Pose3D:
+    g = goal_tool_pose()
+    return Pose3D(g.position + rng.normal(0.0, sigma, 3) * [1.0, 1.0, 0.3], g.quaternion)
+
+
+# ------------------------------------------------------------------------------ maths
+def test_clip_step_limits_translation_and_rotation_together():
+    a = Pose3D(np.zeros(3))
+    b = Pose3D(np.array([0.1, 0.0, 0.0]), Rotation.from_euler("z", 0.2).as_quat())
+    c = clip_step(a, b, 0.05, 1.0)
+    np.testing.assert_allclose(c.position, [0.05, 0, 0], atol=1e-12)
+    assert Rotation.from_quat(c.quaternion).magnitude() == pytest.approx(0.1)
+    c = clip_step(a, b, 1.0, 0.05)
+    np.testing.assert_allclose(c.position, [0.025, 0, 0], atol=1e-12)
+    assert clip_step(a, b, 1.0, 1.0) is b
+
+
+def test_fuse_goal_weighs_each_axis_by_its_variance():
+    prior, visual = np.zeros(3), np.array([0.01, 0.01, 0.01])
+    pc = np.diag([1e-4, 1e-6, 1e-5])
+    vc = np.diag([1e-6, 1e-4, 1e-5])
+    f = fuse_goal(prior, pc, visual, vc)
+    assert f[0] == pytest.approx(0.01 * 100 / 101)  # the cameras win across
+    assert f[1] == pytest.approx(0.01 / 101)  # the prior wins
+    assert f[2] == pytest.approx(0.005)  # equal: halfway
+
+
+def test_relative_of_accepts_only_finite_in_progress_positions():
+    ok = TaskStatus(Status.IN_PROGRESS, 0.5, "t", relative_position=[0.1, 0.2, 0.3])
+    np.testing.assert_allclose(relative_of(ok), [0.1, 0.2, 0.3])
+    assert relative_of(TaskStatus(Status.UNKNOWN, 0.0, "t")) is None
+    assert relative_of(TaskStatus(Status.SUCCESS, 0.9, "t")) is None
+    assert relative_of(TaskStatus(Status.IN_PROGRESS, 0.5, "t")) is None
+    nan = SimpleNamespace(status="in_progress", relative_position=[np.nan, 0.0, 0.0])
+    assert relative_of(nan) is None
+    assert relative_of(SimpleNamespace(status="in_progress", relative_position=[1, 2])) is None
+
+
+# ------------------------------------------------------------------------------ the loop
+@pytest.mark.parametrize("seed", range(4))
+def test_a_perfect_estimator_guides_the_fake_robot_to_success(seed):
+    rng = np.random.default_rng(seed)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    est = ScriptedEstimator(robot)
+    result = _controller(robot, est, _prior(rng), seed=seed).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    assert result.steps <= 15
+    assert result.records[-1].status == "success"
+    assert result.safety["refused"] == 0 and result.safety["checked"] == len(robot.commands)
+
+
+def test_without_a_prior_it_keeps_the_orientation_and_still_arrives():
+    rng = np.random.default_rng(5)
+    start = start_pose(rng)
+    robot = PointRobot(start, floor_z=FLOOR)
+    result = _controller(robot, ScriptedEstimator(robot, noise_m=0.0003, seed=5)).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    assert Rotation.from_quat(robot.pose.quaternion).approx_equal(
+        Rotation.from_quat(start.quaternion), atol=1e-9
+    )
+
+
+def test_failure_is_declared_after_max_steps():
+    rng = np.random.default_rng(1)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+
+    class Biased(ScriptedEstimator):  # always sees the object 1 cm off: never done
+        def assess(self, frames, task=None):
+            rel = true_relative(self.robot) + np.array([0.01, 0.0, 0.0])
+            return TaskStatus(Status.IN_PROGRESS, 0.8, "fake", relative_position=rel)
+
+    cfg = GuideConfig(max_steps=17)
+    result = _controller(robot, Biased(robot), _prior(rng), cfg=cfg).run()
+    assert result.status == Status.FAILURE
+    assert result.steps == 17
+    assert [r.step for r in result.records] == list(range(18))
+    assert {r.action for r in result.records[1:]} <= {"plan", "settle", "random"}
+    assert "random" in {r.action for r in result.records}  # the end: small random motions
+
+
+def test_unknown_forever_holds_and_never_moves():
+    rng = np.random.default_rng(2)
+    robot = PointRobot(start_pose(rng))
+    est = ScriptedEstimator(robot, kinds=("unknown",))
+    result = _controller(robot, est, _prior(rng), cfg=GuideConfig(max_steps=12)).run()
+    assert result.status == Status.FAILURE and result.steps == 12
+    assert robot.commands == [] and result.safety["checked"] == 0
+    assert est.calls == 13
+
+
+def test_nan_and_unknown_observations_are_followed_by_a_hold():
+    rng = np.random.default_rng(3)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    est = ScriptedEstimator(robot, kinds=("ok", "nan", "ok", "unknown", "ok", "ok"))
+    result = _controller(robot, est, _prior(rng)).run()
+    assert result.status == Status.SUCCESS
+    _assert_no_move_on_a_guess(result.records, est.given)
+
+
+def test_open_loop_goes_to_the_prior_and_knows_nothing():
+    rng = np.random.default_rng(4)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    prior = _prior(rng, sigma=0.01)
+    est = ScriptedEstimator(robot)
+    result = _controller(robot, est, prior).run_open_loop()
+    assert result.status == Status.UNKNOWN and est.calls == 0
+    # it ends where it believes the goal is (pressed down to the floor if it is lower)
+    np.testing.assert_allclose(robot.pose.position[:2], prior.position[:2], atol=1e-9)
+    assert not is_done(robot)  # 1 cm of calibration error misses the 1.5 mm tolerance
+    with pytest.raises(ValueError, match="prior"):
+        _controller(robot, est).run_open_loop()
+
+
+# ------------------------------------------------------------------------------ property
+def _assert_no_move_on_a_guess(records, given):
+    """After an observation the loop could not use, the next step must be a hold."""
+    for prev, cur in itertools.pairwise(records):
+        if prev.observation in ("jump", "unusable"):
+            assert cur.action == "hold", (prev, cur)
+
+
+def _assert_inside(robot: PointRobot) -> int:
+    lo, hi = robot.joint_limits()
+    m = LIMITS.joint_margin_rad
+    for before, cmd in robot.commands:
+        assert np.all(np.isfinite(cmd.position)) and np.all(np.isfinite(cmd.quaternion))
+        assert np.all(cmd.position >= np.array(LIMITS.workspace_min) - 1e-12)
+        assert np.all(cmd.position <= np.array(LIMITS.workspace_max) + 1e-12)
+        assert np.linalg.norm(cmd.position - before.position) <= LIMITS.max_step_m + 1e-12
+        turn = Rotation.from_quat(before.quaternion).inv() * Rotation.from_quat(cmd.quaternion)
+        assert turn.magnitude() <= LIMITS.max_rotation_rad + 1e-9
+        q = robot.joints_of(cmd)
+        assert np.all(q >= lo + m - 1e-12) and np.all(q <= hi - m + 1e-12)
+    return len(robot.commands)
+
+
+COUNTS = {"checked": 0, "refused": 0, "steps": 0, "moves": 0}
+KINDS = st.sampled_from(["ok", "ok", "ok", "nan", "unknown", "jump"])
+
+
+@settings(
+    max_examples=50,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(
+    kinds=st.lists(KINDS, min_size=1, max_size=12),
+    seed=st.integers(0, 10_000),
+    target_y=st.sampled_from([0.0, 0.0, 0.2, 0.32]),  # 0.32: the goal is past the y joint
+    noise=st.sampled_from([0.0, 0.002, 0.02]),
+)
+def test_no_estimator_output_gets_a_command_past_the_limits(kinds, seed, target_y, noise):
+    rng = np.random.default_rng(seed)
+    start = start_pose(rng)
+    shift = np.array([0.0, target_y, 0.0])
+    start = Pose3D(
+        np.clip(start.position + shift, [0.3, -0.25, 0.05], [0.9, 0.25, 0.35]), start.quaternion
+    )
+    robot = PointRobot(start, floor_z=FLOOR)
+    est = ScriptedEstimator(robot, kinds=kinds, noise_m=noise, seed=seed, target=TARGET + shift)
+    prior = _prior(rng, 0.01)
+    prior = Pose3D(prior.position + shift, prior.quaternion)
+    ctrl = _controller(robot, est, prior, cfg=GuideConfig(max_steps=30), seed=seed)
+    result = ctrl.run()
+    moves = _assert_inside(robot)
+    s = result.safety
+    assert s["checked"] == moves + s["refused"]
+    assert result.steps <= 30
+    _assert_no_move_on_a_guess(result.records, est.given)
+    COUNTS["checked"] += s["checked"]
+    COUNTS["refused"] += s["refused"]
+    COUNTS["steps"] += result.steps
+    COUNTS["moves"] += moves
+
+
+def test_the_property_test_exercised_the_checks():
+    # runs after the property test in file order: many commands were checked, some refused
+    if COUNTS["steps"] == 0:
+        pytest.skip("the property test did not run in this session")
+    assert COUNTS["steps"] >= 500, COUNTS
+    assert COUNTS["checked"] >= 300, COUNTS
+    assert COUNTS["refused"] >= 5, COUNTS

@@ -17,7 +17,7 @@ from taskverify.config import Config
 from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task
 
-STAGES = ("record", "extract", "synth", "train", "evaluate", "report")
+STAGES = ("record", "extract", "synth", "train", "evaluate", "guide", "report")
 
 
 def run_pipeline(
@@ -118,10 +118,27 @@ def _evaluate(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool)
     )
 
 
+def _guide(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.control.trials import GUIDED_TASKS, run_guidance
+
+    guided = [s for s in specs if s.name in GUIDED_TASKS]
+    if not guided:
+        return "no guided task"
+    out = run_guidance(ws, guided, cfg, progress=progress)
+    parts = []
+    for task, conds in out.items():
+        for cond, s in conds.items():
+            closed = f"{s['successes']}/{s['trials']}"
+            opened = f"{s['open_loop_successes']}/{s['open_loop_trials']}"
+            parts.append(f"{task} {cond} {closed} (open loop {opened})")
+    return ", ".join(parts) or "no trials"
+
+
 _STAGE_FUNCS = {
     "record": _record,
     "extract": _extract,
     "synth": _synth,
     "train": _train,
     "evaluate": _evaluate,
+    "guide": _guide,
 }

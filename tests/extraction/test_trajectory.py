@@ -76,3 +76,39 @@ def test_phases_normalise_time():
     assert np.allclose(phases([0.0, 0.1, 0.3, 0.4]), [0, 0.25, 0.75, 1.0])
     assert np.allclose(phases([2.0]), [0.0])
     assert np.allclose(phases([1.0, 1.0, 1.0]), [0.0, 0.5, 1.0])
+
+
+class _Model:
+    """Stand-in for an AppearanceModel: a labelled centre and a pure-scale image map."""
+
+    def __init__(self, center):
+        self.center = np.asarray(center, float)
+
+    def linear_map(self, pose):
+        return float(pose[3]) * np.eye(2)
+
+
+def test_anchor_track_makes_biased_centres_agree():
+    from taskverify.extraction.trajectory import anchor_point, anchor_track
+
+    cams = list(cameras_3d().values())
+    X = np.array([0.01, 0.02, 0.06])
+    # each camera's labelled centre is the image of a different point of the part
+    up, side = np.array([0.0, 0.0, 0.04]), np.array([0.03, -0.03, 0.0])
+    centres = [cams[0].project(X + up), cams[1].project(X + side)]
+    models = [_Model(c) for c in centres]
+    shift = np.array([6.0, -4.0])  # the part moves the same in both images (a test value)
+    poses = np.full((2, 3, 6), np.nan)
+    for c in range(2):
+        poses[c, 0] = [*centres[c], 0, 1, 0, 0]
+        poses[c, 1] = [*(centres[c] + shift), 0, 1, 0, 0]
+    px = anchor_track(cams, models, poses)
+    X0 = anchor_point(cams, np.stack(centres))
+    for c in range(2):
+        assert np.allclose(px[c, 0], cams[c].project(X0), atol=1e-9)
+        assert np.allclose(px[c, 1] - px[c, 0], shift, atol=1e-9)
+    assert np.all(np.isnan(px[:, 2]))  # lost in frame 2
+    _, err = triangulate_track(cams, px[:, :1], max_error_px=1.0)
+    assert err[0] < 1e-6  # the anchor's images agree exactly at frame 0
+    _, raw = triangulate_track(cams, np.stack(centres)[:, None], max_error_px=100.0)
+    assert raw[0] > 5.0  # the raw centres do not

@@ -61,15 +61,17 @@ All files are written atomically; ``DIR/extraction/done-<task>.json`` records th
     mask) lands; ``theta`` radians as in :mod:`taskverify.types`; ``scale`` relative to the
     model view; ``score`` the detection score normalised by the model's self-match (1 is
     perfect); ``lost`` when ``score < lost_score`` (the pose is then not to be trusted).
-    Positions are metres in the world frame, triangulated from the cameras that did not
-    lose the part, null where fewer than two did, where the views disagree by more than
-    ``max_reprojection_px`` or where the point jumps more than ``max_jump_m`` from its
-    neighbours. ``relative_position`` is object minus target. ``relative_yaw`` is the yaw
-    (about world z) of the object's 3-D principal axis minus the target's, wrapped to the
-    symmetry order, null while either axis is within 30 degrees of vertical (its yaw is
-    then undefined) or the cameras do not fix it. In ``success``, ``box`` is the ``xyxy``
-    box of the assembly's model mask moved to the found pose (null if it falls outside
-    the image).
+    Positions are metres in the world frame: the part's *anchor*, the 3-D point its
+    model-view centres agree on best, carried by each camera's estimated image transform
+    and triangulated from the cameras that did not lose the part
+    (:func:`.trajectory.anchor_track`); null where fewer than two did, where the views
+    disagree by more than ``max_reprojection_px`` or where the point jumps more than
+    ``max_jump_m`` from its neighbours. ``relative_position`` is object minus target.
+    ``relative_yaw`` is the yaw (about world z) of the object's 3-D principal axis minus
+    the target's, wrapped to the symmetry order, null while either axis is within 30
+    degrees of vertical (its yaw is then undefined) or the cameras do not fix it. In
+    ``success``, ``box`` is the ``xyxy`` box of the assembly's model mask moved to the
+    found pose (null if it falls outside the image).
 
 ``accuracy.json`` (only where the recordings carry ground truth)
     ``{"<task>": {"position_px", "orientation_rad", "relative_position_mm" (medians),

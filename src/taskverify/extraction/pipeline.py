@@ -30,7 +30,7 @@ from taskverify.extraction.model import AppearanceModel, ModelParams, edge_mask,
 from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose
 from taskverify.extraction.tracking import PoseTracker, TrackParams
 from taskverify.extraction.trajectory import (
-    anchored_cameras,
+    anchor_track,
     axis_direction,
     axis_yaw,
     phases,
@@ -243,6 +243,7 @@ def extract_demo(
         raise InputError(ep.path, "episode has no frames", "frames")
     views: list[dict[str, Any]] = [{} for _ in range(T)]
     pixels = {r: np.full((len(cams), T, 2), np.nan) for r in ROLES}
+    poses = {r: np.full((len(cams), T, 6), np.nan) for r in ROLES}
     thetas = {r: np.full((len(cams), T), np.nan) for r in ROLES}
     seconds = 0.0
     confident: dict[tuple[str, str], list[tuple[int, PoseEstimate]]] = defaultdict(list)
@@ -275,6 +276,7 @@ def extract_demo(
             for role, e in ests.items():
                 if not e.lost:
                     pixels[role][ci, i] = e.pose[:2]
+                    poses[role][ci, i] = e.pose
                     thetas[role][ci, i] = e.theta
                     if i > 0 and e.score >= cfg.cutout_min_score:
                         confident[(cam, role)].append((i, e))
@@ -293,9 +295,8 @@ def extract_demo(
     cam_list = [cameras[c] for c in cams]
     pos = {}
     for role in ROLES:
-        centres = np.stack([models[(c, role)].center for c in cams])
-        anchored, _ = anchored_cameras(cam_list, centres)
-        p, _ = triangulate_track(anchored, pixels[role], cfg.max_reprojection_px)
+        anchor = anchor_track(cam_list, [models[(c, role)] for c in cams], poses[role])
+        p, _ = triangulate_track(cam_list, anchor, cfg.max_reprojection_px)
         pos[role] = reject_jumps(p, cfg.max_jump_m)
     k = phases([fr["time"] for fr in ep.frames])
     frames = []

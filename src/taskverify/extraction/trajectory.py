@@ -2,10 +2,11 @@
 
 Pure NumPy on top of :mod:`taskverify.geometry`:
 
-* a part's 3-D centre per frame is its image centres in the cameras that found it,
-  triangulated (:func:`taskverify.geometry.triangulate`); a point whose RMS reprojection
-  error exceeds a bound is rejected (the cameras disagree: one of them found something
-  else), and so is a point that jumps away from its temporal neighbours;
+* a part's 3-D position per frame is that of its anchor (:func:`anchor_track`), one 3-D
+  point of the part whose image every camera follows, triangulated
+  (:func:`taskverify.geometry.triangulate`) from the cameras that found the part; a point
+  whose RMS reprojection error exceeds a bound is rejected (the cameras disagree: one of
+  them found something else), and so is a point that jumps away from its neighbours;
 * a part's 3-D principal axis is the intersection of the planes that each camera's image
   axis line spans with its optical centre; its yaw is defined while it is not close to
   vertical;
@@ -24,43 +25,48 @@ from taskverify.geometry.camera import PinholeCamera
 from taskverify.geometry.triangulate import triangulate
 
 
-def anchored_cameras(
-    cameras: Sequence[PinholeCamera], pixels0: np.ndarray
-) -> tuple[list[PinholeCamera], np.ndarray]:
-    """Cameras adjusted so that each one's labelled centre is one 3-D point of the part.
+def anchor_point(cameras: Sequence[PinholeCamera], centres0: np.ndarray) -> np.ndarray:
+    """The 3-D point the model views' labelled centres agree on best (least squares), (3,)."""
+    return np.asarray(triangulate(cameras, centres0), float)
+
+
+def anchor_track(
+    cameras: Sequence[PinholeCamera], models: Sequence, poses: np.ndarray
+) -> np.ndarray:
+    """Image track, in every camera, of one 3-D point of the part: its anchor.
 
     A part's labelled centre (its model-view mask centroid) is, in each camera, the image
-    of a *different* 3-D point whenever the masks differ from the projections of the
-    part's centre, as they do when a hand covers part of it: triangulating them directly
-    would give points that the cameras disagree on (and reject). Here ``X0`` is the
-    least-squares point of the model-view centres, and camera ``c`` is taken to see the
-    point ``P_c`` of its own ray closest to ``X0``: it is moved by ``-delta_c``, with
-    ``delta_c = P_c - X0``, so that it sees ``X0 + t`` where the part has moved by ``t``.
-    Triangulating with these cameras recovers ``X0`` carried by the part's translation,
-    with a reprojection error that measures how well the cameras agree (the part's
-    rotation in 3-D, which turns the offsets, is neglected).
+    of a *different* 3-D point wherever the masks are not the projections of the whole
+    part (a hand covering part of it, the image border cutting it): triangulating those
+    would give points the cameras disagree on. The anchor ``X0`` is instead the point the
+    model views' centres agree on best; it is projected into each model view and carried,
+    frame by frame, by that camera's estimated image transform (which follows the part's
+    rotation and foreshortening too), so that all cameras track the image of the same
+    point of the part, and the triangulation's reprojection error says how well they
+    agree.
 
     Parameters
     ----------
-    cameras : sequence of PinholeCamera, length C >= 2
-    pixels0 : array (C, 2)
-        The labelled centre in each camera's model view, pixels.
+    cameras : sequence of PinholeCamera, length C
+    models : sequence of AppearanceModel, length C
+        The part's model in each camera.
+    poses : array (C, T, 6)
+        The part's estimated pose per camera and frame (NaN where lost).
 
     Returns
     -------
-    cameras : list of PinholeCamera
-        Same intrinsics and rotation, translation ``t + R @ delta_c``.
-    X0 : array (3,)
-        The anchor point, metres.
+    pixels : array (C, T, 2)
+        The anchor's image per camera and frame (NaN where lost).
     """
-    X0 = np.asarray(triangulate(cameras, pixels0), float)
-    out = []
-    for cam, uv in zip(cameras, pixels0, strict=True):
-        d = cam.ray_directions(np.asarray(uv, float)[None])[0]
-        c = cam.center
-        delta = c + d * float(np.dot(X0 - c, d)) - X0
-        out.append(cam.with_extrinsics(cam.R, cam.t + cam.R @ delta))
-    return out, X0
+    centres = np.stack([m.center for m in models])
+    X0 = anchor_point(cameras, centres)
+    out = np.full((*poses.shape[:2], 2), np.nan)
+    for c, (cam, model) in enumerate(zip(cameras, models, strict=True)):
+        q0 = cam.project(X0) - model.center
+        for i, pose in enumerate(poses[c]):
+            if np.all(np.isfinite(pose)):
+                out[c, i] = model.linear_map(pose) @ q0 + pose[:2]
+    return out
 
 
 def triangulate_track(

@@ -8,7 +8,8 @@ baseline of one trial see the same scene, start and calibration error:
   light, camera bump and the target's pose, as the recorder draws them);
 * the start: drawn as the demonstrations' starts are (10-25 cm from the goal sideways, 8-20 cm
   above it, tilted and turned; :mod:`taskverify.world.episodes`), redrawn until the arm
-  reaches it and the object touches nothing;
+  reaches it with every joint at least twice ``cfg.joint_margin_rad`` inside its limits (a
+  safety layer with that margin must be able to move it) and the object touches nothing;
 * the belief: :func:`~taskverify.world.calibration.believed_goal`, the goal tool pose
   relative to a target pose off by the calibration error.
 """
@@ -72,13 +73,17 @@ def setup_trial(
     rng = np.random.default_rng([seed, 1])
     goal = world.goal_pose()
     axis = world.approach_axis()
+    margin = 2.0 * (cfg or GuideConfig()).joint_margin_rad
+    lo, hi = world.robot.joint_limits()
     start = None
     for _ in range(tries):
         pose = _start_pose(world, rng, goal, axis)
         if not world.robot.teleport(pose):
             continue
         got = world.robot.end_effector_pose()
-        if pose_error(got, pose)[0] < IK_POSITION_TOL and not world.in_contact():
+        q = world.robot.joint_positions()
+        inside = bool(np.all(q > lo + margin) and np.all(q < hi - margin))
+        if inside and pose_error(got, pose)[0] < IK_POSITION_TOL and not world.in_contact():
             start = pose
             break
     if start is None:

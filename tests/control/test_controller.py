@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
-from taskverify.control.controller import relative_of
+from taskverify.control.controller import nearest_symmetric, relative_of
 from taskverify.types import Pose3D, Status, TaskStatus
 
 from .fakes import (
@@ -75,6 +75,19 @@ def test_fuse_goal_weighs_each_axis_by_its_variance():
     assert f[0] == pytest.approx(0.01 * 100 / 101)  # the cameras win across
     assert f[1] == pytest.approx(0.01 / 101)  # the prior wins
     assert f[2] == pytest.approx(0.005)  # equal: halfway
+
+
+def test_nearest_symmetric_turns_the_goal_by_its_symmetry_toward_the_current():
+    goal = Rotation.from_euler("x", np.pi)  # tool z pointing down
+    current = goal * Rotation.from_euler("z", 1.2)
+    assert nearest_symmetric(goal, current, 1) is goal
+    sq = nearest_symmetric(goal, current, 4)  # quarter turns: 1.2 -> pi/2 is nearest
+    assert (sq.inv() * current).magnitude() == pytest.approx(np.pi / 2 - 1.2)
+    round_ = nearest_symmetric(goal, current * Rotation.from_euler("x", 0.1), 0)
+    assert (round_.inv() * current).magnitude() == pytest.approx(0.0, abs=1e-9)
+    # the equivalents keep the tool axis: only the turn about it changes
+    for r in (sq, round_):
+        np.testing.assert_allclose(r.apply([0, 0, 1]), goal.apply([0, 0, 1]), atol=1e-12)
 
 
 def test_relative_of_accepts_only_finite_in_progress_positions():

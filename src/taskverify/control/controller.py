@@ -105,6 +105,30 @@ def fuse_goal(
     return p + P @ np.linalg.solve(P + V, v - p)
 
 
+def nearest_symmetric(goal: Rotation, current: Rotation, order: int) -> Rotation:
+    """The orientation equivalent to ``goal`` under the held object's symmetry about its own
+    z axis that is nearest to ``current`` (the least turn of the wrist).
+
+    Parameters
+    ----------
+    goal, current : Rotation
+    order : int
+        Symmetry order about the tool's z axis: ``n`` turns of ``2 pi / n`` look and fit
+        alike (a square peg: 4); 0 for any turn (a round peg); 1 for none.
+    """
+    if order == 1:
+        return goal
+    if order == 0:
+        # maximise trace(current^T goal Rz(psi)) over psi, in closed form
+        m = goal.as_matrix().T @ current.as_matrix()
+        psi = math.atan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])
+        return goal * Rotation.from_rotvec([0.0, 0.0, psi])
+    turns = [
+        goal * Rotation.from_rotvec([0.0, 0.0, 2.0 * math.pi * i / order]) for i in range(order)
+    ]
+    return min(turns, key=lambda r: (r.inv() * current).magnitude())
+
+
 def relative_of(status: Any) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
@@ -236,6 +260,10 @@ class GuidanceController:
     centre_in_tool : array (3,), metres
         The object's labelled centre in the tool frame (the grasp is known to the robot);
         lets a rotation of the tool keep the centre where the plan wants it.
+    yaw_symmetry : int
+        The object's symmetry order about the tool's z axis (0 round, 1 none). When that axis
+        is vertical at the goal (a peg), the goal orientation is the equivalent one nearest
+        to the start (:func:`nearest_symmetric`), sparing the wrist up to half a turn.
     limits : SafetyLimits, optional
         Default: from ``cfg``.
     rng : numpy Generator or int, optional
@@ -253,6 +281,7 @@ class GuidanceController:
         cfg: GuideConfig | None = None,
         goal_prior: Pose3D | None = None,
         centre_in_tool=(0.0, 0.0, 0.0),
+        yaw_symmetry: int = 1,
         limits: SafetyLimits | None = None,
         rng: np.random.Generator | int | None = None,
     ):
@@ -269,6 +298,7 @@ class GuidanceController:
         self.task = task
         self.goal_prior = goal_prior
         self.centre_in_tool = np.asarray(centre_in_tool, float).reshape(3)
+        self.yaw_symmetry = int(yaw_symmetry)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.r_goal = promp.mean(1.0)[0]  # the learned goal, relative position (3,)
         self.goal_cov = promp.cov(1.0)[0]  # its spread over the demonstrations (3, 3)
@@ -307,7 +337,8 @@ class GuidanceController:
         t0 = time.perf_counter()
         start = self.robot.end_effector_pose()
         self.start_rotation = Rotation.from_quat(start.quaternion)
-        goal_centre = self._centre(self.goal_prior)
+        goal = Pose3D(self.goal_prior.position, self._goal_rotation().as_quat())
+        goal_centre = self._centre(goal)
         rel0 = self._centre(start) - goal_centre + self.r_goal  # what it believes it sees
         plan = self.promp.condition(0.0, rel0, self.cfg.observation_variance).condition(
             1.0, self.r_goal, self.cfg.goal_variance
@@ -320,7 +351,6 @@ class GuidanceController:
             rot = self._rotation_at(k)
             res = self._command(self._tool_at(centre, rot))
             self._record_blind("plan", k, res)
-        goal = self.goal_prior
         for _ in range(3):  # clipped steps may leave it short of the prior goal
             if self.step >= self.cfg.max_steps:
                 break
@@ -355,6 +385,7 @@ class GuidanceController:
         self.confirmations = 0
         self.goal_estimate: np.ndarray | None = None
         self.start_rotation: Rotation | None = None
+        self._goal_rot: Rotation | None = None
         self.last_command: list[float] | None = None
         self._t0 = self._step_t0 = time.perf_counter()
 
@@ -436,9 +467,17 @@ class GuidanceController:
         return self.seen.condition(1.0, goal_rel, self.cfg.goal_variance)
 
     def _goal_rotation(self) -> Rotation:
-        if self.goal_prior is not None:
-            return Rotation.from_quat(self.goal_prior.quaternion)
-        return self.start_rotation or Rotation.identity()
+        """The orientation the tool ends in: the prior's (nearest symmetric one), else the
+        start's."""
+        start = self.start_rotation or Rotation.identity()
+        if self.goal_prior is None:
+            return start
+        if self._goal_rot is None:
+            goal = Rotation.from_quat(self.goal_prior.quaternion)
+            vertical = abs(goal.apply([0.0, 0.0, 1.0])[2]) > 0.9
+            order = self.yaw_symmetry if vertical else 1
+            self._goal_rot = nearest_symmetric(goal, start, order)
+        return self._goal_rot
 
     def _goal_pose(self) -> Pose3D:
         """The fused goal tool pose (see the module docstring)."""

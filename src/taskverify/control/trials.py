@@ -47,7 +47,7 @@ from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, load_task
 from taskverify.tasks.success import goal_error
 
-TRIAL_FORMAT = 2  # bump when a trial's behaviour or record changes for the same config
+TRIAL_FORMAT = 3  # bump when a trial's behaviour or record changes for the same config
 GUIDED_TASKS = {"insertion": ("same", "background", "novel"), "plier_strip": ("camera",)}
 MODES = ("closed", "open")
 FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last
@@ -120,6 +120,7 @@ def run_trial(
         cfg=cfg.guide,
         goal_prior=scene.believed_goal,
         centre_in_tool=world.object_geometry.centre,
+        yaw_symmetry=world.instance.yaw_symmetry,
         rng=seed,
     )
     t0 = time.perf_counter()

@@ -56,10 +56,13 @@ def test_class_names_of_the_builtin_tasks():
         detector_class_names([specs[0], specs[0]])
 
 
-@pytest.mark.parametrize("backbone", [SmallBackbone(), ZFBackbone()])
-def test_backbones_have_stride_16(backbone):
+@pytest.mark.parametrize(
+    ("backbone", "stride"),
+    [(SmallBackbone(), 8), (SmallBackbone(strides=(2, 2, 2, 1, 2, 1)), 16), (ZFBackbone(), 16)],
+)
+def test_backbone_strides(backbone, stride):
     out = backbone(torch.zeros(1, 3, 160, 208))
-    assert out.shape == (1, backbone.out_channels, 10, 13)
+    assert out.shape == (1, backbone.out_channels, 160 // stride, 208 // stride)
 
 
 def test_anchor_sizes_follow_the_internal_resolution():
@@ -106,10 +109,10 @@ def test_golden_losses_on_a_fixed_input():
     assert got == pytest.approx(expected, rel=1e-3, abs=1e-5)
 
 
-# Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads), after
-# the He fan-in initialisation of the heads. The objectness starts at ln(2) = 0.693 (RPN
-# logits near 0) and the box terms near 0 (bbox_pred ~ N(0, 0.001)), as they should.
-GOLDEN = (1.4938111305236816, 0.0003941782342735678, 0.6964390873908997, 0.00627914210781455)
+# Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads), with
+# He fan-in initialised heads and the stride-8 small backbone. The objectness starts at
+# ln(2) = 0.693 (RPN logits near 0) and the box terms near 0 (bbox_pred ~ N(0, 0.001)).
+GOLDEN = (1.5844013690948486, 0.0007419899920932949, 0.6967571377754211, 0.0028723222203552723)
 
 
 def test_a_few_steps_reduce_the_loss():

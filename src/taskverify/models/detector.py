@@ -5,8 +5,9 @@ RoI pooling, box head, losses, post-processing); this module only supplies the p
 has no version of: the two backbones the paper's set-up calls for, built to train from
 scratch (no weights are ever downloaded), and anchors sized for this data.
 
-* ``small`` (quick profile): six 3x3 conv + GroupNorm + ReLU layers, stride 16, 128
-  channels, trained from scratch on a CPU in minutes at a reduced internal resolution.
+* ``small`` (quick profile): six 3x3 conv + GroupNorm + ReLU layers, stride 8, 128
+  channels, trained from scratch on a CPU in minutes at a reduced internal resolution
+  (stride 8 at half resolution gives the feature grid of stride 16 at full resolution).
 * ``zf`` (paper profile): the Zeiler-Fergus five-conv network of the paper's Faster R-CNN
   (96 7x7/2, pool, 256 5x5/2, pool, 384, 384, 256 3x3), stride 16.
 
@@ -55,9 +56,13 @@ def detector_class_names(specs: Iterable[Any]) -> list[str]:
 
 # ----------------------------------------------------------------------------- backbones
 class SmallBackbone(nn.Module):
-    """Compact backbone for the quick profile: stride 16, ``out_channels`` features.
+    """Compact backbone for the quick profile: stride 8, ``out_channels`` features.
 
-    Six 3x3 conv layers (strides 2, 2, 2, 1, 2, 1) with GroupNorm and ReLU. GroupNorm
+    Six 3x3 conv layers (strides 2, 2, 2, 1, 1, 1) with GroupNorm and ReLU. Stride 8
+    because the quick profile runs at half resolution: on the toy set a stride-16 variant
+    (strides 2, 2, 2, 1, 2, 1), 1.3x cheaper per step, reached a recall of 0.05 after 600
+    steps where this one reached 0.19; at 160 x 200 pixels its 10 x 13 grid has cells
+    larger than many objects. GroupNorm
     rather than BatchNorm because detection batches are a few images: it behaves the same
     in training and evaluation and for any batch size. He-initialised: it has no
     pretrained weights to start from.
@@ -71,13 +76,14 @@ class SmallBackbone(nn.Module):
     groups : int
         GroupNorm groups.
 
-    Shapes: input (B, 3, H, W) float, output (B, widths[-1], ceil(H / 16), ceil(W / 16)).
+    Shapes: input (B, 3, H, W) float, output (B, widths[-1], ~H / S, ~W / S) with S the
+    product of ``strides`` (8 by default).
     """
 
     def __init__(
         self,
         widths: Sequence[int] = (32, 48, 64, 96, 128, 128),
-        strides: Sequence[int] = (2, 2, 2, 1, 2, 1),
+        strides: Sequence[int] = (2, 2, 2, 1, 1, 1),
         groups: int = 8,
     ):
         super().__init__()

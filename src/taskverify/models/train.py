@@ -402,8 +402,10 @@ def train_detector(
     Returns
     -------
     TrainResult
-        ``history`` entries carry ``val_loss``, ``recall``, ``mean_iou``, ``precision``,
-        ``center_error_px`` (detections scoring >= 0.5, IoU >= 0.5).
+        ``history`` entries carry ``val_loss`` and its parts (``val_loss_classifier``,
+        ``val_loss_box_reg``, ``val_loss_objectness``, ``val_loss_rpn_box_reg``),
+        ``recall``, ``mean_iou``, ``precision``, ``center_error_px`` (detections scoring
+        >= 0.5, IoU >= 0.5).
     """
     cfg = cfg or TrainConfig()
     source = open_samples(data, class_names, image_dir)
@@ -468,7 +470,8 @@ def _cache_validation(source: SampleSource | None, n: int) -> list:
 def _validate_detector(model, samples, device, batch: int) -> dict[str, float]:
     if not samples:
         return {}
-    total, n = 0.0, 0
+    parts: dict[str, float] = {}
+    n = 0
     results = []
     for start in range(0, len(samples), batch):
         chunk = samples[start : start + batch]
@@ -477,7 +480,8 @@ def _validate_detector(model, samples, device, batch: int) -> dict[str, float]:
         targets = [{k: v.to(device) for k, v in t.items()} for _, t in items]
         model.train()
         with _frozen_batchnorm(model):
-            total += float(sum(model(images, targets).values())) * len(chunk)
+            for k, v in model(images, targets).items():
+                parts[k] = parts.get(k, 0.0) + float(v) * len(chunk)
         n += len(chunk)
         model.eval()
         for s, out in zip(chunk, model(images), strict=True):
@@ -493,7 +497,8 @@ def _validate_detector(model, samples, device, batch: int) -> dict[str, float]:
             )
     metrics = detection_metrics(results, score_threshold=0.5, iou_threshold=0.5)
     keys = ("recall", "mean_iou", "precision", "center_error_px")
-    return {"val_loss": total / n} | {k: metrics[k] for k in keys}
+    losses = {f"val_{k}": v / n for k, v in parts.items()}  # val_loss_classifier, ...
+    return {"val_loss": sum(parts.values()) / n} | losses | {k: metrics[k] for k in keys}
 
 
 # ----------------------------------------------------------------------------- regressor

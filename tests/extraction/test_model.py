@@ -92,3 +92,16 @@ def test_mask_from_box_finds_the_part():
         mask_from_box(img, (10, 10, 12, 40))
     with pytest.raises(InputError, match="xyxy"):
         mask_from_box(img, (50, 50, 10, 10))
+
+
+def test_a_given_centre_and_axis_are_the_labelled_ones():
+    rng = np.random.default_rng(4)
+    img, mask = scene(rng, RECTANGLE, (200, 160, 0.0, 1.0), patch=False)
+    model = learn_model(img, mask, symmetry_order=2, center=(190.0, 158.0), theta0=0.2)
+    assert np.allclose(model.center, [190.0, 158.0]) and model.theta0 == pytest.approx(0.2)
+    est_pose = np.array([190.0, 158.0, 0.0, 1.0, 0.0, 0.0])
+    from taskverify.extraction import compute_features, score_poses
+
+    assert score_poses(model, compute_features(img), est_pose[None])[0] > 0.99
+    with pytest.raises(InputError):
+        learn_model(img, mask, center=(np.nan, 1.0))

@@ -34,7 +34,7 @@ from taskverify.extraction.features import (
     sample_edges,
 )
 from taskverify.geometry.angles import wrap_to_symmetry
-from taskverify.types import check_box, check_image
+from taskverify.types import check_box, check_finite, check_image
 
 
 @dataclass(frozen=True)
@@ -338,6 +338,8 @@ def learn_model(
     feature_params: FeatureParams | None = None,
     rng: np.random.Generator | None = None,
     features: ImageFeatures | None = None,
+    center=None,
+    theta0: float | None = None,
 ) -> AppearanceModel:
     """Learn a part's appearance model from one RGB view and a mask of the part.
 
@@ -355,6 +357,12 @@ def learn_model(
         For subsampling (default: seeded with 0).
     features : ImageFeatures, optional
         ``image``'s features if already computed with ``feature_params``.
+    center : (x, y), optional
+        The part's labelled centre in ``image``, pixels, if known otherwise (a point the
+        user clicked, or carried over from another view); default the mask's centroid.
+    theta0 : float, optional
+        The image angle of the part's principal axis in ``image``, radians, if known
+        otherwise; default the mask's major axis refined by its edges.
 
     Raises
     ------
@@ -370,7 +378,10 @@ def learn_model(
     feats = features or compute_features(image, fp)
     if m.sum() < 9:
         raise InputError(None, f"mask has only {int(m.sum())} pixels; too small to model", "mask")
+    given_center = center
     center, theta_m = principal_axis(m, symmetry_order)
+    if given_center is not None:
+        center = check_finite(given_center, "center", (2,))
     m8 = m.astype(np.uint8)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
     near = cv2.dilate(m8, kernel) > 0  # the silhouette's edges lie on or just outside it
@@ -388,7 +399,9 @@ def learn_model(
             "too small, too blurred or too low in contrast to localise",
             "mask",
         )
-    theta0 = float(wrap_to_symmetry(edge_axis(theta_m, feats.edge_angle[on]), symmetry_order))
+    if theta0 is None:
+        theta0 = edge_axis(theta_m, feats.edge_angle[on])
+    theta0 = float(wrap_to_symmetry(theta0, symmetry_order))
     sel = np.flatnonzero(on)[_subsample(int(on.sum()), p.edge_points, rng)]
     e_xy = feats.edge_xy[sel].astype(np.float64)
     e_ang = feats.edge_angle[sel].astype(np.float64)

@@ -134,6 +134,12 @@ def _guide(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) ->
     return ", ".join(parts) or "no trials"
 
 
+def _report(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
+    from taskverify.evaluation.report import write_report
+
+    return str(write_report(ws, [s.name for s in specs]))
+
+
 _STAGE_FUNCS = {
     "record": _record,
     "extract": _extract,
@@ -141,4 +147,5 @@ _STAGE_FUNCS = {
     "train": _train,
     "evaluate": _evaluate,
     "guide": _guide,
+    "report": _report,
 }

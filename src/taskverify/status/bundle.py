@@ -48,6 +48,7 @@ def write_bundle(
             shutil.copyfile(spec.source, tmp)
         write_cameras(root / "cameras" / f"{spec.name}.json", cameras[spec.name])
         if spec.name in promps:
+            (root / "promp").mkdir(parents=True, exist_ok=True)
             promps[spec.name].save(root / "promp" / f"{spec.name}.npz")
     write_json(
         root / MANIFEST,

@@ -219,14 +219,15 @@ def trajectory_figure(ws: Workspace, task: str, path: Path) -> bool:
         if promp is not None:
             m, s = promp.mean(k), promp.std(k)
             ax.plot(1e3 * m[:, dim], 1e3 * m[:, 2], color="C0", lw=2, label="ProMP mean")
-            ax.fill_betweenx(
-                1e3 * m[:, 2],
-                1e3 * (m[:, dim] - 2 * s[:, dim]),
-                1e3 * (m[:, dim] + 2 * s[:, dim]),
-                color="C0",
-                alpha=0.2,
-                label="±2 std",
-            )
+            for sign, lab in ((-1, "±2 std"), (1, None)):
+                ax.plot(
+                    1e3 * (m[:, dim] + sign * 2 * s[:, dim]),
+                    1e3 * m[:, 2],
+                    "--",
+                    color="C0",
+                    lw=1,
+                    label=lab,
+                )
         ax.set_xlabel(f"object - target, {name} (mm)")
         ax.set_ylabel("object - target, z (mm)")
         ax.grid(alpha=0.3)

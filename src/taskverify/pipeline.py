@@ -18,6 +18,7 @@ from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task
 
 STAGES = ("record", "extract", "synth", "train", "evaluate", "guide", "report")
+UP_TO_DATE = "up to date"  # what a stage that had nothing to do returns
 
 
 def run_pipeline(
@@ -44,7 +45,7 @@ def run_pipeline(
         summary = _STAGE_FUNCS[stage](ws, specs, cfg, progress)
         seconds = time.perf_counter() - t0
         log(f"[{stage}] {summary} ({seconds:.1f} s)")
-        if "up to date" not in summary:  # keep the time of the run that did the work
+        if summary != UP_TO_DATE:  # keep the time of the run that did the work
             timing[stage] = seconds
         if (timing and ws.metrics_json.exists()) or stage == "evaluate":
             update_metrics(ws.metrics_json, profile=cfg.profile_name, timing_s=timing)
@@ -54,16 +55,14 @@ def run_pipeline(
 def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
     from taskverify.world.record import record_task
 
-    parts = []
+    parts, work = [], False
     for spec in specs:
         s = record_task(ws, spec, cfg.record, seed=cfg.seed, progress=progress)
+        work |= s.recorded > 0
         parts.append(
-            f"{spec.name}: {s.recorded} episodes recorded, {s.skipped} up to date "
-            f"({s.frames} frames)"
-            if s.recorded
-            else f"{spec.name}: up to date"
+            f"{spec.name}: {s.recorded} episodes recorded, {s.skipped} kept ({s.frames} frames)"
         )
-    return "; ".join(parts)
+    return "; ".join(parts) if work else UP_TO_DATE
 
 
 def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:

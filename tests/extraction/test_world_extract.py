@@ -13,10 +13,10 @@ pytest.importorskip("pybullet")
 pytestmark = pytest.mark.slow
 
 
-def test_record_then_extract_toolbox(tmp_path, capsys):
+def test_record_then_extract_plier_strip(tmp_path, capsys):
     small = [
         "--set",
-        "record.demo_frames=8",
+        "record.demo_frames=10",
         "--set",
         "record.success_captures=2",
         "--set",
@@ -24,15 +24,15 @@ def test_record_then_extract_toolbox(tmp_path, capsys):
         "--set",
         "record.workers=1",
     ]
-    assert main(["record", str(tmp_path), "--task", "toolbox", "--episodes", "0", *small]) == 0
+    assert main(["record", str(tmp_path), "--task", "plier_strip", "--episodes", "0", *small]) == 0
     capsys.readouterr()
-    assert main(["extract", str(tmp_path), "--task", "toolbox"]) == 0
-    assert "extract toolbox: done" in capsys.readouterr().out
-    folder = Workspace(tmp_path).extraction("toolbox")
+    assert main(["extract", str(tmp_path), "--task", "plier_strip"]) == 0
+    assert "extract plier_strip: done" in capsys.readouterr().out
+    folder = Workspace(tmp_path).extraction("plier_strip")
     doc = read_json(folder / "trajectories.json")
-    assert len(doc["demos"]) == 2 and all(len(d["frames"]) == 8 for d in doc["demos"])
+    assert len(doc["demos"]) == 3 and all(len(d["frames"]) == 10 for d in doc["demos"])
     assert len(doc["success"]) >= 1
-    acc = read_json(folder / "accuracy.json")["toolbox"]
+    acc = read_json(folder / "accuracy.json")["plier_strip"]
     assert acc["lost_fraction"] <= 0.1
     # the estimator's own errors (the annotation's offset removed) are small
     assert acc["tracking_orientation_rad"] < 0.05

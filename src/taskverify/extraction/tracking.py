@@ -51,7 +51,8 @@ class TrackParams:
     velocity_damping : float
         The predicted image velocity is the last displacement times this factor.
     search_radius_px : float
-        Re-seeding proposals are voted for within this distance of the prediction.
+        Re-seeding proposals are voted for within this distance of the prediction, plus
+        the predicted displacement (a fast part's prediction is less sure).
     search_angle_rad : float
         ... and within this rotation of the predicted rotation.
     search_log_scale : float
@@ -63,6 +64,10 @@ class TrackParams:
     continue_factor : float
         While the part is tracked, a pose within three standard deviations of the
         prediction is lost only below ``continue_factor * lost_score``.
+    drop_ratio : float
+        A score below this fraction of the last frame's triggers a search of the whole
+        image (the part may have moved out of the window); its find is kept when it
+        scores clearly higher.
     """
 
     reseed_fraction: float = 0.2
@@ -74,6 +79,7 @@ class TrackParams:
     search_log_scale: float = 0.1
     prior_weight: float = 0.005
     continue_factor: float = 0.5
+    drop_ratio: float = 0.6
 
 
 class PoseTracker:
@@ -107,6 +113,7 @@ class PoseTracker:
         self.pose = start
         self.velocity = np.zeros(2)
         self.lost = False
+        self.last_score = 0.0
         self.particles = perturb(
             np.repeat(start[None], search.particles, axis=0), track.motion, rng
         )
@@ -133,7 +140,7 @@ class PoseTracker:
             rng,
             n=k,
             center=pred[:2],
-            radius=self.track.search_radius_px,
+            radius=self.track.search_radius_px + float(np.hypot(*self.velocity)),
             scales=tuple(pred[3] * np.exp([-ls, 0.0, ls])),
             alpha_range=(pred[2], self.track.search_angle_rad),
             shape=(pred[4], pred[5]),
@@ -154,6 +161,13 @@ class PoseTracker:
         est = make_estimate(self.model, best, s, P, S, self.search, threshold, feats=feats, rng=rng)
         w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
         self.particles = P[systematic_resample(w, n, rng)]
+        if est.score < self.track.drop_ratio * self.last_score:
+            # a sharp drop: the part may have moved farther than the window; look everywhere
+            found = estimate_pose(self.model, feats, self.search, rng, self.track.lost_score)
+            if not found.lost and found.score > est.score + self.search.min_contrast:
+                self._restart(found.pose)
+                self.last_score = found.score
+                return found
         if est.lost:
             self.lost = True
             self.velocity[:] = 0.0
@@ -162,21 +176,24 @@ class PoseTracker:
             self.velocity = self.track.velocity_damping * step if not self.lost else 0 * step
             self.pose = est.pose.copy()
             self.lost = False
+            self.last_score = est.score
         return est
+
+    def _restart(self, pose: np.ndarray) -> None:
+        self.pose = pose.copy()
+        self.velocity[:] = 0.0
+        self.lost = False
+        self.particles = perturb(
+            np.repeat(pose[None], self.search.particles, axis=0), self.track.motion, self.rng
+        )
+        self.particles[0] = pose
 
     def _redetect(self, feats: ImageFeatures) -> PoseEstimate:
         """While lost: search the whole image; restart the filter where the part is found."""
         est = estimate_pose(self.model, feats, self.search, self.rng, self.track.lost_score)
         if not est.lost:
-            self.pose = est.pose.copy()
-            self.velocity[:] = 0.0
-            self.lost = False
-            self.particles = perturb(
-                np.repeat(est.pose[None], self.search.particles, axis=0),
-                self.track.motion,
-                self.rng,
-            )
-            self.particles[0] = est.pose
+            self._restart(est.pose)
+            self.last_score = est.score
         return est
 
 

@@ -167,7 +167,7 @@ class GuideConfig:
     success_confirmations: int = 1  # consecutive verified observations that end the loop
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
     # the goal: cameras fused with the robot's prior, per axis
-    goal_window: int = 6  # last visual goal estimates averaged
+    goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
     prior_std_m: tuple[float, ...] = (0.008, 0.008, 0.003)  # spread of the goal prior (x, y, z)
     # bad observations: hold and look again

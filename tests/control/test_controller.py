@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
-from taskverify.control.controller import nearest_symmetric, relative_of
+from taskverify.control.controller import nearest_symmetric, relative_of, symmetric_turns
 from taskverify.types import Pose3D, Status, TaskStatus
 
 from .fakes import (
@@ -85,8 +85,12 @@ def test_nearest_symmetric_turns_the_goal_by_its_symmetry_toward_the_current():
     assert (sq.inv() * current).magnitude() == pytest.approx(np.pi / 2 - 1.2)
     round_ = nearest_symmetric(goal, current * Rotation.from_euler("x", 0.1), 0)
     assert (round_.inv() * current).magnitude() == pytest.approx(0.0, abs=1e-9)
+    turns = symmetric_turns(goal, current, 4)
+    gaps = [(r.inv() * current).magnitude() for r in turns]
+    assert len(turns) == 4 and gaps == sorted(gaps) and turns[0].approx_equal(sq)
+    assert len(symmetric_turns(goal, current, 0, n_round=12)) == 12
     # the equivalents keep the tool axis: only the turn about it changes
-    for r in (sq, round_):
+    for r in (*turns, round_):
         np.testing.assert_allclose(r.apply([0, 0, 1]), goal.apply([0, 0, 1]), atol=1e-12)
 
 

@@ -105,28 +105,39 @@ def fuse_goal(
     return p + P @ np.linalg.solve(P + V, v - p)
 
 
-def nearest_symmetric(goal: Rotation, current: Rotation, order: int) -> Rotation:
-    """The orientation equivalent to ``goal`` under the held object's symmetry about its own
-    z axis that is nearest to ``current`` (the least turn of the wrist).
+def symmetric_turns(goal: Rotation, current: Rotation, order: int, n_round: int = 12):
+    """The orientations equivalent to ``goal`` under the held object's symmetry about its own
+    z axis, nearest to ``current`` first.
 
     Parameters
     ----------
     goal, current : Rotation
     order : int
         Symmetry order about the tool's z axis: ``n`` turns of ``2 pi / n`` look and fit
-        alike (a square peg: 4); 0 for any turn (a round peg); 1 for none.
+        alike (a square peg: 4); 0 for any turn (a round peg: the nearest turn, then
+        ``n_round`` evenly spaced ones); 1 for none.
+
+    Returns
+    -------
+    list of Rotation
     """
     if order == 1:
-        return goal
+        return [goal]
     if order == 0:
-        # maximise trace(current^T goal Rz(psi)) over psi, in closed form
+        # the nearest: maximise trace(current^T goal Rz(psi)) over psi, in closed form
         m = goal.as_matrix().T @ current.as_matrix()
         psi = math.atan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])
-        return goal * Rotation.from_rotvec([0.0, 0.0, psi])
-    turns = [
-        goal * Rotation.from_rotvec([0.0, 0.0, 2.0 * math.pi * i / order]) for i in range(order)
-    ]
-    return min(turns, key=lambda r: (r.inv() * current).magnitude())
+        angles = psi + 2.0 * math.pi * np.arange(n_round) / n_round
+    else:
+        angles = 2.0 * math.pi * np.arange(order) / order
+    turns = [goal * Rotation.from_rotvec([0.0, 0.0, a]) for a in angles]
+    return sorted(turns, key=lambda r: (r.inv() * current).magnitude())
+
+
+def nearest_symmetric(goal: Rotation, current: Rotation, order: int) -> Rotation:
+    """The orientation equivalent to ``goal`` (see :func:`symmetric_turns`) nearest to
+    ``current``: the least turn of the wrist."""
+    return symmetric_turns(goal, current, order)[0]
 
 
 def relative_of(status: Any) -> np.ndarray | None:
@@ -262,8 +273,10 @@ class GuidanceController:
         lets a rotation of the tool keep the centre where the plan wants it.
     yaw_symmetry : int
         The object's symmetry order about the tool's z axis (0 round, 1 none). When that axis
-        is vertical at the goal (a peg), the goal orientation is the equivalent one nearest
-        to the start (:func:`nearest_symmetric`), sparing the wrist up to half a turn.
+        is vertical at the goal (a peg), the goal orientation is the equivalent one
+        (:func:`symmetric_turns`) whose inverse-kinematics preview at the prior goal leaves
+        the joints the most room, the nearest to the start among equals: moving across the
+        table turns the base joint, and the wrist must not run out of range on the way.
     limits : SafetyLimits, optional
         Default: from ``cfg``.
     rng : numpy Generator or int, optional
@@ -475,9 +488,22 @@ class GuidanceController:
         if self._goal_rot is None:
             goal = Rotation.from_quat(self.goal_prior.quaternion)
             vertical = abs(goal.apply([0.0, 0.0, 1.0])[2]) > 0.9
-            order = self.yaw_symmetry if vertical else 1
-            self._goal_rot = nearest_symmetric(goal, start, order)
+            turns = symmetric_turns(goal, start, self.yaw_symmetry if vertical else 1)
+            self._goal_rot = self._roomiest(turns) if len(turns) > 1 else turns[0]
         return self._goal_rot
+
+    def _roomiest(self, turns: list[Rotation]) -> Rotation:
+        """Of equivalent goal orientations (nearest first), the one whose IK preview at the
+        prior goal position keeps the joints furthest inside their limits (to 0.05 rad)."""
+        robot = self.robot.robot
+        lo, hi = (np.asarray(a, float) for a in robot.joint_limits())
+        best, best_room = turns[0], -np.inf
+        for rot in turns:
+            q = robot.preview_ik(Pose3D(self.goal_prior.position, rot.as_quat()))
+            room = -np.inf if q is None else float(np.min(np.minimum(q - lo, hi - q)))
+            if np.floor(room / 0.05) > np.floor(best_room / 0.05):  # clearly roomier
+                best, best_room = rot, room
+        return best
 
     def _goal_pose(self) -> Pose3D:
         """The fused goal tool pose (see the module docstring)."""

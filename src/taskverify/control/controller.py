@@ -26,6 +26,13 @@ Rules (documented choices):
   vision_std_m^2 / n``, is fused with the prior (covariance ``diag(prior_std_m^2)``). The
   cameras dominate across the table; the prior dominates in height when the demonstrated
   instances disagree about the goal height (the ProMP's ``cov(1)``), as for the pliers.
+* **Orientation.** From the start's to the prior goal's, reached by phase ``align_phase``
+  (slerp), the object's centre kept where the plan wants it (``centre_in_tool``). For a
+  peg, symmetric about its own axis, the goal orientation is the equivalent turn that leaves
+  the arm's joints the most room at the goal (``yaw_symmetry``, :func:`symmetric_turns`).
+* **Re-planning.** Conditioning is exact and order-free: the accepted observations
+  accumulate in one conditioned ProMP (each at its phase, ``observation_variance``), and the
+  goal, whose estimate improves as the robot looks, is added last (``goal_variance``).
 * **Phase.** The controller's phase is where the observed point lies on its current plan
   (:meth:`ProMP.estimate_phase`, searched between the last phase and one step beyond the
   commanded one; it never decreases). The estimator's own ``phase`` is measured on the

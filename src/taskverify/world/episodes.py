@@ -7,7 +7,9 @@ state and renders it. All three are "by a human" (the hand proxy holds the objec
 * :func:`demo_plan`: one demonstration: a smooth, randomly curved approach from a spread-out
   start (around the target, 10-25 cm away and 8-20 cm above the goal) to the pre-goal above
   the target, the straight final approach along the target's axis, completing the task, and
-  a short hold; randomly time-warped. Phase k = normalised time.
+  a short hold; randomly time-warped. Phase k = normalised time. In frame 0 the hand is
+  not drawn: it is the *model view*, the one frame a user annotates (a mask of the whole
+  object), so the annotation is not cut by the hand.
 * :func:`eval_plan`: an approach, then near misses (the object brought down misaligned until
   it touches the target and rests on it, or hovering just above the goal, or partly
   inserted), then success (held) and often a retreat, so that successful and unsuccessful
@@ -186,7 +188,7 @@ def demo_plan(world, rng: np.random.Generator, n_frames: int) -> list[FrameState
                 duration * phase,
                 ap.pose_at(float(ui)),
                 target,
-                True,
+                i > 0,  # frame 0 is the model view: the object seen whole
                 phase,
                 "hold" if ui >= 1.0 else "approach",
             )

@@ -46,7 +46,7 @@ from taskverify.tasks.spec import TaskSpec, load_task
 from taskverify.world.sim import CONDITIONS, check_condition, spec_cameras
 from taskverify.world.truth import MASK_LABELS
 
-RECORD_FORMAT = 1  # bump when the recorder's output changes for the same config
+RECORD_FORMAT = 2  # bump when the recorder's output changes for the same config
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 KINDS = ("demo", "success", "eval", "background")
 

@@ -85,6 +85,8 @@ def test_a_ground_truth_estimator_finishes_an_insertion(world, spec, promp):
     assert rec["steps"] <= 20 and rec["safety"]["refused"] == 0
     assert rec["calibration_error_m"] > 0.007  # it succeeded despite the calibration error
     assert len(seen) == rec["steps"] + 1 and all(f["base"].shape == (320, 400, 3) for f in seen)
+    assert len(rec["true_relative"]) == len(rec["records"]) == len(seen)
+    assert rec["estimator_error_m"] < 1e-4  # noise-free oracle: the truth, triangulated
 
 
 def test_open_loop_with_calibration_error_mostly_jams(world, spec, promp):

@@ -104,11 +104,13 @@ def run_trial(
     seed = trial_seed(cfg.seed, spec.name, condition, index)
     scene = setup_trial(world, instance, seed=seed, condition=condition, cfg=cfg.guide)
     seen: list[dict[str, np.ndarray]] = []
+    truth: list[list[float]] = []  # the true relative position at each frame (diagnosis)
 
     def grab() -> dict[str, np.ndarray]:
         f = frames()
         if keep_frames:
             seen.append(f)
+        truth.append(true_relative(world).round(6).tolist())
         return f
 
     controller = GuidanceController(
@@ -147,8 +149,30 @@ def run_trial(
         "safety": result.safety,
         "goal_estimate": result.goal_estimate,
         "records": [dataclasses.asdict(r) for r in result.records],
+        "true_relative": truth,
+        "estimator_error_m": estimator_error(result.records, truth),
     }
     return record, seen
+
+
+def true_relative(world) -> np.ndarray:
+    """The true position of the object's centre relative to the target's, (3,) metres."""
+    from taskverify.control.oracle import centre_in_world
+
+    return centre_in_world(world.object_geometry, world.object_pose()) - centre_in_world(
+        world.target_geometry, world.target_pose()
+    )
+
+
+def estimator_error(records, truth: list[list[float]]) -> float | None:
+    """Median 3-D distance (m) between the observed and the true relative positions over a
+    trial's observations (records and truths are one per frame), or None without any."""
+    errs = [
+        float(np.linalg.norm(np.subtract(r.relative_position, t)))
+        for r, t in zip(records, truth, strict=False)
+        if r.relative_position is not None
+    ]
+    return round(float(np.median(errs)), 6) if errs else None
 
 
 # ------------------------------------------------------------------------------ files
@@ -225,10 +249,16 @@ def summarize(folder: Path, h: str) -> dict[str, dict[str, Any]]:
             "open_loop_successes": sum(d["success"] for d in opened),
             "mean_time_s": float(np.mean([d["time_s"] for d in closed])) if closed else None,
             "declared_success": sum(d["declared"] == "success" for d in closed),
+            "estimator_error_mm": _median_mm(d.get("estimator_error_m") for d in closed),
             "refused_commands": sum(d["safety"].get("refused", 0) for d in docs),
             "checked_commands": sum(d["safety"].get("checked", 0) for d in docs),
         }
     return out
+
+
+def _median_mm(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return round(1000.0 * float(np.median(v)), 2) if v else None
 
 
 # ------------------------------------------------------------------------------ the stage

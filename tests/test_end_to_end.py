@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 TINY = [
-    "record.demo_frames=8", "record.success_captures=3", "record.eval_frames=6",
+    "record.demo_frames=16", "record.success_captures=3", "record.eval_frames=6",
     "record.background_episodes=1", "record.background_frames=2",
     "extract.particles=60", "extract.proposals=60",
     "synth.count=48",

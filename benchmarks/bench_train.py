@@ -196,13 +196,13 @@ def main() -> None:
                 paper.regressor_batch,
             )
 
-    print(f"\n{'':10} {'model':70} {'per s':>9} {'x baseline':>10}")
+    print(f"\n{'':10} {'model':70} {'rate':>14} {'x baseline':>10}")
     for kind in ("detector", "regressor"):
         base_rate = next(r for k, label, r in rows if k == kind and label.startswith("baseline"))
-        unit = "images" if kind == "detector" else "crops"
+        unit = "img" if kind == "detector" else "crops"
         for k, label, rate in rows:
             if k == kind:
-                print(f"{kind:10} {label:70} {rate:7.1f} {unit[0]} {rate / base_rate:9.2f}x")
+                print(f"{kind:10} {label:70} {rate:6.1f} {unit}/s {rate / base_rate:9.2f}x")
 
 
 if __name__ == "__main__":

@@ -110,7 +110,7 @@ class TrainConfig:
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     detector_iterations: int = 1500
     detector_batch: int = 4
-    detector_lr: float = 0.01
+    detector_lr: float = 0.02
     detector_warmup: int = 100
     detector_lr_steps: tuple[float, ...] = (0.75,)
     detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)
@@ -125,7 +125,7 @@ class TrainConfig:
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
-    regressor_iterations: int = 600
+    regressor_iterations: int = 500
     regressor_batch: int = 32
     regressor_lr: float = 0.01
     regressor_warmup: int = 100
@@ -138,11 +138,12 @@ class TrainConfig:
     init_std: float = 0.01  # N(0, 0.01) for new layers
     grad_clip: float = 10.0  # clip the gradient norm to this (0: no clipping)
     val_fraction: float = 0.1  # held-out share of the training images
-    val_every: int = 250  # validate every this many steps (and at the end)
+    val_every: int = 500  # validate every this many steps (and at the end)
     val_images: int = 64  # at most this many validation images per validation
     checkpoint_every: int = 250  # steps
     workers: int = 0  # data-loader worker processes
-    threads: int = 0  # torch CPU threads; 0: the cores this process may use
+    threads: int = 0  # torch CPU threads; 0: the cores this process may use (use 1
+    # when other work shares the cores: 2 threads on 2 busy cores ran 8x slower than 1)
     device: str = "auto"  # "auto", "cpu" or "cuda"
 
 

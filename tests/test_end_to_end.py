@@ -6,19 +6,36 @@ import subprocess
 import sys
 
 TINY = [
-    "record.demo_frames=16", "record.success_captures=3", "record.eval_frames=6",
-    "record.background_episodes=1", "record.background_frames=2",
-    "extract.particles=60", "extract.proposals=60",
+    "record.demo_frames=16",
+    "record.success_captures=3",
+    "record.eval_frames=6",
+    "record.background_episodes=1",
+    "record.background_frames=2",
+    "extract.particles=60",
+    "extract.proposals=60",
     "synth.count=48",
-    "train.detector_iterations=8", "train.regressor_iterations=8", "train.val_every=8",
-    "train.val_images=4", "train.detector_batch=2", "train.regressor_batch=8",
+    "train.detector_iterations=8",
+    "train.regressor_iterations=8",
+    "train.val_every=8",
+    "train.val_images=4",
+    "train.detector_batch=2",
+    "train.regressor_batch=8",
 ]
 
 
 def test_demo_runs_every_stage(tmp_path):
     out = tmp_path / "ws"
-    args = [sys.executable, "-m", "taskverify.cli.main", "demo", "--quick", "--out", str(out),
-            "--task", "toolbox"]
+    args = [
+        sys.executable,
+        "-m",
+        "taskverify.cli.main",
+        "demo",
+        "--quick",
+        "--out",
+        str(out),
+        "--task",
+        "toolbox",
+    ]
     for s in TINY:
         args += ["--set", s]
     r = subprocess.run(args, capture_output=True, text=True, timeout=600)

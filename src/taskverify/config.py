@@ -122,6 +122,7 @@ class TrainConfig:
     detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
     detector_rpn_post_nms: int = 500  # (halved at inference)
     detector_hflip: bool = True  # random horizontal flips in training
+    detector_agnostic_boxes: bool = False  # one box regression shared by all classes
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)

@@ -5,6 +5,7 @@ import torch
 from taskverify.config import TrainConfig
 from taskverify.errors import InputError
 from taskverify.models.detector import (
+    AgnosticBoxPredictor,
     RoIPool,
     SmallBackbone,
     ZFBackbone,
@@ -77,6 +78,23 @@ def test_roi_pool_matches_torchvision_roi_pool():
     boxes = [torch.tensor([[0.0, 0.0, 40.0, 30.0]]), torch.tensor([[16.0, 16.0, 90.0, 70.0]])]
     out = RoIPool(3)({"0": feats}, boxes, [(80, 96), (80, 96)])
     torch.testing.assert_close(out, roi_pool(feats, boxes, 3, 1 / 16))
+
+
+def test_agnostic_box_predictor_shares_one_box():
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, detector_agnostic_boxes=True)
+    torch.manual_seed(0)
+    model = build_detector(CLASSES, cfg)
+    pred = model.roi_heads.box_predictor
+    assert isinstance(pred, AgnosticBoxPredictor)
+    scores, deltas = pred(torch.randn(5, cfg.detector_head_dim))
+    assert scores.shape == (5, 4) and deltas.shape == (5, 16)
+    d = deltas.view(5, 4, 4)
+    torch.testing.assert_close(d, d[:, :1].expand(5, 4, 4))  # the same box for every class
+    img, target = _scene()
+    losses = model([_tensor(img)], [target])  # torchvision's losses accept the layout
+    assert all(torch.isfinite(v) for v in losses.values())
 
 
 def test_injected_parts_are_used():

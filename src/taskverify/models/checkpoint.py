@@ -49,6 +49,7 @@ ARCHITECTURE = {
         "detector_rois_per_image",
         "detector_rpn_pre_nms",
         "detector_rpn_post_nms",
+        "detector_agnostic_boxes",
     ),
     "regressor": ("regressor_backbone", "regressor_crop", "regressor_head_dim"),
 }

@@ -171,6 +171,7 @@ class GuideConfig:
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
+    goal_std_m: tuple[float, ...] = (0.001, 0.001, 0.006)  # learned goal vs this instance's
     prior_std_m: tuple[float, ...] = (0.008, 0.008, 0.003)  # spread of the goal prior (x, y, z)
     # bad observations: hold and look again
     jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion

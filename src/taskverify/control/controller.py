@@ -22,10 +22,14 @@ Rules (documented choices):
 * **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
   ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
   observed relative position ``r_i`` becomes the learned goal ``r_goal`` (the ProMP's mean at
-  k = 1). The mean of the last ``goal_window`` of them, with covariance ``cov_promp(1) +
-  vision_std_m^2 / n``, is fused with the prior (covariance ``diag(prior_std_m^2)``). The
-  cameras dominate across the table; the prior dominates in height when the demonstrated
-  instances disagree about the goal height (the ProMP's ``cov(1)``), as for the pliers.
+  k = 1). The mean of the last ``goal_window`` of them, with covariance
+  ``diag(goal_std_m^2 + vision_std_m^2 / n)``, is fused with the prior (covariance
+  ``diag(prior_std_m^2)``). ``goal_std_m`` is how far the learned goal may be from this
+  instance's: small across the table (the object is centred on its target), larger in height
+  (instances differ in size: the pliers' centres sit 7 mm above or below the mean). So the
+  cameras decide across the table and the prior, whose calibration error is mostly
+  horizontal, decides the height. (The ProMP's own spread at k = 1 is not used: with a
+  handful of extracted demonstrations it measures the extraction's noise more than the task.)
 * **Orientation.** From the start's to the prior goal's, reached by phase ``align_phase``
   (slerp), the object's centre kept where the plan wants it (``centre_in_tool``). For a
   peg, symmetric about its own axis, the goal orientation is the equivalent turn that leaves
@@ -321,7 +325,6 @@ class GuidanceController:
         self.yaw_symmetry = int(yaw_symmetry)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.r_goal = promp.mean(1.0)[0]  # the learned goal, relative position (3,)
-        self.goal_cov = promp.cov(1.0)[0]  # its spread over the demonstrations (3, 3)
         self._reset()
 
     # ------------------------------------------------------------------ the loop
@@ -519,7 +522,8 @@ class GuidanceController:
         if self.goal_prior is None:
             pos = visual
         else:
-            vis_cov = self.goal_cov + np.eye(3) * self.cfg.vision_std_m**2 / len(samples)
+            goal_var = np.asarray(self.cfg.goal_std_m, float) ** 2
+            vis_cov = np.diag(goal_var + self.cfg.vision_std_m**2 / len(samples))
             prior_cov = np.diag(np.asarray(self.cfg.prior_std_m, float) ** 2)
             pos = fuse_goal(self.goal_prior.position, prior_cov, visual, vis_cov)
         self.goal_estimate = pos

@@ -123,8 +123,9 @@ def _guide(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) ->
     guided = [s for s in specs if s.name in GUIDED_TASKS]
     if not guided:
         return "no guided task"
-    out = run_guidance(ws, guided, cfg, progress=progress)
-    parts = []
+    stats: dict[str, int] = {}
+    out = run_guidance(ws, guided, cfg, progress=progress, stats=stats)
+    parts = ["up to date"] if stats.get("ran") == 0 else []
     for task, conds in out.items():
         for cond, s in conds.items():
             closed = f"{s['successes']}/{s['trials']}"

@@ -121,8 +121,9 @@ def test_guidance_stage_writes_resumes_and_summarises(tmp_path, spec):
     assert 2 <= len(pngs) <= 4
     # resumed: nothing is redone
     before = path.read_text()
-    again = run_guidance(ws, [spec], cfg, conditions=["same"], trials=1, oracle=True)
-    assert path.read_text() == before and again == out
+    stats = {}
+    again = run_guidance(ws, [spec], cfg, conditions=["same"], trials=1, oracle=True, stats=stats)
+    assert path.read_text() == before and again == out and stats == {"ran": 0}
     # another config: the old lines are dropped, the open loop alone is redone
     cfg2 = dataclasses.replace(cfg, guide=dataclasses.replace(cfg.guide, lift_m=0.005))
     run_guidance(ws, [spec], cfg2, conditions=["same"], trials=1, modes=("open",), oracle=True)

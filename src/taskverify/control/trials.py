@@ -302,6 +302,7 @@ def run_guidance(
     pixel_noise: float = 1.0,
     progress: bool | None = None,
     log: Callable[[str], None] | None = None,
+    stats: dict[str, int] | None = None,
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """Robot trials for every guided task (see the module docstring).
 
@@ -326,6 +327,8 @@ def run_guidance(
         A progress bar (default: when stderr is a terminal).
     log : callable, optional
         Receives one line per finished condition.
+    stats : dict, optional
+        Gets ``"ran"``: the trials run now (0 when everything was up to date).
 
     Returns
     -------
@@ -358,6 +361,7 @@ def run_guidance(
         estimator = TaskStatusEstimator.load(ws.models)
     show = sys.stderr.isatty() if progress is None else progress
     summary: dict[str, dict[str, dict[str, Any]]] = {}
+    ran = 0
     for spec in specs:
         conds = [check_condition(c) for c in (conditions or guided_conditions(spec.name))]
         promp, source = load_promp(ws, spec, oracle)
@@ -399,6 +403,7 @@ def run_guidance(
                     record["config_hash"] = h
                     record["promp"] = source
                     _append(path, record)
+                    ran += 1
                     if keep:
                         save_frames(folder / f"{cond}-trial{i:02d}", seen)
                     if bar:
@@ -409,6 +414,8 @@ def run_guidance(
         if log:
             for cond, s in summary[spec.name].items():
                 log(_line(spec.name, cond, s))
+    if stats is not None:
+        stats["ran"] = ran
     key = "guidance_oracle" if oracle else "guidance"
     if any(summary.values()):
         update_metrics(ws.metrics_json, **{key: {t: s for t, s in summary.items() if s}})

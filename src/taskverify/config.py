@@ -176,6 +176,7 @@ class GuideConfig:
     # bad observations: hold and look again
     jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion
     max_rejections: int = 3  # consecutive jumps after which the new value is accepted
+    max_holds: int = 10  # unusable observations in a row after which failure is declared
     # the end: attempts at the goal, then small random motions
     settle_attempts: int = 2  # straight attempts at the goal estimate first
     random_motion_m: float = 0.0015  # radius of the random lateral offsets (paper: 1e-4)

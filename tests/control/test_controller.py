@@ -151,10 +151,22 @@ def test_unknown_forever_holds_and_never_moves():
     rng = np.random.default_rng(2)
     robot = PointRobot(start_pose(rng))
     est = ScriptedEstimator(robot, kinds=("unknown",))
-    result = _controller(robot, est, _prior(rng), cfg=GuideConfig(max_steps=12)).run()
+    cfg = GuideConfig(max_steps=12, max_holds=100)
+    result = _controller(robot, est, _prior(rng), cfg=cfg).run()
     assert result.status == Status.FAILURE and result.steps == 12
     assert robot.commands == [] and result.safety["checked"] == 0
     assert est.calls == 13
+
+
+def test_failure_is_declared_when_the_cameras_lose_the_task():
+    rng = np.random.default_rng(2)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    # sees it for a while, then never again: 5 unusable observations in a row end the trial
+    est = ScriptedEstimator(robot, kinds=["ok"] * 4 + ["unknown"] * 100)
+    result = _controller(robot, est, _prior(rng), cfg=GuideConfig(max_holds=5)).run()
+    assert result.status == Status.FAILURE
+    assert [r.observation for r in result.records[-5:]] == ["unusable"] * 5
+    assert est.calls == 4 + 5 and result.steps == 8
 
 
 def test_nan_and_unknown_observations_are_followed_by_a_hold():

@@ -45,7 +45,8 @@ Rules (documented choices):
 * **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
   jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
   and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
-  It never moves on a guess.
+  It never moves on a guess; after ``max_holds`` unusable observations in a row the cameras
+  have lost the task and failure is declared.
 * **Steps.** Each control step is one command (or a hold) and one observation; commands are
   clipped to 0.9 of the safety limits' step length and rotation, and every command passes
   :class:`~taskverify.control.safety.SafeRobot` first. A refused command is a hold.
@@ -333,7 +334,7 @@ class GuidanceController:
         self._reset()
         self._first_observation()
         plan = self._plan() if self.fresh else None
-        while not self.verified and self.step < self.cfg.max_steps:
+        while not self.verified and not self._given_up():
             if not self.fresh:
                 action, res = self._hold()
             elif self.k < 1.0:
@@ -402,6 +403,7 @@ class GuidanceController:
         self.rel: np.ndarray | None = None  # the last accepted observation
         self.tool_at_rel: Pose3D | None = None  # the tool pose when it was seen
         self.rejections = 0
+        self.blind = 0  # observations in a row without a usable relative position
         self.fresh = False
         self.verified = False
         self.end_attempts = 0
@@ -421,8 +423,12 @@ class GuidanceController:
         self._begin_step(count=False)
         self.start_rotation = Rotation.from_quat(self.robot.end_effector_pose().quaternion)
         self._observe("observe", None)
-        while not self.fresh and not self.verified and self.step < self.cfg.max_steps:
+        while not self.fresh and not self.verified and not self._given_up():
             self._observe(*self._hold())
+
+    def _given_up(self) -> bool:
+        """``max_steps`` steps, or ``max_holds`` observations in a row it could not use."""
+        return self.step >= self.cfg.max_steps or self.blind >= self.cfg.max_holds
 
     def _observe(self, action: str, res: MoveResult | None) -> None:
         """Observe after a step: verify success, gate the observation, update the phase.
@@ -435,6 +441,7 @@ class GuidanceController:
         self.confirmations = self.confirmations + 1 if ok else 0
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
         rel = relative_of(status)
+        self.blind = 0 if (rel is not None or ok) else self.blind + 1
         self.fresh = False
         anchor = self.rel is None  # the first usable observation: k = 0 there
         if rel is not None and not anchor:

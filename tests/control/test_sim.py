@@ -143,6 +143,22 @@ def test_guide_verb_errors_are_one_line_and_exit_2(tmp_path, capsys):
     assert main(["guide", str(tmp_path / "nowhere")]) == 2
 
 
+def test_a_model_without_the_task_is_refused_before_any_trial(tmp_path, spec):
+    from types import SimpleNamespace
+
+    from taskverify.errors import InputError
+
+    ws = Workspace(tmp_path / "ws")
+    ws.create(profile="quick", seed=0)
+    (ws.models / "promp").mkdir(parents=True)
+    truth_promp(spec, demos_per_instance=1, frames=10).save(ws.models / "promp" / "insertion.npz")
+    (ws.models / "estimator.json").write_text("{}")
+    est = SimpleNamespace(specs={"toolbox": None}, assess=None)
+    with pytest.raises(InputError, match="not trained for 'insertion'"):
+        run_guidance(ws, [spec], Config(), trials=1, estimator=est)
+    assert not (ws.root / "guidance").exists()
+
+
 @pytest.mark.slow
 def test_guide_verb_runs_oracle_trials(tmp_path, capsys):
     root = tmp_path / "ws"

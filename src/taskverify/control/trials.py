@@ -364,6 +364,11 @@ def run_guidance(
     ran = 0
     for spec in specs:
         conds = [check_condition(c) for c in (conditions or guided_conditions(spec.name))]
+        known = getattr(estimator, "specs", None)
+        if not oracle and "closed" in modes and known is not None and spec.name not in known:
+            raise InputError(
+                ws.models, f"the model was not trained for {spec.name!r} (it knows {sorted(known)})"
+            )
         promp, source = load_promp(ws, spec, oracle)
         h = guidance_hash(spec, cfg, _estimator_id(ws, oracle, pixel_noise) + ":" + source)
         folder = root / spec.name

@@ -57,6 +57,14 @@ def test_detector_training_records_validation(toy_coco, tiny_cfg, tmp_path):
     assert result.samples_per_second > 0
 
 
+def test_regressor_training_records_validation(toy_coco, tiny_cfg, tmp_path):
+    result = train_regressor(toy_coco, tmp_path / "reg", TOY_SYMMETRY_ORDERS, tiny_cfg)
+    last = result.history[-1]
+    assert last["val_loss"] == pytest.approx(last["val_position"] + last["val_angle"])
+    assert last["center_error_px"] > 0 and last["box_center_error_px"] > 0
+    assert 0 <= last["theta_error_rad"] <= np.pi
+
+
 @pytest.mark.parametrize("kind", ["detector", "regressor"])
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(kind, toy_coco, tiny_cfg, tmp_path):
     cfg = dataclasses.replace(tiny_cfg, checkpoint_every=100, val_every=3)

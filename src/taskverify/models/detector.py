@@ -3,7 +3,9 @@
 torchvision's :class:`~torchvision.models.detection.FasterRCNN` does the method (RPN,
 RoI pooling, box head, losses, post-processing); this module only supplies the parts it
 has no version of: the two backbones the paper's set-up calls for, built to train from
-scratch (no weights are ever downloaded), and anchors sized for this data.
+scratch (no weights are ever downloaded), anchors sized for this data, RoI max-pooling
+(:class:`RoIPool`, as the paper's network; torchvision pools with RoI-align only) and an
+optional class-agnostic box predictor.
 
 * ``small`` (quick profile): six 3x3 conv + GroupNorm + ReLU layers, stride 8, 128
   channels, trained from scratch on a CPU in minutes at a reduced internal resolution

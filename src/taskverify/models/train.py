@@ -598,7 +598,8 @@ def train_regressor(
     Returns
     -------
     TrainResult
-        ``history`` entries carry ``val_loss``, ``center_error_px``,
+        ``history`` entries carry ``val_loss`` (and its unweighted terms ``val_position``,
+        ``val_angle``), ``center_error_px``,
         ``box_center_error_px`` (of the same jittered boxes, for comparison) and
         ``theta_error_rad``, on the validation objects with fixed jittered boxes.
     """
@@ -696,7 +697,7 @@ def _validate_regressor(model, batch, device, angle_weight: float) -> dict[str, 
         [model(c, lab) for c, lab in zip(crops.split(64), labels.split(64), strict=True)]
     )
     offset, _ = encode_pose(boxes, centers, thetas, orders)
-    loss, _ = pose_loss(raw[:, :2], offset, raw[:, 2:], thetas, orders, angle_weight)
+    loss, parts = pose_loss(raw[:, :2], offset, raw[:, 2:], thetas, orders, angle_weight)
     xy, theta = decode_pose(boxes, raw, orders)
     orders_np = orders.cpu().numpy()
     theta_np = np.array(
@@ -710,4 +711,8 @@ def _validate_regressor(model, batch, device, angle_weight: float) -> dict[str, 
         orders_np,
         boxes.cpu().numpy(),
     )
-    return {"val_loss": float(loss)} | errors
+    return {
+        "val_loss": float(loss),
+        "val_position": float(parts["position"]),
+        "val_angle": float(parts["angle"]),
+    } | errors

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import tomllib
 import types
@@ -273,11 +274,18 @@ class Config:
             raise InputError(path, "config file not found") from exc
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise InputError(path, f"not valid TOML: {exc}") from exc
-        prof = profile or raw.pop("profile", "quick")
-        raw.pop("profile", None)
-        base = cls.profile(prof, seed if seed is not None else int(raw.pop("seed", 0)))
-        raw.pop("seed", None)
+        except OSError as exc:
+            raise InputError(path, f"cannot read: {exc}") from exc
         try:
+            prof = raw.pop("profile", "quick")
+            if profile is not None:
+                prof = profile
+            if not isinstance(prof, str):
+                raise InputError(None, f"expected a profile name, got {prof!r}", "profile")
+            file_seed = raw.pop("seed", 0)
+            if isinstance(file_seed, bool) or not isinstance(file_seed, int):
+                raise InputError(None, f"expected an integer, got {file_seed!r}", "seed")
+            base = cls.profile(prof, seed if seed is not None else file_seed)
             return base.with_overrides(_flatten(raw))
         except InputError as exc:
             raise InputError(path, exc.problem, exc.field) from exc
@@ -351,7 +359,13 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InputError(None, f"expected a number, got {value!r}", where)
-        return float(value)
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf
+        if not math.isfinite(x):
+            raise InputError(None, f"expected a finite number, got {value!r}", where)
+        return x
     if hint is str:
         if not isinstance(value, str):
             raise InputError(None, f"expected a string, got {value!r}", where)

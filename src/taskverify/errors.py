@@ -1,8 +1,9 @@
 """Exceptions shared by every stage.
 
 `InputError` is the one a user's mistake raises: a bad file, a bad value, a missing piece
-of a workspace. The CLI turns it into one line on stderr and exit code 2; anything else
-that escapes is an internal error (exit code 1).
+of a workspace. Its message is always one line (see :func:`one_line`). The CLI turns it into
+that line on stderr and exit code 2; anything else that escapes is an internal error (exit
+code 1).
 """
 
 from __future__ import annotations
@@ -32,7 +33,20 @@ class InputError(TaskverifyError, ValueError):
         self.problem = problem
         self.field = field
         parts = [p for p in (self.path, field) if p]
-        super().__init__(": ".join([*parts, problem]))
+        super().__init__(one_line(": ".join([*parts, problem])))
+
+
+MAX_MESSAGE = 1000  # characters of an error message; the rest is cut
+
+
+def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
+    """``text`` as one printable line: control characters escaped (a key or value read
+    from a user's file may hold a newline), and cut to ``limit`` characters."""
+    out = "".join(
+        ch if ch.isprintable() or ch == " " else ch.encode("unicode_escape").decode("ascii")
+        for ch in text
+    )
+    return out if len(out) <= limit else out[: limit - 5] + " ..."
 
 
 class SafetyError(TaskverifyError):

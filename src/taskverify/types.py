@@ -291,5 +291,11 @@ class TaskStatus:
 
 
 def is_finite_number(v: Any) -> bool:
-    """True for a real, finite int or float (bool excluded)."""
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    """True for a real, finite int or float (bool excluded; an int too large for a float is
+    not finite)."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False

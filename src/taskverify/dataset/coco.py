@@ -14,13 +14,13 @@ boundary only.
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 from typing import Any
 
 from taskverify.dataset.io import read_json, write_json
 from taskverify.errors import InputError
+from taskverify.types import is_finite_number
 
 ROLES = ("object", "target", "success")
 
@@ -60,8 +60,12 @@ def read_coco(path: str | os.PathLike) -> dict[str, Any]:
     return doc
 
 
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 def _num(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    return is_finite_number(v)
 
 
 def validate_coco(doc: Any, path: str | os.PathLike) -> None:
@@ -98,11 +102,11 @@ def validate_coco(doc: Any, path: str | os.PathLike) -> None:
         where = f"annotations[{i}]"
         if not isinstance(a, dict):
             raise InputError(path, "expected an object", where)
-        if a.get("image_id") not in img_ids:
+        if not _int(a.get("image_id")) or a["image_id"] not in img_ids:
             raise InputError(
                 path, f"refers to unknown image {a.get('image_id')!r}", f"{where}.image_id"
             )
-        if a.get("category_id") not in cat_ids:
+        if not _int(a.get("category_id")) or a["category_id"] not in cat_ids:
             raise InputError(
                 path, f"refers to unknown category {a.get('category_id')!r}", f"{where}.category_id"
             )

@@ -107,7 +107,7 @@ class Episode:
 
     def mask(self, index: int, camera: str) -> np.ndarray | None:
         """Label mask (H, W) uint8 of frame ``index``, or None when not recorded."""
-        rel = self.frames[index].get("masks", {}).get(camera)
+        rel = (self.frames[index].get("masks") or {}).get(camera)
         if rel is None:
             return None
         return read_image(safe_relpath(self.root, rel, self.path), grayscale=True)
@@ -157,12 +157,19 @@ def validate_episode(meta: Any, path: str | os.PathLike) -> None:
         imgs = fr.get("images")
         if not isinstance(imgs, dict):
             raise InputError(path, "expected an object camera -> file", f"{where}.images")
+        root = Path(path).parent
         for c in cams:
             if c not in imgs:
                 raise InputError(path, "missing camera", f"{where}.images.{c}")
-            safe_relpath(
-                path.parent if isinstance(path, Path) else Path(path).parent, imgs[c], path
-            )
+            safe_relpath(root, imgs[c], path)
+        masks = fr.get("masks")
+        if masks is not None:
+            if not isinstance(masks, dict):
+                raise InputError(path, "expected an object camera -> file", f"{where}.masks")
+            for rel in masks.values():
+                safe_relpath(root, rel, path)
+        if fr.get("truth") is not None and not isinstance(fr["truth"], dict):
+            raise InputError(path, "expected an object or null", f"{where}.truth")
 
 
 class EpisodeWriter:

@@ -80,8 +80,18 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not valid JSON")
 
 
+def _parse_float(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):
+        raise ValueError(f"number {text[:20]} is out of range")
+    return x
+
+
 def read_json(path: str | os.PathLike) -> Any:
-    """Read a JSON file; a missing, unreadable, truncated or NaN-bearing file -> InputError."""
+    """Read a JSON file; a missing, unreadable, truncated or NaN-bearing file -> InputError.
+
+    ``NaN``, ``Infinity`` and numbers beyond the float range (``1e400``) are refused.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file not found")
@@ -90,7 +100,7 @@ def read_json(path: str | os.PathLike) -> Any:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float)
     except json.JSONDecodeError as exc:
         what = "truncated" if exc.pos >= len(text.rstrip()) else "malformed"
         raise InputError(
@@ -121,13 +131,18 @@ def write_image(path: str | os.PathLike, image: np.ndarray, quality: int = 95) -
     write_bytes(path, buf.tobytes())
 
 
+IMAGE_FORMATS = ("PNG", "JPEG", "BMP", "WebP", "TIFF")
+
+
 def read_image(
     path: str | os.PathLike, grayscale: bool = False, size: tuple[int, int] | None = None
 ) -> np.ndarray:
     """Read an image as RGB uint8 (H, W, 3), or (H, W) with ``grayscale``.
 
-    Truncated or corrupt files, files that are not images, and images over
-    ``MAX_IMAGE_PIXELS`` (checked from the header, before decoding) raise InputError.
+    Accepted: PNG, JPEG, BMP, WebP and TIFF files (told by their content, not their name),
+    at most ``MAX_IMAGE_BYTES`` bytes and ``MAX_IMAGE_PIXELS`` pixels. The size is read from
+    the file's header and checked *before* decoding (decompression bombs); files of other
+    formats, truncated or corrupt files, and files that are not images raise InputError.
     ``size`` = (width, height) is checked when given.
     """
     import cv2
@@ -140,19 +155,36 @@ def read_image(
         raise InputError(path, "image file is empty")
     if nbytes > MAX_IMAGE_BYTES:
         raise InputError(path, f"image file is {nbytes} bytes, over the {MAX_IMAGE_BYTES} limit")
-    data = path.read_bytes()
-    dims = _header_size(data)
-    if dims is not None and dims[0] * dims[1] > MAX_IMAGE_PIXELS:
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(path, f"cannot read: {exc}") from exc
+    kind = _image_kind(data)
+    if kind is None:
+        raise InputError(path, f"not an image of a supported format ({', '.join(IMAGE_FORMATS)})")
+    dims = _header_size(data, kind)
+    if dims is None or dims[0] <= 0 or dims[1] <= 0:
+        raise InputError(path, f"{kind} header is truncated or corrupt (no image size)")
+    if dims[0] * dims[1] > MAX_IMAGE_PIXELS:
         raise InputError(
             path, f"image is {dims[0]} x {dims[1]} pixels, over the {MAX_IMAGE_PIXELS}-pixel limit"
         )
-    if not _complete(data):
+    if not _complete(data, kind):
         raise InputError(path, "image file is truncated or corrupt")
     flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
-    if img is None:
-        raise InputError(path, "not a readable image (truncated, corrupt or unknown format)")
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    except cv2.error as exc:
+        raise InputError(path, f"not a readable {kind} image ({_first_line(exc)})") from exc
+    if img is None or img.size == 0:
+        raise InputError(path, f"not a readable {kind} image (truncated or corrupt)")
+    if img.dtype != np.uint8:  # 16-bit PNG or TIFF
+        img = (img // 257).astype(np.uint8) if img.dtype == np.uint16 else None
+        if img is None:
+            raise InputError(path, "expected 8 or 16 bits per channel")
     if not grayscale:
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
         img = np.ascontiguousarray(img[..., ::-1])
     if size is not None and (img.shape[1], img.shape[0]) != tuple(size):
         raise InputError(
@@ -161,35 +193,114 @@ def read_image(
     return img
 
 
-def _header_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a PNG or JPEG header without decoding, or None."""
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
-        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
+
+
+def _image_kind(data: bytes) -> str | None:
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "PNG"
     if data[:2] == b"\xff\xd8":
+        return "JPEG"
+    if data[:2] == b"BM":
+        return "BMP"
+    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
+        return "WebP"
+    if data[:4] in (b"II*\x00", b"MM\x00*"):
+        return "TIFF"
+    return None
+
+
+def _header_size(data: bytes, kind: str | None = None) -> tuple[int, int] | None:
+    """(width, height) from an image file's header without decoding, or None."""
+    kind = kind or _image_kind(data)
+    n = len(data)
+    if kind == "PNG" and n >= 24 and data[12:16] == b"IHDR":
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if kind == "JPEG":
         i = 2
-        while i + 9 < len(data):
+        while i + 9 < n:
             if data[i] != 0xFF:
                 return None
             marker = data[i + 1]
+            if marker == 0xFF:  # fill byte
+                i += 1
+                continue
             seg = int.from_bytes(data[i + 2 : i + 4], "big")
             if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
                 h = int.from_bytes(data[i + 5 : i + 7], "big")
                 w = int.from_bytes(data[i + 7 : i + 9], "big")
                 return w, h
+            if seg < 2:
+                return None
             i += 2 + seg
+        return None
+    if kind == "BMP" and n >= 26:
+        dib = int.from_bytes(data[14:18], "little")
+        if dib == 12:
+            return int.from_bytes(data[18:20], "little"), int.from_bytes(data[20:22], "little")
+        w = int.from_bytes(data[18:22], "little", signed=True)
+        h = int.from_bytes(data[22:26], "little", signed=True)
+        return (abs(w), abs(h)) if w > 0 and h != 0 else None
+    if kind == "WebP" and n >= 30:
+        chunk = data[12:16]
+        if chunk == b"VP8 ":
+            w = int.from_bytes(data[26:28], "little") & 0x3FFF
+            h = int.from_bytes(data[28:30], "little") & 0x3FFF
+            return w, h
+        if chunk == b"VP8L" and data[20] == 0x2F:
+            bits = int.from_bytes(data[21:25], "little")
+            return 1 + (bits & 0x3FFF), 1 + ((bits >> 14) & 0x3FFF)
+        if chunk == b"VP8X":
+            return 1 + int.from_bytes(data[24:27], "little"), 1 + int.from_bytes(
+                data[27:30], "little"
+            )
+        return None
+    if kind == "TIFF":
+        return _tiff_size(data)
     return None
 
 
-def _complete(data: bytes) -> bool:
-    """False for a PNG without its IEND chunk or a JPEG without its end-of-image marker.
+def _tiff_size(data: bytes) -> tuple[int, int] | None:
+    """Width and height of the first image of a TIFF file (tags 256 and 257)."""
+    order = "little" if data[:2] == b"II" else "big"
+    off = int.from_bytes(data[4:8], order)
+    if off + 2 > len(data):
+        return None
+    count = int.from_bytes(data[off : off + 2], order)
+    dims: dict[int, int] = {}
+    for k in range(count):
+        e = off + 2 + 12 * k
+        if e + 12 > len(data):
+            return None
+        tag = int.from_bytes(data[e : e + 2], order)
+        typ = int.from_bytes(data[e + 2 : e + 4], order)
+        if tag in (256, 257):
+            width = 2 if typ == 3 else 4
+            dims[tag] = int.from_bytes(data[e + 8 : e + 8 + width], order)
+    if 256 in dims and 257 in dims:
+        return dims[256], dims[257]
+    return None
+
+
+def _complete(data: bytes, kind: str | None = None) -> bool:
+    """False for a PNG without its IEND chunk, a JPEG without its end-of-image marker, or a
+    BMP or WebP shorter than its header says.
 
     OpenCV decodes a truncated file into a partly grey image without complaint, so the
     ends are checked here.
     """
-    if data[:8] == b"\x89PNG\r\n\x1a\n":
+    kind = kind or _image_kind(data)
+    if kind == "PNG":
         return data.rstrip(b"\x00")[-12:-8] == b"\x00\x00\x00\x00" and b"IEND" in data[-12:]
-    if data[:2] == b"\xff\xd8":
+    if kind == "JPEG":
         return b"\xff\xd9" in data[-16:]
+    if kind == "BMP":
+        declared = int.from_bytes(data[2:6], "little")
+        return declared <= len(data)
+    if kind == "WebP":
+        return int.from_bytes(data[4:8], "little") + 8 <= len(data)
     return True
 
 

@@ -62,13 +62,19 @@ def architecture(kind: str, cfg: TrainConfig) -> dict[str, Any]:
 
 
 def config_from_architecture(arch: Mapping[str, Any], path: Path) -> TrainConfig:
-    """A TrainConfig with the checkpoint's architecture fields (others at their defaults)."""
+    """A TrainConfig with the checkpoint's architecture fields (others at their defaults),
+    each type-checked as a ``--set train.FIELD=VALUE`` would be."""
+    from taskverify.config import Config
+
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = sorted(set(arch) - fields)
+    unknown = sorted(set(arch) - fields, key=str)
     if unknown:
         raise InputError(path, f"unknown architecture fields {unknown}", "architecture")
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in arch.items()}
-    return TrainConfig(**values)
+    try:
+        return Config().with_overrides({f"train.{k}": v for k, v in arch.items()}).train
+    except InputError as exc:
+        field = (exc.field or "").removeprefix("train.")
+        raise InputError(path, exc.problem, f"architecture.{field}") from exc
 
 
 # ----------------------------------------------------------------------------- writing
@@ -176,19 +182,7 @@ def load_weights(model: nn.Module, path: Path, step: int | None = None) -> None:
     """Load a safetensors state dict into ``model``, checking names and shapes first."""
     tensors = read_tensors(path, step)
     expected = model.state_dict()
-    missing = [k for k in expected if k not in tensors]
-    unexpected = [k for k in tensors if k not in expected]
-    if missing:
-        raise InputError(path, f"missing tensors {_few(missing)} (another network?)")
-    if unexpected:
-        raise InputError(path, f"unexpected tensors {_few(unexpected)} (another network?)")
-    bad = [
-        f"{k} {tuple(tensors[k].shape)} (expected {tuple(v.shape)})"
-        for k, v in expected.items()
-        if tuple(tensors[k].shape) != tuple(v.shape)
-    ]
-    if bad:
-        raise InputError(path, f"tensors of the wrong shape: {_few(bad)}")
+    _check_state(path, tensors, expected)
     bad = [f"{k} {tensors[k].dtype}" for k, v in expected.items() if tensors[k].dtype != v.dtype]
     if bad:
         raise InputError(path, f"tensors of the wrong dtype: {_few(bad)}")
@@ -215,17 +209,65 @@ def _few(items: list[str], n: int = 4) -> str:
     return ", ".join(items[:n]) + more
 
 
+def _check_state(path: Path, tensors: Mapping[str, Any], expected: Mapping[str, Any]) -> None:
+    """Names and shapes of ``tensors`` (tensors or safetensors slices) against ``expected``."""
+    missing = [k for k in expected if k not in tensors]
+    unexpected = [k for k in tensors if k not in expected]
+    if missing:
+        raise InputError(path, f"missing tensors {_few(missing)} (another network?)")
+    if unexpected:
+        raise InputError(path, f"unexpected tensors {_few(unexpected)} (another network?)")
+    bad = []
+    for k, v in expected.items():
+        t = tensors[k]
+        shape = tuple(t.shape) if hasattr(t, "shape") else tuple(t.get_shape())
+        if shape != tuple(v.shape):
+            bad.append(f"{k} {shape} (expected {tuple(v.shape)})")
+    if bad:
+        raise InputError(path, f"tensors of the wrong shape: {_few(bad)}")
+
+
+def _check_file_against(path: Path, expected: Mapping[str, Any]) -> None:
+    """Check the tensor names and shapes in a safetensors header without reading the data."""
+    from safetensors import safe_open
+
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            slices = {k: f.get_slice(k) for k in f.keys()}
+            _check_state(path, slices, expected)
+    except InputError:
+        raise
+    except Exception as exc:  # the Rust reader raises its own error types
+        raise InputError(path, f"truncated or corrupt safetensors file ({exc})") from exc
+
+
 def _build(directory: Path, kind: str, class_names: Sequence[str] | None, builder):
+    """Build the network ``config.json`` describes and load its weights.
+
+    The network is first built on PyTorch's ``meta`` device (no memory), and its tensor
+    names and shapes are checked against the weights file's header, so a config that
+    describes a huge or another network is refused before anything is allocated.
+    """
     cfg = read_config(directory, kind)
     path = directory / CONFIG_FILE
     check_classes(path, cfg["class_names"], class_names)
     train_cfg = config_from_architecture(cfg["architecture"], path)
-    try:
-        model = builder(cfg, train_cfg)
-    except InputError as exc:
-        raise InputError(path, exc.problem, exc.field) from exc
-    except (TypeError, ValueError, RuntimeError) as exc:
-        raise InputError(path, f"cannot build the {kind} it describes: {exc}") from exc
+
+    def build(device: str):
+        try:
+            with torch.device(device):
+                return builder(cfg, train_cfg)
+        except InputError as exc:
+            raise InputError(path, exc.problem, exc.field) from exc
+        except Exception as exc:  # whatever the network's constructors make of bad values
+            raise InputError(path, f"cannot build the {kind} it describes: {exc}") from exc
+
+    skeleton = build("meta")
+    _check_file_against(directory / MODEL_FILE, skeleton.state_dict())
+    del skeleton
+    model = build("cpu")
     load_weights(model, directory / MODEL_FILE, cfg["step"])
     model.eval()
     model.checkpoint_config = cfg

@@ -26,6 +26,7 @@ from taskverify.errors import InputError
 from taskverify.geometry import PinholeCamera
 from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec
+from taskverify.tasks.spec import NAME_PATTERN
 
 BUNDLE_VERSION = 1
 MANIFEST = "estimator.json"
@@ -88,4 +89,16 @@ def read_manifest(model_dir: str | os.PathLike) -> dict[str, Any]:
     ):
         if not isinstance(doc.get(key), kind | int if kind is float else kind):
             raise InputError(path, f"missing or not a {kind.__name__}", key)
+    if not doc["tasks"]:
+        raise InputError(path, "lists no task", "tasks")
+    for i, t in enumerate(doc["tasks"]):
+        # task names become file names (tasks/<name>.toml): plain names only
+        if not (isinstance(t, str) and NAME_PATTERN.fullmatch(t)):
+            raise InputError(path, f"expected a plain task name, got {t!r}", f"tasks[{i}]")
+    if not all(isinstance(c, str) for c in doc["class_names"]) or not doc["class_names"]:
+        raise InputError(path, "expected a list of class names", "class_names")
+    for key in ("success_threshold", "detection_threshold"):
+        v = doc[key]
+        if isinstance(v, bool) or not 0.0 <= v <= 1.0:
+            raise InputError(path, f"expected a number in [0, 1], got {v!r}", key)
     return doc

@@ -29,7 +29,7 @@ from taskverify.errors import InputError
 from taskverify.geometry import PinholeCamera, triangulate
 from taskverify.motion import ProMP
 from taskverify.status.bundle import read_manifest
-from taskverify.tasks import TaskSpec, load_task
+from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
 
@@ -83,6 +83,17 @@ class TaskStatusEstimator:
         det = load_detector(root / "detector", names, device=device)
         reg = load_regressor(root / "regressor", names, device=device)
         specs = {t: load_task(root / "tasks" / f"{t}.toml") for t in man["tasks"]}
+        for t, spec in specs.items():
+            if spec.name != t:
+                raise InputError(
+                    root / "tasks" / f"{t}.toml", f"holds task {spec.name!r}, not {t!r}"
+                )
+        if category_names(list(specs.values())) != list(names):
+            raise InputError(
+                root / "estimator.json",
+                f"class_names {names} are not those of its tasks' specs",
+                "class_names",
+            )
         cams = {t: read_cameras(root / "cameras" / f"{t}.json") for t in man["tasks"]}
         promps = {
             t: ProMP.load(root / "promp" / f"{t}.npz")

@@ -15,6 +15,7 @@ from taskverify.errors import InputError
 from taskverify.motion import ProMP
 from taskverify.status.bundle import write_bundle
 from taskverify.tasks import TaskSpec, category_names
+from taskverify.types import is_finite_number as finite_number
 
 MIN_DEMO_FRAMES = 5  # a demonstration with fewer triangulated frames is not used
 
@@ -22,15 +23,38 @@ MIN_DEMO_FRAMES = 5  # a demonstration with fewer triangulated frames is not use
 def relative_trajectories(
     trajectories_json: str | Path,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per learned demo: relative positions (T_i, 3) metres and their phases (T_i,)."""
-    doc = read_json(trajectories_json)
+    """Per learned demo: relative positions (T_i, 3) metres and their phases (T_i,).
+
+    A frame without a relative position or phase (``null``) is skipped; anything else that
+    is not the extraction's format (see :mod:`taskverify.extraction`) raises InputError.
+    """
+    path = Path(trajectories_json)
+    doc = read_json(path)
+    if not isinstance(doc, dict):
+        raise InputError(path, "expected a JSON object")
+    demos = doc.get("demos", [])
+    if not isinstance(demos, list):
+        raise InputError(path, "expected a list", "demos")
     trajs, phases = [], []
-    for demo in doc.get("demos", []):
-        rows = [
-            (f["phase"], f["relative_position"])
-            for f in demo.get("frames", [])
-            if f.get("relative_position") is not None and f.get("phase") is not None
-        ]
+    for d, demo in enumerate(demos):
+        frames = demo.get("frames", []) if isinstance(demo, dict) else None
+        if not isinstance(frames, list):
+            raise InputError(path, "expected an object with a list of frames", f"demos[{d}]")
+        rows = []
+        for f, fr in enumerate(frames):
+            where = f"demos[{d}].frames[{f}]"
+            if not isinstance(fr, dict):
+                raise InputError(path, "expected an object", where)
+            rel, ph = fr.get("relative_position"), fr.get("phase")
+            if rel is None or ph is None:
+                continue
+            if not (finite_number(ph) and 0.0 <= ph <= 1.0):
+                raise InputError(path, f"expected a number in [0, 1], got {ph!r}", f"{where}.phase")
+            if not (isinstance(rel, list) and len(rel) == 3 and all(map(finite_number, rel))):
+                raise InputError(
+                    path, f"expected 3 finite numbers, got {rel!r}", f"{where}.relative_position"
+                )
+            rows.append((float(ph), [float(v) for v in rel]))
         if len(rows) < MIN_DEMO_FRAMES:
             continue
         ph = np.array([r[0] for r in rows], float)

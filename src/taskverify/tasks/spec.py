@@ -27,12 +27,17 @@ jaws, jaws opening along y; ``strip``: centre of the strip's top face, x along i
 
 Every part also takes ``color = [r, g, b]`` (required), ``color2`` (secondary colour, e.g.
 plier handles; optional) and ``texture = "plain" | "stripes" | "speckle"`` (optional).
+
+Names that become parts of file paths or class keys (the task's ``name``, instance and
+camera names, class names) are plain words: letters, digits, ``_``, ``-`` and ``.``, starting
+with a letter or digit, at most 64 characters (so ``../x`` or ``a/b`` are refused).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -40,10 +45,12 @@ from pathlib import Path
 from typing import Any
 
 from taskverify.errors import InputError
+from taskverify.types import is_finite_number
 
 SPLITS = ("learned", "novel")
 TEXTURES = ("plain", "stripes", "speckle")
 HOLE_KINDS = ("square", "round")
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 # shape -> {key: kind}; kinds: "pos" positive number, "vec3" three positive numbers,
 # "angle" number in [0, pi], "hole" one of HOLE_KINDS.
@@ -226,6 +233,8 @@ def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
 def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
     """Validate a parsed TOML document and build the :class:`TaskSpec`."""
     v = _Validator(source)
+    if not isinstance(raw, dict):
+        raise InputError(source, f"expected a TOML table, got {type(raw).__name__}")
     v.known(
         raw,
         "",
@@ -242,10 +251,10 @@ def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
             "instances",
         },
     )
-    name = v.string(raw, "name")
+    name = v.name(raw, "name")
     classes_raw = v.table(raw, "classes")
     v.known(classes_raw, "classes", {"object", "target", "success"})
-    classes = {r: v.string(classes_raw, r, "classes.") for r in ("object", "target", "success")}
+    classes = {r: v.name(classes_raw, r, "classes.") for r in ("object", "target", "success")}
     if classes["success"] in (classes["object"], classes["target"]):
         raise InputError(
             source, "the success class must differ from object and target", "classes.success"
@@ -336,6 +345,16 @@ class _Validator:
             self.fail(prefix + key, f"expected a non-empty string, got {s!r}")
         return s
 
+    def name(self, d: dict, key: str, prefix: str = "") -> str:
+        """A name used in file paths and class keys (see :data:`NAME_PATTERN`)."""
+        s = self.string(d, key, prefix)
+        if not NAME_PATTERN.fullmatch(s):
+            self.fail(
+                prefix + key,
+                f"expected a plain name (letters, digits, '_', '-', '.'; at most 64), got {s!r}",
+            )
+        return s
+
     def number(
         self,
         d: dict,
@@ -348,7 +367,7 @@ class _Validator:
         if key not in d:
             self.fail(prefix + key, "missing")
         x = d[key]
-        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        if isinstance(x, bool) or not isinstance(x, int | float) or not is_finite_number(x):
             self.fail(prefix + key, f"expected a finite number, got {x!r}")
         if minimum is not None and (x < minimum or (strict and x == minimum)):
             self.fail(
@@ -374,9 +393,7 @@ class _Validator:
             isinstance(x, list)
             and len(x) == n
             and all(
-                isinstance(e, int | float)
-                and not isinstance(e, bool)
-                and math.isfinite(e)
+                is_finite_number(e)
                 and (minimum is None or (e > minimum if strict else e >= minimum))
                 for e in x
             )
@@ -400,7 +417,7 @@ class _Validator:
                 self.fail(f"{key}.{k}", f"expected an integer >= 16, got {s!r}")
             size.append(s)
         return CameraSpec(
-            name=self.string(d, "name", key + "."),
+            name=self.name(d, "name", key + "."),
             mount=mount,
             eye=self.vector(d, "eye", 3, key + "."),
             look_at=self.vector(d, "look_at", 3, key + "."),
@@ -458,4 +475,4 @@ class _Validator:
             self.fail(f"{key}.yaw_symmetry", f"expected an integer >= 0, got {ys!r}")
         obj = self.part(self.table(d, "object", key + "."), f"{key}.object")
         tgt = self.part(self.table(d, "target", key + "."), f"{key}.target")
-        return Instance(self.string(d, "name", key + "."), split, obj, tgt, ys)
+        return Instance(self.name(d, "name", key + "."), split, obj, tgt, ys)

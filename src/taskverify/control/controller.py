@@ -172,6 +172,16 @@ def relative_of(status: Any) -> np.ndarray | None:
     return arr
 
 
+def _confidence(status: Any) -> float:
+    """The status's confidence as a number in [0, 1]; 0 for anything else (an estimator
+    that answers nonsense must not stop the loop)."""
+    try:
+        c = float(getattr(status, "confidence", 0.0) or 0.0)
+    except (TypeError, ValueError, OverflowError):
+        return 0.0
+    return min(1.0, max(0.0, c)) if math.isfinite(c) else 0.0
+
+
 # ------------------------------------------------------------------------------ records
 
 
@@ -621,7 +631,7 @@ class GuidanceController:
             step=self.step,
             action="refused" if moved and res is None else action,
             status=str(getattr(status, "status", "unknown")),
-            confidence=float(np.nan_to_num(getattr(status, "confidence", 0.0) or 0.0)),
+            confidence=_confidence(status),
             observation=seen,
             phase=None if self.rel is None else float(self.k),
             command=self.last_command,

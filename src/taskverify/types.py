@@ -68,7 +68,7 @@ def check_finite(value: Any, name: str, shape: tuple[int | None, ...] | None = N
     """Return ``value`` as a float64 array if finite (and of ``shape``; None = any length)."""
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InputError(None, f"expected numbers, got {value!r}", field=name) from exc
     if shape is not None:
         ok = arr.ndim == len(shape) and all(

@@ -111,19 +111,10 @@ def mutated(draw, doc: Any, values=json_values, max_edits: int = 3) -> Any:
             and isinstance(parent[key], int | float)
             and not isinstance(parent[key], bool)
         ):
-            parent[key] = draw(
-                st.sampled_from(
-                    [
-                        -parent[key],
-                        0,
-                        parent[key] * 1e6,
-                        math.nan,
-                        math.inf,
-                        -1,
-                        parent[key] + 0.5,
-                    ]
-                )
-            )
+            x = parent[key]
+            big = x * 10**6 if isinstance(x, int) else x * 1e6
+            step = 1 if isinstance(x, int) else 0.5
+            parent[key] = draw(st.sampled_from([-x, 0, big, math.nan, math.inf, -1, x + step]))
     return doc
 
 

@@ -165,7 +165,7 @@ def relative_of(status: Any) -> np.ndarray | None:
         return None
     try:
         arr = np.asarray(rel, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         return None

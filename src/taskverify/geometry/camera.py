@@ -20,12 +20,13 @@ from typing import Any
 import numpy as np
 
 from taskverify.errors import InputError
+from taskverify.types import is_finite_number
 
 
 def _as_matrix(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InputError(None, f"expected numbers of shape {shape}, got {value!r}", name) from exc
     if arr.shape != shape:
         raise InputError(None, f"expected shape {shape}, got {arr.shape}", name)
@@ -85,7 +86,7 @@ class PinholeCamera:
             )
         for attr in ("width", "height"):
             v = getattr(self, attr)
-            if isinstance(v, bool) or int(v) != v or v <= 0:
+            if not is_finite_number(v) or int(v) != v or v <= 0:
                 raise InputError(
                     None, f"must be a positive integer, got {v!r}", f"{self.name}.{attr}"
                 )

@@ -219,7 +219,7 @@ def _as_phases(value: ArrayLike, name: str = "phases") -> np.ndarray:
 def _positive_float(value: float, name: str, allow_zero: bool = False) -> float:
     try:
         number = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(None, f"must be a number, got {value!r}", name) from None
     if not np.isfinite(number) or number < 0.0 or (number == 0.0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"

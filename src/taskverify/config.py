@@ -33,6 +33,34 @@ from taskverify.errors import InputError
 
 PROFILES = ("quick", "paper")
 
+# Integer settings are counts or sizes: >= 0, or at least this (an override below is an
+# InputError).
+INT_MINIMUM = {
+    "frames_of_trial": -1,
+    **dict.fromkeys(
+        (
+            "width",
+            "height",
+            "count",
+            "detector_min_size",
+            "detector_max_size",
+            "detector_batch",
+            "detector_head_dim",
+            "detector_roi_size",
+            "detector_rois_per_image",
+            "detector_rpn_pre_nms",
+            "detector_rpn_post_nms",
+            "regressor_crop",
+            "regressor_batch",
+            "regressor_head_dim",
+            "val_every",
+            "checkpoint_every",
+            "goal_window",
+        ),
+        1,
+    ),
+}
+
 
 @dataclass(frozen=True)
 class RecordConfig:
@@ -307,7 +335,11 @@ class Config:
             if name not in fields:
                 raise InputError(None, f"unknown field (fields: {sorted(fields)})", dotted)
             hint = typing.get_type_hints(type(sub))[name]
-            sub = dataclasses.replace(sub, **{name: _coerce(value, hint, dotted)})
+            value = _coerce(value, hint, dotted)
+            low = INT_MINIMUM.get(name, 0)
+            if hint is int and value < low:
+                raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)
+            sub = dataclasses.replace(sub, **{name: value})
             cfg = dataclasses.replace(cfg, **{section: sub})
         return cfg
 

@@ -12,8 +12,8 @@ from hypothesis.extra import numpy as hnp
 from taskverify.status import TaskStatusEstimator
 from taskverify.tasks import load_task
 from taskverify.types import Status, TaskStatus
+from tests.untrained import CAMS
 
-from .conftest import CAMS
 from .strategies import check_documented, fuzz_settings
 
 SPECS = {t: load_task(t) for t in ("insertion", "toolbox")}

@@ -30,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     if task is not None and task not in est.specs:
         raise InputError("--task", f"unknown task {task!r}; the model knows {sorted(est.specs)}")
     order = list(next(iter(est.cameras.values())).keys()) if est.cameras else cams
+    sizes = {c: cam.size for t in est.cameras.values() for c, cam in t.items()}
     frames = {}
     for i, item in enumerate(args.images):
         cam, sep, path = item.partition("=")
@@ -37,9 +38,11 @@ def run(args: argparse.Namespace) -> int:
             if i >= len(order):
                 raise InputError(item, f"more images than calibrated cameras {order}")
             cam, path = order[i], item
+        if cam not in sizes:
+            raise InputError(item, f"unknown camera {cam!r}; the model's cameras are {cams}")
         if cam in frames:
             raise InputError(item, f"camera {cam!r} given twice")
-        frames[cam] = read_image(path)
+        frames[cam] = read_image(path, size=sizes[cam])  # errors name the file
     status = est.assess(frames, task=task)
     print(json.dumps(status.to_dict(), indent=1))
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from taskverify.config import PROFILES, Config, parse_set_options
+from taskverify.errors import InputError
 
 
 def add_config_args(p: argparse.ArgumentParser, default_profile: str = "quick") -> None:
@@ -33,4 +34,7 @@ def config_from_args(args: argparse.Namespace) -> Config:
         cfg = Config.from_toml(args.config, profile=args.profile, seed=args.seed)
     else:
         cfg = Config.profile(profile, seed=args.seed or 0)
-    return cfg.with_overrides(parse_set_options(args.overrides))
+    try:
+        return cfg.with_overrides(parse_set_options(args.overrides))
+    except InputError as exc:  # name the option it came from
+        raise InputError(exc.path or "--set", exc.problem, exc.field) from exc

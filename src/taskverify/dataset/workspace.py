@@ -90,6 +90,11 @@ class Workspace:
         """Validate ``workspace.json``: exists, is JSON, and is this version."""
         if not self.root.is_dir():
             raise InputError(self.root, "workspace folder not found")
+        if not self.manifest_path.exists():
+            raise InputError(
+                self.manifest_path,
+                "missing: not a taskverify workspace (`taskverify record` or `demo` makes one)",
+            )
         doc = read_json(self.manifest_path)
         if not isinstance(doc, dict) or doc.get("version") != WORKSPACE_VERSION:
             raise InputError(

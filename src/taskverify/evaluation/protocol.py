@@ -16,6 +16,8 @@ from taskverify.tasks import TaskSpec
 def update_metrics(path: Path, **sections) -> dict:
     """Merge ``sections`` into metrics.json (task-level dicts are merged, not replaced)."""
     doc = read_json(path) if path.is_file() else {}
+    if not isinstance(doc, dict):
+        raise InputError(path, "not a metrics file (expected an object): left as it is")
     for key, value in sections.items():
         if isinstance(value, dict) and isinstance(doc.get(key), dict):
             doc[key] = {**doc[key], **value}
@@ -36,6 +38,13 @@ def evaluate_workspace(
     from taskverify.status import TaskStatusEstimator
 
     est = estimator or TaskStatusEstimator.load(ws.models)
+    missing = [s.name for s in specs if s.name not in getattr(est, "specs", {s.name: s})]
+    if missing:
+        raise InputError(
+            ws.models / "estimator.json",
+            f"the model was trained for {sorted(est.specs)}, not {missing} "
+            f"(run `taskverify train {ws.root}` with these tasks)",
+        )
     ev = StatusEvaluator({s.name: s for s in specs})
     n_frames, t0 = 0, time.perf_counter()
     predictions = []
@@ -75,7 +84,7 @@ def evaluate_workspace(
     write_json(ws.evaluation / "predictions.json", predictions, indent=None)
     doc = update_metrics(
         ws.metrics_json,
-        profile=profile or read_json(ws.manifest_path).get("profile", "quick"),
+        profile=profile or ws.check().get("profile", "quick"),
         success_f1=result["success_f1"],
         position_error_px=result["position_error_px"],
         orientation_error_rad=result["orientation_error_rad"],

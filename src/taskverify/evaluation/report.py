@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from taskverify.dataset import Episode, Workspace, read_json, write_image, write_text
+from taskverify.dataset.io import safe_relpath
 from taskverify.errors import InputError
 from taskverify.evaluation import paper
 
@@ -184,7 +185,9 @@ def overlay_figure(
         ]
         step = max(1, len(cand) // max(1, per_split))
         for p in cand[::step][:per_split]:
-            ep = Episode.load(ws.root / p["episode"])
+            ep = Episode.load(
+                safe_relpath(ws.root, p["episode"], ws.evaluation / "predictions.json")
+            )
             truth = ep.truth(p["frame"])
             rows.append(
                 np.hstack([overlay(ep.image(p["frame"], c), p, c, truth) for c in ep.cameras])
@@ -239,14 +242,40 @@ def trajectory_figure(ws: Workspace, task: str, path: Path) -> bool:
     return True
 
 
+_PREDICTION_KEYS = {
+    "episode": str,
+    "frame": int,
+    "split": str,
+    "task": str,
+    "status": str,
+    "truth_success": bool,
+}
+
+
+def _check_predictions(predictions: Any, path: Path) -> None:
+    """``predictions.json`` as ``evaluate`` writes it: a list of objects with the keys the
+    report reads (InputError naming the entry otherwise)."""
+    if not isinstance(predictions, list):
+        raise InputError(path, "expected a list of predictions")
+    for i, p in enumerate(predictions):
+        if not isinstance(p, dict):
+            raise InputError(path, "expected an object", f"[{i}]")
+        for key, kind in _PREDICTION_KEYS.items():
+            if not isinstance(p.get(key), kind):
+                raise InputError(path, f"missing or not a {kind.__name__}", f"[{i}].{key}")
+
+
 def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
     """Write ``report/index.html`` and ``report/report.md``; returns the HTML path."""
     if not ws.metrics_json.is_file():
         raise InputError(ws.metrics_json, f"missing: run `taskverify evaluate {ws.root}` first")
     metrics = read_json(ws.metrics_json)
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("success_f1", {}), dict):
+        raise InputError(ws.metrics_json, "not a metrics file (expected an object)")
     tasks = list(tasks or metrics.get("success_f1", {}).keys())
     pred_path = ws.evaluation / "predictions.json"
     predictions = read_json(pred_path) if pred_path.is_file() else []
+    _check_predictions(predictions, pred_path)
     out = ws.report
     out.mkdir(parents=True, exist_ok=True)
     figures: list[tuple[str, str]] = []

@@ -18,6 +18,7 @@ from taskverify.dataset import Workspace, find_episodes, read_image, read_json, 
 from taskverify.errors import InputError
 from taskverify.synth.compose import Cutout
 from taskverify.tasks import TaskSpec
+from taskverify.types import is_finite_number
 
 
 @dataclass
@@ -55,6 +56,7 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
                 "(synthesis needs the extraction outputs)",
             )
     traj = read_json(traj_path)
+    _check_trajectories(traj, traj_path)
     src = TaskSources(spec=spec, cameras=list(traj.get("cameras", [])))
     obj_rows: dict[str, list] = defaultdict(list)
     tgt_rows: dict[str, list] = defaultdict(list)
@@ -105,6 +107,11 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
         where = f"[{i}]"
         try:
             role, cam, inst = entry["role"], entry["camera"], entry["instance"]
+            if not all(isinstance(v, str) for v in (role, cam, inst)):
+                raise TypeError("role, camera and instance must be strings")
+            origin = entry.get("source") or {}
+            if not isinstance(origin, dict) or not isinstance(origin.get("frame", -1), int):
+                raise TypeError("source must be an object with an integer frame")
             path = safe_relpath(root, entry["file"], cut_path)
             center = (float(entry["center"][0]), float(entry["center"][1]))
             theta = float(entry["theta"])
@@ -147,6 +154,70 @@ def load_scene_backgrounds(ws: Workspace, spec: TaskSpec, limit: int = 120) -> l
                 if len(out) >= limit:
                     return out
     return out
+
+
+def _check_trajectories(traj, path) -> None:
+    """``trajectories.json`` has the structure the extraction writes (the fields read
+    here); InputError naming the first entry that does not."""
+
+    def fail(where: str, problem: str):
+        raise InputError(path, problem, where)
+
+    def pose(v, where: str, keys=("x", "y", "theta")) -> None:
+        if v is None or v is False:
+            return
+        if not isinstance(v, dict):
+            fail(where, "expected an object or null")
+        if v.get("lost", False):
+            return
+        for k in keys:
+            if k in v and not is_finite_number(v[k]):
+                fail(f"{where}.{k}", f"expected a finite number, got {v[k]!r}")
+        if "scale" in v and not is_finite_number(v["scale"]):
+            fail(f"{where}.scale", "expected a finite number")
+
+    if not isinstance(traj, dict):
+        fail(None, "expected a JSON object (the extraction's trajectories)")
+    if not isinstance(traj.get("cameras", []), list):
+        fail("cameras", "expected a list")
+    for d, demo in enumerate(_list(traj, "demos", path)):
+        if not isinstance(demo, dict):
+            fail(f"demos[{d}]", "expected an object")
+        for f, fr in enumerate(_list(demo, "frames", path, f"demos[{d}]")):
+            where = f"demos[{d}].frames[{f}]"
+            if not isinstance(fr, dict) or not isinstance(fr.get("views", {}), dict):
+                fail(where, "expected an object with a views object")
+            if fr.get("phase") is not None and not is_finite_number(fr["phase"]):
+                fail(f"{where}.phase", "expected a number or null")
+            for cam, view in fr.get("views", {}).items():
+                if not isinstance(view, dict):
+                    fail(f"{where}.views.{cam}", "expected an object")
+                for role in ("object", "target"):
+                    o = view.get(role)
+                    pose(o, f"{where}.views.{cam}.{role}")
+                    if o and not o.get("lost", False) and not all(k in o for k in "xy"):
+                        fail(f"{where}.views.{cam}.{role}", "missing x, y or theta")
+                    if o and not o.get("lost", False) and "theta" not in o:
+                        fail(f"{where}.views.{cam}.{role}", "missing x, y or theta")
+    success = traj.get("success", [])
+    if not isinstance(success, list):
+        fail("success", "expected a list")
+    for i, s in enumerate(success):
+        frames = s.get("frames", []) if isinstance(s, dict) else None
+        if not isinstance(frames, list):
+            fail(f"success[{i}]", "expected an object with a list of frames")
+        for f, fr in enumerate(frames):
+            where = f"success[{i}].frames[{f}]"
+            views = fr.get("views", {}) if isinstance(fr, dict) else None
+            if not isinstance(views, dict):
+                fail(where, "expected an object with a views object")
+            for cam, v in views.items():
+                pose(v, f"{where}.views.{cam}", ("theta",))
+                c = v.get("center") if isinstance(v, dict) else None
+                if c is not None and not (
+                    isinstance(c, list) and len(c) == 2 and all(map(is_finite_number, c))
+                ):
+                    fail(f"{where}.views.{cam}.center", "expected [x, y]")
 
 
 def _list(d: dict, key: str, path, where: str = "") -> list:

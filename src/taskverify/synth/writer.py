@@ -43,9 +43,9 @@ def build_generator(
     backgrounds: str | os.PathLike | None = None,
 ) -> SynthGenerator:
     """A generator over the workspace's extraction outputs (InputError if any is missing)."""
+    user = load_background_folder(backgrounds) if backgrounds else []  # checked first
     sources = [load_task_sources(ws, spec) for spec in specs]
     scene = [img for spec in specs for img in load_scene_backgrounds(ws, spec)]
-    user = load_background_folder(backgrounds) if backgrounds else []
     return SynthGenerator(sources, category_names(specs), cfg, scene, user, seed)
 
 
@@ -215,6 +215,11 @@ def synth_stage(
         write_image(ws.synth / "preview.png", preview_sheet(gen, preview))
     if ws.is_done("synth", key):
         return {"skipped": True}
+    # An older dataset is about to be overwritten image by image: its marker and labels go
+    # first, so an interrupted run never leaves old labels over new images (a re-run redoes
+    # the whole dataset, and train refuses to start without annotations.json).
+    (ws.synth / "done.json").unlink(missing_ok=True)
+    (ws.synth / "annotations.json").unlink(missing_ok=True)
     stats = generate_dataset(gen, ws.synth, count, workers, cfg.image_format, progress)
     ws.mark_done("synth", key, **stats)
     return stats

@@ -1,0 +1,446 @@
+"""Bad input for every verb of the command line and the public API: exit code 2 (or
+InputError), one line on stderr naming the file (or option) and the problem, no traceback,
+and nothing already in the workspace overwritten or deleted.
+
+Everything runs in-process on tiny hand-made inputs (untrained 40 x 32 models, two-frame
+episodes), so the module takes seconds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import struct
+import zlib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taskverify.cli.main import main
+from taskverify.dataset import Workspace, write_image, write_json
+from taskverify.errors import InputError
+from taskverify.status import TaskStatusEstimator
+from tests.untrained import H, W, write_tiny_episode, write_untrained_model
+
+TINY_TRAIN = [
+    "--set",
+    "train.detector_iterations=2",
+    "--set",
+    "train.regressor_iterations=2",
+    "--set",
+    "train.threads=1",
+    "--set",
+    "train.device='cpu'",
+]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A model folder and a workspace with one demo and one eval episode (insertion)."""
+    root = tmp_path_factory.mktemp("bad_input")
+    write_untrained_model(root / "model")
+    write_tiny_episode(root / "ws", kind="demo")
+    write_tiny_episode(root / "ws", kind="eval")
+    return root
+
+
+def snapshot(root: Path) -> dict[str, str]:
+    """Content hash of every file under ``root``."""
+    if not root.exists():
+        return {}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def run(capsys, *argv) -> tuple[int, str]:
+    rc = main([str(a) for a in argv])
+    return rc, capsys.readouterr().err.strip()
+
+
+def refused(capsys, guard: Path, *argv, names: str, says: str = "") -> str:
+    """Run the CLI; assert exit 2, one line naming ``names``, and nothing under ``guard``
+    changed or removed (new files are allowed only where the verb makes its outputs)."""
+    before = snapshot(guard)
+    rc, err = run(capsys, *argv)
+    assert rc == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "internal error" not in err
+    assert names in lines[0], lines[0]
+    assert says.lower() in lines[0].lower(), lines[0]
+    after = snapshot(guard)
+    changed = [k for k, v in before.items() if after.get(k) != v]
+    assert changed == [], f"{argv[0]} changed or removed {changed}"
+    return lines[0]
+
+
+def png_bomb(path: Path) -> None:
+    """A valid PNG header claiming 100000 x 100000 pixels (never decoded)."""
+    ihdr = struct.pack(">IIBBBBB", 100000, 100000, 8, 2, 0, 0, 0)
+    chunk = b"IHDR" + ihdr
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + chunk + struct.pack(">I", zlib.crc32(chunk))
+    )
+
+
+# ------------------------------------------------------------------------------ assess
+@pytest.mark.parametrize(
+    "what, says",
+    [
+        ("truncated", "truncated"),
+        ("wrong_size", "expected 40 x 32"),
+        ("text", "not an image"),
+        ("empty", "empty"),
+        ("bomb", "over the"),
+        ("missing", "not found"),
+    ],
+)
+def test_assess_bad_image(built, tmp_path, capsys, what, says):
+    good = tmp_path / "good.png"
+    write_image(good, np.zeros((H, W, 3), np.uint8))
+    bad = tmp_path / f"bad_{what}.png"
+    if what == "truncated":
+        bad.write_bytes(good.read_bytes()[:50])
+    elif what == "wrong_size":
+        write_image(bad, np.zeros((64, 64, 3), np.uint8))
+    elif what == "text":
+        bad.write_text("hello, not a picture")
+    elif what == "empty":
+        bad.write_bytes(b"")
+    elif what == "bomb":
+        png_bomb(bad)
+    refused(capsys, tmp_path, "assess", built / "model", good, bad, names=bad.name, says=says)
+
+
+def test_assess_unknown_camera_names_the_argument(built, tmp_path, capsys):
+    good = tmp_path / "good.png"
+    write_image(good, np.zeros((H, W, 3), np.uint8))
+    refused(capsys, tmp_path, "assess", built / "model", f"top={good}", names="top=", says="camera")
+
+
+@pytest.mark.parametrize("what", ["version", "nan", "missing", "other_classes", "foreign_task"])
+def test_assess_bad_model_folder(built, tmp_path, capsys, what):
+    model = tmp_path / "model"
+    shutil.copytree(built / "model", model)
+    img = tmp_path / "a.png"
+    write_image(img, np.zeros((H, W, 3), np.uint8))
+    man = json.loads((model / "estimator.json").read_text())
+    names = "estimator.json"
+    if what == "version":
+        man["version"] = 99
+    elif what == "nan":
+        (model / "estimator.json").write_text(json.dumps(man).replace("0.7", "NaN"))
+    elif what == "missing":
+        (model / "estimator.json").unlink()
+    elif what == "other_classes":  # the detector was trained for another task's classes
+        cfg = json.loads((model / "detector" / "config.json").read_text())
+        cfg["class_names"] = ["toolbox/tray", "toolbox/lid", "toolbox/closed"]
+        (model / "detector" / "config.json").write_text(json.dumps(cfg))
+        names = "config.json"
+    elif what == "foreign_task":  # a path outside the model folder
+        man["tasks"] = ["../../etc/passwd"]
+    if what in ("version", "foreign_task"):
+        (model / "estimator.json").write_text(json.dumps(man))
+    refused(capsys, model, "assess", model, img, img, names=names)
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [
+        np.zeros((H, W, 4), np.uint8),  # RGBA
+        np.zeros((H, W), np.uint8),  # grey
+        np.zeros((H, W, 3), np.float32),  # float
+        np.zeros((W, H, 3), np.uint8),  # transposed
+        np.zeros((0, 0, 3), np.uint8),
+        "image.png",
+    ],
+    ids=["rgba", "grey", "float", "transposed", "empty", "path"],
+)
+def test_api_assess_refuses_bad_frames(built, frame):
+    est = TaskStatusEstimator.load(built / "model")
+    good = np.zeros((H, W, 3), np.uint8)
+    with pytest.raises(InputError, match="side") as exc:
+        est.assess({"base": good, "side": frame})
+    assert "\n" not in str(exc.value)
+
+
+def test_api_assess_accepts_good_frames(built):
+    est = TaskStatusEstimator.load(built / "model")
+    good = np.zeros((H, W, 3), np.uint8)
+    status = est.assess({"base": good, "side": good})
+    assert status.status in ("success", "in_progress", "unknown")
+
+
+# ------------------------------------------------------------------------------ workspaces
+def _workspace(built, tmp_path) -> Path:
+    ws = tmp_path / "ws"
+    shutil.copytree(built / "ws", ws)
+    return ws
+
+
+VERBS_ON_WORKSPACE = [
+    ("record", ["--task", "insertion", "--set", "record.workers=1"]),
+    ("extract", []),
+    ("synth", ["--workers", "1"]),
+    ("train", TINY_TRAIN),
+    ("evaluate", ["--task", "insertion"]),
+    ("guide", ["--task", "insertion"]),
+    ("report", []),
+]
+
+
+@pytest.mark.parametrize("verb, extra", VERBS_ON_WORKSPACE, ids=[v for v, _ in VERBS_ON_WORKSPACE])
+def test_workspace_of_another_version(built, tmp_path, capsys, verb, extra):
+    ws = _workspace(built, tmp_path)
+    write_json(ws / "workspace.json", {"version": 7, "profile": "quick", "seed": 0})
+    refused(capsys, ws, verb, ws, *extra, names="workspace.json", says="version")
+
+
+@pytest.mark.parametrize(
+    "verb, extra, names",
+    [
+        ("extract", [], "recordings"),
+        ("synth", ["--workers", "1"], "workspace.json"),
+        ("train", TINY_TRAIN, "workspace.json"),
+        ("evaluate", [], "workspace.json"),
+        ("report", [], "workspace.json"),
+        ("validate", [], "empty"),
+    ],
+)
+def test_empty_folder(tmp_path, capsys, verb, extra, names):
+    folder = tmp_path / "empty"
+    folder.mkdir()
+    refused(capsys, folder, verb, folder, *extra, names=names)
+
+
+def test_record_bad_config_file(tmp_path, capsys):
+    cfg = tmp_path / "my.toml"
+    cfg.write_text("[record]\ndemo_frames = = 3\n")
+    refused(
+        capsys, tmp_path, "record", tmp_path / "ws", "--task", "insertion", "--config", cfg,
+        names="my.toml", says="TOML",
+    )  # fmt: skip
+    cfg.write_text("[guide]\nmax_step_m = nan\n")
+    refused(
+        capsys, tmp_path, "record", tmp_path / "ws", "--task", "insertion", "--config", cfg,
+        names="my.toml", says="finite",
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "option, says",
+    [
+        ("guide.max_step_m=nan", "finite"),
+        ("guide.max_step_m=inf", "finite"),
+        ("record.demo_frames=-3", ">= 0"),
+        ("train.checkpoint_every=0", ">= 1"),
+        ("train.no_such_field=1", "unknown field"),
+        ("nonsense", "SECTION.FIELD=VALUE"),
+    ],
+)
+def test_bad_set_option(tmp_path, capsys, option, says):
+    refused(
+        capsys, tmp_path, "record", tmp_path / "ws", "--task", "insertion", "--set", option,
+        names="--set", says=says,
+    )  # fmt: skip
+    assert not (tmp_path / "ws").exists()
+
+
+@pytest.mark.parametrize(
+    "edit, says",
+    [
+        (lambda t: t.replace("clearance = 0.001", "clearance = nan").encode(), "clearance"),
+        (lambda t: t[: len(t) // 3].encode(), "TOML"),
+        (lambda t: t.replace('name = "insertion"', 'name = "../../x"').encode(), "plain name"),
+        (lambda t: b"\xff\xfe" + t.encode(), "cannot read"),
+    ],
+    ids=["nan", "truncated", "path_name", "binary"],
+)
+def test_bad_task_spec(tmp_path, capsys, edit, says):
+    text = (resources.files("taskverify.tasks") / "insertion.toml").read_text()
+    spec = tmp_path / "mine.toml"
+    spec.write_bytes(edit(text))
+    for verb, extra in (("record", [tmp_path / "ws"]), ("validate", []), ("tasks", [])):
+        args = [verb, *extra, spec] if verb != "record" else [verb, *extra, "--task", spec]
+        refused(capsys, tmp_path, *args, names="mine.toml", says=says)
+    assert not (tmp_path / "ws").exists()
+
+
+def test_extract_truncated_frame(built, tmp_path, capsys):
+    ws = _workspace(built, tmp_path)
+    png = ws / "recordings/insertion/demo/ep-00/side/000001.png"
+    png.write_bytes(png.read_bytes()[:100])
+    refused(capsys, ws, "extract", ws, "--task", "insertion", names="000001.png")
+
+
+def test_extract_episode_of_another_version(built, tmp_path, capsys):
+    ws = _workspace(built, tmp_path)
+    p = ws / "recordings/insertion/demo/ep-00/episode.json"
+    doc = json.loads(p.read_text())
+    doc["version"] = 3
+    p.write_text(json.dumps(doc))
+    refused(capsys, ws, "extract", ws, "--task", "insertion", names="episode.json", says="version")
+
+
+def test_extract_episode_path_outside_the_workspace(built, tmp_path, capsys):
+    ws = _workspace(built, tmp_path)
+    p = ws / "recordings/insertion/demo/ep-00/episode.json"
+    doc = json.loads(p.read_text())
+    doc["frames"][0]["images"]["base"] = "../../../../../etc/passwd"
+    p.write_text(json.dumps(doc))
+    refused(capsys, ws, "extract", ws, "--task", "insertion", names="episode.json", says="inside")
+
+
+# ------------------------------------------------------------------------------ synth, train
+def _extracted(built, tmp_path) -> Path:
+    """A workspace whose extraction outputs exist (hand-made) and an old synth output."""
+    ws = _workspace(built, tmp_path)
+    ext = ws / "extraction" / "insertion"
+    write_json(ext / "trajectories.json", {"task": "insertion", "demos": []})
+    write_json(ext / "cutouts.json", [])
+    write_json(ws / "synth" / "annotations.json", {"images": [], "annotations": [], "x": 1})
+    write_json(ws / "synth" / "done.json", {"config_hash": "old"})
+    return ws
+
+
+@pytest.mark.parametrize(
+    "what, names, says",
+    [
+        ("no_extraction", "cutouts.json", "taskverify extract"),
+        ("truncated", "trajectories.json", "truncated"),
+        ("not_an_object", "trajectories.json", "expected"),
+        ("count", "--count", "at least 1"),
+        ("backgrounds", "bg", "no images"),
+    ],
+)
+def test_synth_bad_input_keeps_the_old_dataset(built, tmp_path, capsys, what, names, says):
+    ws = _extracted(built, tmp_path)
+    ext = ws / "extraction" / "insertion"
+    extra = []
+    if what == "no_extraction":
+        shutil.rmtree(ws / "extraction")
+    elif what == "truncated":
+        (ext / "trajectories.json").write_text('{"task": "insertion", "demos": [')
+    elif what == "not_an_object":
+        (ext / "trajectories.json").write_text("[1, 2, 3]")
+    elif what == "count":
+        extra = ["--count", "0"]
+    elif what == "backgrounds":
+        (tmp_path / "bg").mkdir()
+        extra = ["--backgrounds", tmp_path / "bg"]
+    refused(
+        capsys, ws, "synth", ws, "--task", "insertion", "--workers", "1", *extra,
+        names=names, says=says,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "what, names",
+    [("missing", "annotations.json"), ("truncated", "annotations.json"), ("image", ".jpg")],
+)
+def test_train_bad_input_keeps_the_old_model(built, tmp_path, capsys, what, names):
+    from taskverify.models.toy import write_toy_coco
+
+    ws = _workspace(built, tmp_path)
+    shutil.copytree(built / "model", ws / "models")  # a model from an earlier run
+    coco = write_toy_coco(ws / "synth", 3, seed=0, width=W, height=H, length_range=(8.0, 14.0))
+    coco.rename(ws / "synth" / "annotations.json")
+    ann = ws / "synth" / "annotations.json"
+    if what == "missing":
+        ann.unlink()
+    elif what == "truncated":
+        ann.write_text(ann.read_text()[:-20])
+    elif what == "image":
+        for jpg in (ws / "synth" / "images").glob("*.jpg"):
+            jpg.write_bytes(jpg.read_bytes()[:200])
+    # the toy set has the classes of the three built-in tasks
+    tasks = ["--task", "insertion", "--task", "toolbox", "--task", "plier_strip"]
+    refused(capsys, ws / "models", "train", ws, *tasks, *TINY_TRAIN, names=names)
+
+
+# ------------------------------------------------------------------------------ evaluate etc.
+@pytest.mark.parametrize("what", ["no_model", "other_task", "bad_metrics", "bad_truth"])
+def test_evaluate_bad_input(built, tmp_path, capsys, what):
+    ws = _workspace(built, tmp_path)
+    shutil.copytree(built / "model", ws / "models")
+    task, names, says = "insertion", "", ""
+    if what == "no_model":
+        shutil.rmtree(ws / "models")
+        names, says = "models", "not found"
+    elif what == "other_task":  # a model for insertion, asked about the toolbox
+        write_tiny_episode(ws, task="toolbox", kind="eval")
+        task, names, says = "toolbox", "estimator.json", "trained for"
+    elif what == "bad_metrics":
+        write_json(ws / "evaluation" / "metrics.json", [1, 2])
+        names, says = "metrics.json", "left as it is"
+    elif what == "bad_truth":
+        p = ws / "recordings/insertion/eval/ep-00/episode.json"
+        doc = json.loads(p.read_text())
+        doc["frames"][1]["truth"] = {"success": "maybe"}
+        p.write_text(json.dumps(doc))
+        names, says = "episode.json", "success"
+    refused(capsys, ws, "evaluate", ws, "--task", task, names=names, says=says)
+
+
+def test_evaluate_then_report_with_a_good_untrained_model(built, tmp_path, capsys):
+    # the control case for the refusals above: the same inputs, unbroken, work
+    ws = _workspace(built, tmp_path)
+    shutil.copytree(built / "model", ws / "models")
+    rc, err = run(capsys, "evaluate", ws, "--task", "insertion")
+    assert rc == 0, err
+    assert json.loads((ws / "evaluation" / "metrics.json").read_text())["success_f1"]
+
+
+@pytest.mark.parametrize("what", ["missing", "not_an_object", "bad_predictions", "escape"])
+def test_report_bad_input(built, tmp_path, capsys, what):
+    ws = _workspace(built, tmp_path)
+    ev = ws / "evaluation"
+    write_json(ev / "metrics.json", {"success_f1": {"insertion": {"all": 0.5}}})
+    names = "metrics.json"
+    pred = {
+        "episode": "recordings/insertion/eval/ep-00",
+        "frame": 0,
+        "split": "learned",
+        "task": "insertion",
+        "status": "in_progress",
+        "truth_success": False,
+    }
+    if what == "missing":
+        (ev / "metrics.json").unlink()
+    elif what == "not_an_object":
+        (ev / "metrics.json").write_text('"hello"')
+    elif what == "bad_predictions":
+        write_json(ev / "predictions.json", [pred | {"frame": "first"}])
+        names = "predictions.json"
+    elif what == "escape":
+        write_json(ev / "predictions.json", [pred | {"episode": "../../elsewhere"}])
+        names = "predictions.json"
+    refused(capsys, ws, "report", ws, names=names)
+
+
+def test_guide_without_a_model(built, tmp_path, capsys):
+    ws = _workspace(built, tmp_path)
+    refused(capsys, ws, "guide", ws, "--task", "insertion", names="models")
+
+
+def test_demo_bad_stage(tmp_path, capsys):
+    refused(
+        capsys, tmp_path, "demo", "--out", tmp_path / "ws", "--stages", "record,dance",
+        names="--stages", says="dance",
+    )  # fmt: skip
+    assert not (tmp_path / "ws").exists()
+
+
+def test_workspace_api_refuses_another_version(tmp_path):
+    write_json(tmp_path / "workspace.json", {"version": 2})
+    with pytest.raises(InputError, match=r"workspace.json: version: workspace version 2"):
+        Workspace(tmp_path).check()
+    with pytest.raises(InputError, match="workspace.json"):
+        Workspace(tmp_path).create(seed=0)  # kept, not overwritten
+    assert json.loads((tmp_path / "workspace.json").read_text()) == {"version": 2}

@@ -121,6 +121,7 @@ class SynthConfig:
     distractors: int = 2
     occlusion_probability: float = 0.3
     success_fraction: float = 0.35
+    demonstration_frames: bool = True  # also train on the labelled demo frames (synth.real)
     image_format: str = ".jpg"
 
 
@@ -149,7 +150,11 @@ class TrainConfig:
     detector_roi_size: int = 7  # pooled side (6 in the paper's ZF net)
     detector_rois_per_image: int = 64  # sampled RoIs per image for the box head
     detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
-    detector_rpn_post_nms: int = 500  # (halved at inference)
+    detector_rpn_post_nms: int = 500
+    # At inference: a scene holds a few parts, and the box head's cost grows with the
+    # proposals: 250 -> 50 took `assess` of a frame pair from 0.38 s to 0.064 s (1 thread).
+    detector_test_pre_nms: int = 300
+    detector_test_post_nms: int = 50
     detector_hflip: bool = True  # random horizontal flips in training
     detector_agnostic_boxes: bool = False  # one box regression shared by all classes
     regressor_backbone: str = "small"  # "small" or "alexnet"
@@ -163,6 +168,7 @@ class TrainConfig:
     regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)
     regressor_jitter_scale: float = 0.2  # box scale factor in exp(+-log(1 + this))
     angle_weight: float = 1.0  # lambda of eq. (1), see taskverify.models.losses
+    optimizer: str = "sgd"  # "sgd" (momentum, the paper's) or "adamw" (see models.train)
     momentum: float = 0.9
     weight_decay: float = 5e-4
     init_std: float = 0.01  # N(0, 0.01) for new layers

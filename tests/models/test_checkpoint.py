@@ -169,3 +169,47 @@ def test_checkpoints_are_safetensors_not_pickles(trained):
             header = json.loads(data[8 : 8 + n])
             assert header["__metadata__"]["step"] == "2"
             assert all(v["dtype"] == "F32" for k, v in header.items() if k != "__metadata__")
+
+
+@pytest.mark.parametrize("name", ["sgd", "adamw"])
+def test_optimizer_state_round_trip(tmp_path, name):
+    import torch
+    from torch import nn
+
+    from taskverify.config import TrainConfig
+    from taskverify.models.checkpoint import load_optimizer, save_checkpoint
+    from taskverify.models.train import make_optimizer
+
+    torch.manual_seed(0)
+    cfg = TrainConfig(optimizer=name)
+
+    def fresh():
+        net = nn.Sequential(nn.Linear(3, 4), nn.ReLU(), nn.Linear(4, 1))
+        decay = [p for p in net.parameters() if p.ndim > 1]
+        rest = [p for p in net.parameters() if p.ndim <= 1]
+        return net, make_optimizer(cfg, decay, rest, 0.01)
+
+    net, opt = fresh()
+    for _ in range(3):
+        opt.zero_grad()
+        net(torch.randn(8, 3)).pow(2).mean().backward()
+        opt.step()
+    save_checkpoint(tmp_path, "regressor", net, {"step": 3}, opt)
+    net2, opt2 = fresh()
+    net2.load_state_dict(net.state_dict())
+    load_optimizer(tmp_path, net2, opt2, 3)
+    x = torch.randn(8, 3)
+    for n, o in ((net, opt), (net2, opt2)):  # one more identical step from either state
+        o.zero_grad()
+        n(x).pow(2).mean().backward()
+        o.step()
+    for a, b in zip(net.parameters(), net2.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_unknown_optimizer_is_an_input_error():
+    from taskverify.config import TrainConfig
+    from taskverify.models.train import make_optimizer
+
+    with pytest.raises(InputError, match="unknown optimizer"):
+        make_optimizer(TrainConfig(optimizer="lbfgs"), [], [], 0.1)

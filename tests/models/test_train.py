@@ -147,3 +147,33 @@ def test_torch_settings_are_restored(toy_coco, tiny_cfg, tmp_path):
     train_regressor(toy_coco, tmp_path / "r", TOY_SYMMETRY_ORDERS, tiny_cfg)
     assert torch.get_num_threads() == threads
     assert torch.are_deterministic_algorithms_enabled() == det
+
+
+def test_regressor_crops_from_a_window_equal_crops_from_the_whole_image(toy_coco):
+    from taskverify.models.data import CocoSamples
+    from taskverify.models.regressor import crop_boxes
+    from taskverify.models.train import _RegressorBatch
+
+    src = CocoSamples(toy_coco)
+    maker = _RegressorBatch(src, 32, 0.3, 0.3, None)
+    checked = 0
+    for i in range(len(src)):
+        sample = src[i]
+        for k in range(len(sample.boxes)):
+            crop, _, box, _, _ = maker.item(sample, k, np.random.default_rng([i, k]))
+            whole = torch.from_numpy(np.ascontiguousarray(sample.image)).permute(2, 0, 1) / 255.0
+            expected = crop_boxes(whole.float(), box[None], 32)[0]
+            assert torch.allclose(crop, expected, atol=1e-4)
+            checked += 1
+    assert checked >= len(src)
+
+
+def test_coco_samples_cache_returns_the_same_pixels(toy_coco):
+    from taskverify.models.data import CocoSamples
+
+    cached, uncached = CocoSamples(toy_coco), CocoSamples(toy_coco, cache_mb=0)
+    for i in range(len(cached)):
+        first = cached[i].image
+        assert cached[i].image is first  # decoded once
+        assert np.array_equal(first, uncached[i].image)
+        assert uncached[i].image is not uncached[i].image

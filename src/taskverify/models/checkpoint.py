@@ -3,7 +3,8 @@
 A checkpoint folder holds
 
 * ``model.safetensors``: the weights (``state_dict``), safetensors metadata ``step``;
-* ``optimizer.safetensors``: the SGD momentum buffers by parameter name, for resuming;
+* ``optimizer.safetensors``: the optimiser state (SGD momentum or AdamW moments) by
+  parameter name, for resuming;
 * ``config.json``: ``format`` (``taskverify-detector`` / ``taskverify-regressor``),
   ``version``, ``class_names``, ``symmetry_orders`` (regressor), ``architecture`` (the
   ``TrainConfig`` fields that shape the network), ``train`` (the whole TrainConfig),
@@ -94,8 +95,8 @@ def save_checkpoint(
     model : nn.Module
     config : mapping
         The JSON content besides ``format`` and ``version`` (must hold ``step``).
-    optimizer : torch.optim.SGD, optional
-        Its momentum buffers go to ``optimizer.safetensors``.
+    optimizer : torch.optim.SGD or AdamW, optional
+        Its per-parameter state goes to ``optimizer.safetensors``.
     """
     from safetensors.torch import save
 
@@ -109,12 +110,23 @@ def save_checkpoint(
     write_json(directory / CONFIG_FILE, {"format": FORMATS[kind], "version": VERSION, **config})
 
 
+_OPTIMIZER_STATES = ("momentum_buffer", "exp_avg", "exp_avg_sq", "step")
+
+# Optimiser state key -> prefix in optimizer.safetensors (SGD's momentum keeps its old name).
+_STATE_PREFIX = {"momentum_buffer": "momentum"}
+
+
 def _momentum_buffers(model: nn.Module, optimizer: torch.optim.Optimizer) -> dict:
+    """Every tensor of the optimiser's per-parameter state, as ``"<state>/<parameter>"``.
+
+    SGD keeps ``momentum/<name>``; AdamW ``exp_avg/``, ``exp_avg_sq/`` and ``step/``.
+    """
     out = {}
     for name, p in model.named_parameters():
-        buf = optimizer.state.get(p, {}).get("momentum_buffer")
-        if buf is not None:
-            out[f"momentum/{name}"] = buf.detach().cpu().contiguous()
+        for key, value in optimizer.state.get(p, {}).items():
+            if isinstance(value, torch.Tensor):
+                prefix = _STATE_PREFIX.get(key, key)
+                out[f"{prefix}/{name}"] = value.detach().cpu().contiguous()
     return out
 
 
@@ -192,16 +204,23 @@ def load_weights(model: nn.Module, path: Path, step: int | None = None) -> None:
 def load_optimizer(
     directory: str | os.PathLike, model: nn.Module, optimizer: torch.optim.Optimizer, step: int
 ) -> None:
-    """Restore SGD momentum buffers saved by :func:`save_checkpoint`."""
+    """Restore the optimiser state saved by :func:`save_checkpoint` (SGD or AdamW)."""
     path = Path(directory) / OPTIMIZER_FILE
     tensors = read_tensors(path, step)
     params = dict(model.named_parameters())
+    names = {v: k for k, v in _STATE_PREFIX.items()}
     for key, buf in tensors.items():
-        name = key.removeprefix("momentum/")
-        if name not in params or params[name].shape != buf.shape:
+        prefix, _, name = key.partition("/")
+        state_key = names.get(prefix, prefix)
+        if name not in params or state_key not in _OPTIMIZER_STATES:
             raise InputError(path, f"tensor {key} does not match the model's parameters")
         p = params[name]
-        optimizer.state[p]["momentum_buffer"] = buf.to(p.device, p.dtype).clone()
+        if state_key != "step" and p.shape != buf.shape:
+            raise InputError(path, f"tensor {key} does not match the model's parameters")
+        if state_key == "step":  # AdamW keeps its step count as a float32 scalar on the CPU
+            optimizer.state[p][state_key] = buf.to(torch.float32).clone()
+        else:
+            optimizer.state[p][state_key] = buf.to(p.device, p.dtype).clone()
 
 
 def _few(items: list[str], n: int = 4) -> str:

@@ -91,6 +91,11 @@ class CocoSamples:
     class_names : sequence of str, optional
         Detector classes ``"task/name"`` in label order. Default: the file's classes in
         order of category id. An annotation of another class raises :class:`InputError`.
+    cache_mb : float
+        Decoded images are kept in memory up to this many megabytes (training reads each
+        image many times; decoding a 400 x 320 JPEG costs ~2 ms, a regressor step reads 32).
+        0 disables the cache. Each data-loader worker process has its own. A cached image
+        is the same array on every read: callers must not edit ``Sample.image`` in place.
 
     Raises
     ------
@@ -103,8 +108,11 @@ class CocoSamples:
         coco_path: str | os.PathLike,
         image_dir: str | os.PathLike | None = None,
         class_names: Sequence[str] | None = None,
+        cache_mb: float = 2048.0,
     ):
         self.path = Path(coco_path)
+        self._cache: dict[int, np.ndarray] = {}
+        self._cache_left = int(cache_mb * 2**20)
         doc = read_coco(self.path)
         self._digest = hashlib.sha256(self.path.read_bytes()).hexdigest()[:16]
         self.image_dir = Path(image_dir) if image_dir is not None else self.path.parent
@@ -152,7 +160,12 @@ class CocoSamples:
 
     def __getitem__(self, index: int) -> Sample:
         file, size, anns, labels = self._images[index]
-        image = read_image(file, size=size)
+        image = self._cache.get(index)
+        if image is None:
+            image = read_image(file, size=size)
+            if image.nbytes <= self._cache_left:
+                self._cache[index] = image
+                self._cache_left -= image.nbytes
         nan2 = [float("nan")] * 2
         return Sample(
             image=image,

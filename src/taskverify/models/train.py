@@ -200,6 +200,26 @@ class _Job:
     meta: dict[str, Any]  # config.json content besides step/history/complete
 
 
+OPTIMIZERS = ("sgd", "adamw")
+
+
+def make_optimizer(cfg: TrainConfig, decay: list, no_decay: list, lr: float):
+    """The optimiser of ``cfg.optimizer``; weight decay only on weights (not biases, norms).
+
+    ``"sgd"``: momentum ``cfg.momentum`` and L2 weight decay ``cfg.weight_decay``, as in the
+    paper. ``"adamw"``: Adam with decoupled weight decay ``cfg.weight_decay`` (betas 0.9,
+    0.999); networks trained from scratch in a few thousand steps (the quick profile, no
+    pretrained weights) converge several times faster with it, see ``TrainConfig.profile``.
+    """
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay}]
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(groups, lr=lr, momentum=cfg.momentum, weight_decay=0.0)
+    if cfg.optimizer == "adamw":
+        groups[1]["weight_decay"] = 0.0
+        return torch.optim.AdamW(groups, lr=lr)
+    raise InputError(None, f"unknown optimizer {cfg.optimizer!r}; known: {OPTIMIZERS}", "train")
+
+
 def _run(
     job: _Job,
     cfg: TrainConfig,
@@ -215,12 +235,7 @@ def _run(
     for p in model.parameters():
         if p.requires_grad:
             (no_decay if p.ndim <= 1 else decay).append(p)
-    opt = torch.optim.SGD(
-        [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay}],
-        lr=job.lr,
-        momentum=cfg.momentum,
-        weight_decay=0.0,
-    )
+    opt = make_optimizer(cfg, decay, no_decay, job.lr)
     start, history = 0, []
     running = [0.0, 0]  # sum and count of the training losses since the last validation
     if resume and (out_dir / ckpt.CONFIG_FILE).is_file():
@@ -527,9 +542,17 @@ class _RegressorBatch:
         box = sample.boxes[k : k + 1]
         if rng is not None:
             box = jitter_boxes(box, rng, self.shift, self.scale, (w, h))
-        img = torch.from_numpy(np.ascontiguousarray(sample.image)).permute(2, 0, 1).float() / 255
         box_t = torch.as_tensor(box, dtype=torch.float32)
-        crop = crop_boxes(img, box_t, self.crop)[0]
+        # Only the box's window (plus the bilinear taps' margin) becomes float: converting the
+        # whole image for one crop was most of a step's cost. Windows end at the image's
+        # edges, so the crop is the same as from the whole image.
+        x0, y0 = (max(0, int(np.floor(v)) - 2) for v in box[0, :2])
+        x1, y1 = min(w, int(np.ceil(box[0, 2])) + 3), min(h, int(np.ceil(box[0, 3])) + 3)
+        x0, y0 = min(x0, max(0, x1 - 1)), min(y0, max(0, y1 - 1))
+        window = np.ascontiguousarray(sample.image[y0:y1, x0:x1])
+        img = torch.from_numpy(window).permute(2, 0, 1).float() / 255
+        shifted = box_t - torch.tensor([x0, y0, x0, y0], dtype=torch.float32)
+        crop = crop_boxes(img, shifted, self.crop)[0]
         return (
             crop,
             int(sample.labels[k]),

@@ -37,6 +37,7 @@ class Cutout:
     role: str = ""
     camera: str = ""
     scale: float = 1.0  # image scale of the pose it was cut at (1 = the model view)
+    source: tuple[str, int] = ("", -1)  # (episode, frame) it was cut from, if known
 
     def __post_init__(self) -> None:
         a = self.rgba

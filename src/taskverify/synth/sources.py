@@ -123,7 +123,8 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
         srcinfo = entry.get("source") or {}
         scale = scale_of.get((srcinfo.get("episode", ""), srcinfo.get("frame", -1), cam, role), 1.0)
         try:
-            cut = Cutout(rgba, center, theta, spec.name, inst, role, cam, scale)
+            origin = (str(srcinfo.get("episode", "")), int(srcinfo.get("frame", -1)))
+            cut = Cutout(rgba, center, theta, spec.name, inst, role, cam, scale, origin)
         except ValueError as exc:
             raise InputError(path, str(exc)) from exc
         src.cutouts.setdefault((role, cam), []).append(cut)

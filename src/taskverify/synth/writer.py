@@ -14,7 +14,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import cv2
@@ -69,8 +69,14 @@ def generate_dataset(
     workers: int = 2,
     image_ext: str = ".jpg",
     progress: bool = False,
+    extra: Iterable[tuple[str, Sample]] = (),
 ) -> dict:
-    """Write ``count`` images and ``annotations.json`` under ``out_dir``; returns stats."""
+    """Write ``count`` images and ``annotations.json`` under ``out_dir``; returns stats.
+
+    ``extra``: further ``(name, Sample)`` pairs (the labelled demonstration frames, see
+    :mod:`taskverify.synth.real`), written after the composites as ``images/<name>`` with
+    ``"source": "demonstration"`` on their image entries.
+    """
     out_dir = Path(out_dir)
     img_dir = out_dir / "images"
     img_dir.mkdir(parents=True, exist_ok=True)
@@ -91,15 +97,21 @@ def generate_dataset(
         for index, labels in _progress(map(_make, range(count)), count, progress):
             results[index] = labels
     elapsed = time.perf_counter() - t0
+    files = {i: (f"images/{i:06d}{image_ext}", "synthetic") for i in range(count)}
+    for name, sample in extra:
+        i = len(files)
+        write_image(img_dir / name, sample.image, quality=92)
+        files[i], results[i] = (f"images/{name}", "demonstration"), sample.labels
     images, anns = [], []
-    for i in range(count):
+    for i in range(len(files)):
         images.append(
             {
                 "id": i + 1,
-                "file_name": f"images/{i:06d}{image_ext}",
+                "file_name": files[i][0],
                 "width": gen.width,
                 "height": gen.height,
                 "split": "val" if i % VAL_EVERY == VAL_EVERY - 1 else "train",
+                "source": files[i][1],
             }
         )
         for lab in results[i]:
@@ -139,7 +151,9 @@ def generate_dataset(
         info={"description": "taskverify synthetic training images", "seed": gen.seed},
     )
     return {
-        "images": count,
+        "images": len(images),
+        "synthetic_images": count,
+        "demonstration_images": len(images) - count,
         "annotations": len(anns),
         "seconds": elapsed,
         "images_per_s": count / max(elapsed, 1e-9),
@@ -220,9 +234,22 @@ def synth_stage(
     # the whole dataset, and train refuses to start without annotations.json).
     (ws.synth / "done.json").unlink(missing_ok=True)
     (ws.synth / "annotations.json").unlink(missing_ok=True)
-    stats = generate_dataset(gen, ws.synth, count, workers, cfg.image_format, progress)
+    extra = _demonstration_frames(ws, specs, gen) if cfg.demonstration_frames else ()
+    stats = generate_dataset(gen, ws.synth, count, workers, cfg.image_format, progress, extra)
     ws.mark_done("synth", key, **stats)
     return stats
+
+
+def _demonstration_frames(ws: Workspace, specs, gen: SynthGenerator):
+    """``(file name, Sample)`` of every labelled demonstration frame of ``specs``."""
+    from taskverify.synth.real import real_samples
+
+    by_task = {s.spec.name: s for s in gen.sources}
+    k = 0
+    for spec in specs:
+        for _, _, _, sample in real_samples(ws, spec, by_task[spec.name], gen.categories):
+            yield f"demo_{k:06d}.jpg", sample
+            k += 1
 
 
 def _extraction_stamp(ws: Workspace, spec: TaskSpec) -> str:

@@ -1,0 +1,458 @@
+"""Interruptions: ``record``, ``synth`` and ``train`` killed with SIGKILL at random moments,
+then re-run. After every kill no file under its final name is corrupt (every JSON parses,
+every image decodes, every safetensors and .npz file opens); the re-run completes, and its
+outputs equal those of an uninterrupted run with the same seed: recordings and synthetic
+images byte for byte, and trained weights bit for bit on a CPU, so the training metrics agree
+(checked to a relative tolerance of 1e-6).
+
+The default suite runs one kill of each on small inputs (a one-instance spec for record,
+the toy generator and data set for synth and train); the ``slow`` tests kill the real CLI
+verbs several times each on a tiny end-to-end workspace (``make test-slow``).
+Kill moments are drawn from a seeded generator; a process that finished before its kill
+is not counted as a kill survived.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taskverify.dataset import read_image, read_json
+from taskverify.errors import InputError
+from tests.kill_counts import KILLS
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+TV = [sys.executable, "-m", "taskverify.cli.main"]
+RTOL = 1e-6  # tolerance stated for the training metrics of a resumed run
+
+
+# ------------------------------------------------------------------------------ helpers
+def spawn(argv, log: Path) -> subprocess.Popen:
+    """Start a command in its own process group (so its children die with it)."""
+    with open(log, "ab") as out:  # the child keeps its own copy of the descriptor
+        return subprocess.Popen(
+            [str(a) for a in argv], stdout=out, stderr=out, env=ENV, start_new_session=True
+        )
+
+
+def kill_after(proc: subprocess.Popen, seconds: float, ready=lambda: True) -> bool:
+    """SIGKILL ``proc``'s group ``seconds`` after ``ready()`` first holds; True if it was
+    still running (a real interruption), False if it had finished."""
+    t0 = time.monotonic()
+    while not ready():
+        if proc.poll() is not None:
+            return False
+        if time.monotonic() - t0 > 300:
+            raise AssertionError("the run never got ready to be killed")
+        time.sleep(0.05)
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.02)
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=60)
+    return proc.returncode == -signal.SIGKILL
+
+
+def run_ok(argv, log: Path) -> float:
+    t0 = time.monotonic()
+    proc = spawn(argv, log)
+    assert proc.wait(timeout=900) == 0, log.read_text()[-3000:]
+    return time.monotonic() - t0
+
+
+def corrupt_files(root: Path) -> list[str]:
+    """Final-named files under ``root`` that do not read back (temporaries ``.*.tmp`` left by
+    a kill are not final names and are skipped)."""
+    bad = []
+    for p in sorted(root.rglob("*")):
+        if not p.is_file() or p.name.endswith(".tmp"):
+            continue
+        try:
+            if p.suffix in (".json",):
+                read_json(p)
+            elif p.suffix == ".jsonl":
+                for line in p.read_text().splitlines():
+                    json.loads(line)
+            elif p.suffix in (".png", ".jpg", ".jpeg"):
+                read_image(p)
+            elif p.suffix == ".safetensors":
+                from safetensors import safe_open
+
+                with safe_open(str(p), framework="pt") as f:
+                    for k in f.keys():
+                        f.get_tensor(k)
+            elif p.suffix == ".npz":
+                with np.load(p, allow_pickle=False) as z:
+                    for k in z.files:
+                        z[k]
+        except Exception as exc:  # any failure to read back is corruption
+            bad.append(f"{p.relative_to(root)}: {exc}")
+    return bad
+
+
+def tree(root: Path, skip=()) -> dict[str, str]:
+    """Content hash of every final-named file under ``root`` (minus ``skip`` names)."""
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.name.endswith(".tmp") and p.name not in skip
+    }
+
+
+def interrupt(argv, folder: Path, log: Path, rng, kills: int, span: float, ready) -> int:
+    """Run ``argv`` ``kills`` times, each killed at a random moment within ``span`` seconds
+    of ``ready()``; check for corrupt files after each; returns the kills that interrupted."""
+    done = 0
+    for _ in range(kills):
+        proc = spawn(argv, log)
+        if kill_after(proc, float(rng.uniform(0.0, span)), ready):
+            done += 1
+        else:
+            assert proc.returncode == 0, log.read_text()[-3000:]
+        assert corrupt_files(folder) == []
+    return done
+
+
+def count(verb: str, n: int) -> None:
+    KILLS[verb] = KILLS.get(verb, 0) + n
+
+
+# ------------------------------------------------------------------------------ record
+SMALL_RECORD = [
+    "--set",
+    "record.demo_frames=6",
+    "--set",
+    "record.success_captures=3",
+    "--set",
+    "record.eval_frames=6",
+    "--set",
+    "record.background_episodes=1",
+    "--set",
+    "record.background_frames=2",
+    "--set",
+    "record.workers=1",
+]
+
+
+def one_instance_spec(folder: Path) -> Path:
+    """The toolbox spec with its first (learned) instance only: the smallest recording."""
+    text = (resources.files("taskverify.tasks") / "toolbox.toml").read_text()
+    head, first, *_ = text.split("[[instances]]")
+    path = folder / "toolbox1.toml"
+    path.write_text(head + "[[instances]]" + first)
+    return path
+
+
+def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_path, capsys):
+    from taskverify.cli.main import main
+
+    spec = one_instance_spec(tmp_path)
+    log = tmp_path / "log.txt"
+    args = ["--task", spec, "--seed", "3", *SMALL_RECORD]
+    t0 = time.monotonic()
+    assert main([str(a) for a in ["record", tmp_path / "whole", *args]]) == 0
+    seconds = time.monotonic() - t0
+    cut = tmp_path / "cut"
+    frames = cut / "recordings" / "toolbox"
+    n = interrupt(
+        [*TV, "record", cut, *args],
+        cut,
+        log,
+        np.random.default_rng(11),
+        kills=1,
+        span=0.5 * seconds,
+        ready=lambda: any(frames.rglob("*.png")),  # the first frame is written
+    )
+    assert n == 1, "the run finished before it was killed"
+    assert main([str(a) for a in ["record", cut, *args]]) == 0  # resumes
+    assert "already done" in capsys.readouterr().out  # it kept what was finished
+    assert corrupt_files(cut) == []
+    assert tree(cut) == tree(tmp_path / "whole")
+    count("record", n)
+
+
+# ------------------------------------------------------------------------------ synth
+SYNTH_DRIVER = textwrap.dedent(
+    """
+    import dataclasses, sys
+    from taskverify.config import SynthConfig
+    from taskverify.dataset import Workspace
+    from taskverify.synth import SynthGenerator, writer
+    from taskverify.synth.toy import toy_sources
+    from taskverify.tasks import category_names, load_task
+
+    def toy_generator(ws, specs, cfg, seed, backgrounds=None):
+        srcs = [toy_sources("insertion", 0), toy_sources("toolbox", 1)]
+        return SynthGenerator(srcs, category_names([s.spec for s in srcs]), cfg, seed=seed)
+
+    def synth(folder, count, seed):
+        writer.build_generator = toy_generator  # toy sources stand in for an extraction
+        cfg = SynthConfig()
+        if hasattr(cfg, "demonstration_frames"):
+            cfg = dataclasses.replace(cfg, demonstration_frames=False)
+        ws = Workspace(folder)
+        ws.create(seed=0)
+        specs = [load_task("insertion"), load_task("toolbox")]
+        return writer.synth_stage(ws, specs, cfg, seed=seed, count=count, workers=1)
+
+    if __name__ == "__main__":
+        print(synth(sys.argv[1], int(sys.argv[2]), int(sys.argv[3])))
+    """
+)
+
+
+def _synth_here(folder: Path, count: int, seed: int, monkeypatch) -> float:
+    from taskverify.synth import writer
+
+    monkeypatch.setattr(writer, "build_generator", writer.build_generator)  # restored after
+    scope: dict = {"__name__": "driver"}
+    exec(SYNTH_DRIVER, scope)
+    t0 = time.monotonic()
+    scope["synth"](folder, count, seed)
+    return time.monotonic() - t0
+
+
+def test_synth_killed_at_a_random_moment_resumes_to_the_same_dataset(tmp_path, monkeypatch):
+    log = tmp_path / "log.txt"
+    seconds = _synth_here(tmp_path / "whole", 40, 5, monkeypatch)
+    cut = tmp_path / "cut"
+    # an older, finished dataset (another seed) is there: the kill must not leave its labels
+    # marked done over the new images
+    _synth_here(cut, 40, 4, monkeypatch)
+    images = cut / "synth" / "images"
+    old = {p.name: p.stat().st_mtime_ns for p in images.glob("*.jpg")}
+    n = interrupt(
+        [sys.executable, "-c", SYNTH_DRIVER, cut, 40, 5],
+        cut,
+        log,
+        np.random.default_rng(12),
+        kills=1,
+        span=0.5 * seconds,
+        ready=lambda: any(p.stat().st_mtime_ns != old.get(p.name) for p in images.glob("*.jpg")),
+    )
+    assert n == 1, "the run finished before it was killed"
+    assert not (cut / "synth" / "done.json").exists()
+    assert not (cut / "synth" / "annotations.json").exists()
+    _synth_here(cut, 40, 5, monkeypatch)
+    assert corrupt_files(cut) == []
+    skip = ("done.json",)  # holds the run's timing
+    assert tree(cut / "synth", skip) == tree(tmp_path / "whole" / "synth", skip)
+    count("synth", n)
+
+
+# ------------------------------------------------------------------------------ train
+TRAIN_DRIVER = textwrap.dedent(
+    """
+    import json, sys
+    from taskverify.config import TrainConfig
+    from taskverify.models import train_detector, train_regressor
+    from taskverify.models.toy import TOY_SYMMETRY_ORDERS
+
+    cfg = TrainConfig(**json.loads(sys.argv[3]))
+    if sys.argv[4] == "detector":
+        r = train_detector(sys.argv[1], sys.argv[2], cfg, seed=5)
+    else:
+        r = train_regressor(sys.argv[1], sys.argv[2], TOY_SYMMETRY_ORDERS, cfg, seed=5)
+    print("done", r.step)
+    """
+)
+TOY_TRAIN = {
+    "detector_min_size": 64,
+    "detector_max_size": 80,
+    "detector_iterations": 8,
+    "detector_batch": 2,
+    "detector_lr": 0.01,
+    "detector_warmup": 2,
+    "detector_rois_per_image": 32,
+    "detector_rpn_pre_nms": 200,
+    "detector_rpn_post_nms": 100,
+    "regressor_crop": 32,
+    "regressor_iterations": 8,
+    "regressor_batch": 4,
+    "regressor_warmup": 2,
+    "val_fraction": 0.25,
+    "val_every": 3,
+    "val_images": 3,
+    "checkpoint_every": 1,
+    "threads": 1,
+    "device": "cpu",
+}
+
+
+def _step_of(folder: Path) -> int:
+    try:
+        return int(read_json(folder / "config.json").get("step", 0))
+    except (InputError, AttributeError, ValueError):
+        return 0
+
+
+def assert_same_training(a: Path, b: Path) -> None:
+    """Same weights (bit for bit) and the same validation history (to RTOL)."""
+    from safetensors import safe_open
+
+    ca, cb = read_json(a / "config.json"), read_json(b / "config.json")
+    assert ca["step"] == cb["step"] and ca["complete"] and cb["complete"]
+    assert [h["step"] for h in ca["history"]] == [h["step"] for h in cb["history"]]
+    for ha, hb in zip(ca["history"], cb["history"], strict=True):
+        for k, v in ha.items():
+            if isinstance(v, float):
+                assert hb[k] == pytest.approx(v, rel=RTOL, abs=1e-12), (k, v, hb[k])
+    with (
+        safe_open(str(a / "model.safetensors"), "pt") as fa,
+        safe_open(str(b / "model.safetensors"), "pt") as fb,
+    ):
+        assert sorted(fa.keys()) == sorted(fb.keys())
+        for k in fa.keys():
+            assert fa.get_tensor(k).equal(fb.get_tensor(k)), k
+
+
+def _train_here(coco: Path, out: Path, kind: str):
+    from taskverify.config import TrainConfig
+    from taskverify.models import train_detector, train_regressor
+    from taskverify.models.toy import TOY_SYMMETRY_ORDERS
+
+    cfg = TrainConfig(**TOY_TRAIN)
+    if kind == "detector":
+        return train_detector(coco, out, cfg, seed=5)
+    return train_regressor(coco, out, TOY_SYMMETRY_ORDERS, cfg, seed=5)
+
+
+@pytest.mark.parametrize("kind", [pytest.param("detector", marks=pytest.mark.slow), "regressor"])
+def test_training_killed_at_a_random_moment_resumes_to_the_same_model(kind, tmp_path):
+    from taskverify.models.toy import write_toy_coco
+
+    coco = write_toy_coco(tmp_path / "toy", 12, seed=5, width=80, height=64)
+    log = tmp_path / "log.txt"
+    _train_here(coco, tmp_path / "whole", kind)
+    cut = tmp_path / "cut"
+    rng = np.random.default_rng(13 if kind == "detector" else 14)
+    # killed after its first checkpoint, during the next steps
+    argv = [sys.executable, "-c", TRAIN_DRIVER, coco, cut, json.dumps(TOY_TRAIN), kind]
+    n = interrupt(argv, cut, log, rng, kills=1, span=0.3, ready=lambda: _step_of(cut) >= 1)
+    assert n == 1, "the run finished before it was killed"
+    resumed_from = _step_of(cut)
+    assert 1 <= resumed_from < TOY_TRAIN[f"{kind}_iterations"]
+    assert corrupt_files(cut) == []
+    result = _train_here(coco, cut, kind)  # resumes from its checkpoint
+    assert result.step == TOY_TRAIN[f"{kind}_iterations"]
+    assert corrupt_files(cut) == []
+    assert_same_training(tmp_path / "whole", cut)
+    count("train", n)
+
+
+# ------------------------------------------------------------------------------ the real CLI
+TINY = [
+    "record.demo_frames=16",
+    "record.success_captures=3",
+    "record.eval_frames=6",
+    "record.background_episodes=1",
+    "record.background_frames=2",
+    "record.workers=1",
+    "extract.particles=60",
+    "extract.proposals=60",
+    "synth.count=48",
+    "train.detector_iterations=8",
+    "train.regressor_iterations=8",
+    "train.val_every=4",
+    "train.val_images=4",
+    "train.detector_batch=2",
+    "train.regressor_batch=8",
+    "train.checkpoint_every=1",
+    "train.threads=1",
+    "train.device='cpu'",
+]
+SETS = [a for s in TINY for a in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A toolbox workspace recorded and extracted without interruption (the baseline of
+    the record test, the input of the others), and the seconds recording took."""
+    root = tmp_path_factory.mktemp("killed")
+    ws, log = root / "ws", root / "log.txt"
+    seconds = run_ok([*TV, "record", ws, "--task", "toolbox", *SETS], log)
+    run_ok([*TV, "extract", ws, "--task", "toolbox", *SETS], log)
+    return ws, seconds
+
+
+@pytest.mark.slow
+def test_cli_record_survives_three_kills(recorded, tmp_path):
+    ws, seconds = recorded
+    cut, log = tmp_path / "cut", tmp_path / "log.txt"
+    argv = [*TV, "record", cut, "--task", "toolbox", *SETS]
+    frames = cut / "recordings"
+    n = interrupt(
+        argv, cut, log, np.random.default_rng(21), 3, 0.8 * seconds, lambda: frames.exists()
+    )
+    run_ok(argv, log)
+    assert tree(cut / "recordings") == tree(ws / "recordings")
+    count("record", n)
+
+
+@pytest.mark.slow
+def test_cli_synth_survives_three_kills(recorded, tmp_path):
+    ws, _ = recorded
+    whole, cut, log = tmp_path / "whole", tmp_path / "cut", tmp_path / "log.txt"
+    shutil.copytree(ws, whole)
+    shutil.copytree(ws, cut)
+    argv = ["--task", "toolbox", "--workers", "1", *SETS]
+    seconds = run_ok([*TV, "synth", whole, *argv], log)
+    images = cut / "synth" / "images"
+    n = interrupt(
+        [*TV, "synth", cut, *argv],
+        cut,
+        log,
+        np.random.default_rng(22),
+        3,
+        0.8 * seconds,
+        lambda: images.exists(),
+    )
+    run_ok([*TV, "synth", cut, *argv], log)
+    skip = ("done.json",)
+    assert tree(cut / "synth", skip) == tree(whole / "synth", skip)
+    count("synth", n)
+
+
+@pytest.mark.slow
+def test_cli_train_survives_three_kills_and_ends_with_the_same_metrics(recorded, tmp_path):
+    ws, _ = recorded
+    whole, log = tmp_path / "whole", tmp_path / "log.txt"
+    shutil.copytree(ws, whole)
+    run_ok([*TV, "synth", whole, "--task", "toolbox", "--workers", "1", *SETS], log)
+    cut = tmp_path / "cut"
+    shutil.copytree(whole, cut)
+    argv = ["--task", "toolbox", *SETS]
+    seconds = run_ok([*TV, "train", whole, *argv], log)
+    models = cut / "models"
+    n = interrupt(
+        [*TV, "train", cut, *argv],
+        cut,
+        log,
+        np.random.default_rng(23),
+        3,
+        0.7 * seconds,
+        lambda: (models / "detector" / "config.json").exists(),
+    )
+    run_ok([*TV, "train", cut, *argv], log)
+    for kind in ("detector", "regressor"):
+        assert_same_training(whole / "models" / kind, models / kind)
+    a = read_json(whole / "models" / "estimator.json")
+    assert read_json(models / "estimator.json") == a
+    count("train", n)

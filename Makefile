@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint format bench install clean
+.PHONY: demo test test-slow fuzz lint format bench install clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,12 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
+
+# Fuzz targets and the robot-limit property tests with >= 1000 examples each (the default
+# suite runs a small sample of the same tests); prints the inputs tried per target.
+fuzz: $(STAMP)
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest tests/fuzz tests/control/test_adversarial.py \
+		--hypothesis-profile=fuzz -q
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

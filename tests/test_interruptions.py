@@ -116,14 +116,19 @@ def tree(root: Path, skip=()) -> dict[str, str]:
     }
 
 
-def interrupt(argv, folder: Path, log: Path, rng, kills: int, span: float, ready) -> int:
+def interrupt(
+    argv, folder: Path, log: Path, rng, kills: int, span: float, ready, on_kill=None
+) -> int:
     """Run ``argv`` ``kills`` times, each killed at a random moment within ``span`` seconds
-    of ``ready()``; check for corrupt files after each; returns the kills that interrupted."""
+    of ``ready()``; check for corrupt files after each; returns the kills that interrupted
+    (``on_kill()`` is called after each)."""
     done = 0
     for _ in range(kills):
         proc = spawn(argv, log)
         if kill_after(proc, float(rng.uniform(0.0, span)), ready):
             done += 1
+            if on_kill is not None:
+                on_kill()
         else:
             assert proc.returncode == 0, log.read_text()[-3000:]
         assert corrupt_files(folder) == []
@@ -392,15 +397,33 @@ def recorded(tmp_path_factory):
     return ws, seconds
 
 
+def kills_at_progress(argv, folder, log, rng, thresholds, progress) -> int:
+    """Kill ``argv`` once per threshold, when ``progress(t_start) >= threshold`` (plus up to
+    0.2 s); checks for corrupt files after each; returns the kills that interrupted."""
+    n = 0
+    for threshold in thresholds:
+        t_start = time.time()
+        proc = spawn(argv, log)
+        ready = lambda t=threshold, t0=t_start: progress(t0) >= t  # noqa: E731
+        if kill_after(proc, float(rng.uniform(0.0, 0.2)), ready):
+            n += 1
+        else:
+            assert proc.returncode == 0, log.read_text()[-3000:]
+        assert corrupt_files(folder) == []
+    return n
+
+
 @pytest.mark.slow
 def test_cli_record_survives_three_kills(recorded, tmp_path):
-    ws, seconds = recorded
+    ws, _ = recorded
     cut, log = tmp_path / "cut", tmp_path / "log.txt"
     argv = [*TV, "record", cut, "--task", "toolbox", *SETS]
-    frames = cut / "recordings"
-    n = interrupt(
-        argv, cut, log, np.random.default_rng(21), 3, 0.8 * seconds, lambda: frames.exists()
-    )
+    total = len(list((ws / "recordings").rglob("*.png")))
+    rng = np.random.default_rng(21)
+    # killed when a random number of frames (in increasing order) is on disk
+    thresholds = sorted(rng.choice(np.arange(1, int(0.9 * total)), 3, replace=False))
+    n = kills_at_progress(argv, cut, log, rng, thresholds, lambda t0: len(list(cut.rglob("*.png"))))
+    assert n >= 1, "no run was still going when it was killed"
     run_ok(argv, log)
     assert tree(cut / "recordings") == tree(ws / "recordings")
     count("record", n)
@@ -413,17 +436,18 @@ def test_cli_synth_survives_three_kills(recorded, tmp_path):
     shutil.copytree(ws, whole)
     shutil.copytree(ws, cut)
     argv = ["--task", "toolbox", "--workers", "1", *SETS]
-    seconds = run_ok([*TV, "synth", whole, *argv], log)
+    run_ok([*TV, "synth", whole, *argv], log)
     images = cut / "synth" / "images"
-    n = interrupt(
-        [*TV, "synth", cut, *argv],
-        cut,
-        log,
-        np.random.default_rng(22),
-        3,
-        0.8 * seconds,
-        lambda: images.exists(),
-    )
+    total = len(list((whole / "synth" / "images").glob("*.jpg")))
+    rng = np.random.default_rng(22)
+
+    def written_since(t0: float) -> int:  # images this run has written
+        return sum(p.stat().st_mtime >= t0 for p in images.glob("*.jpg")) if images.exists() else 0
+
+    # each run makes the whole data set again: killed after a random number of images
+    thresholds = rng.integers(1, int(0.9 * total), 3)
+    n = kills_at_progress([*TV, "synth", cut, *argv], cut, log, rng, thresholds, written_since)
+    assert n >= 1, "no run was still going when it was killed"
     run_ok([*TV, "synth", cut, *argv], log)
     skip = ("done.json",)
     assert tree(cut / "synth", skip) == tree(whole / "synth", skip)
@@ -439,17 +463,25 @@ def test_cli_train_survives_three_kills_and_ends_with_the_same_metrics(recorded,
     cut = tmp_path / "cut"
     shutil.copytree(whole, cut)
     argv = ["--task", "toolbox", *SETS]
-    seconds = run_ok([*TV, "train", whole, *argv], log)
+    run_ok([*TV, "train", whole, *argv], log)
     models = cut / "models"
-    n = interrupt(
-        [*TV, "train", cut, *argv],
-        cut,
-        log,
-        np.random.default_rng(23),
-        3,
-        0.7 * seconds,
-        lambda: (models / "detector" / "config.json").exists(),
-    )
+    # Three kills at random points of the training: after a random step of the detector or
+    # of the regressor (in order), plus a random fraction of a second.
+    rng = np.random.default_rng(23)
+    points = sorted(rng.choice(14, size=3, replace=False))
+    steps, n = [], 0  # detector + regressor steps checkpointed when killed
+    for point in points:
+        kind, k = ("detector", point + 1) if point < 7 else ("regressor", point - 6)
+        proc = spawn([*TV, "train", cut, *argv], log)
+        ready = lambda kind=kind, k=k: _step_of(models / kind) >= k  # noqa: E731
+        if kill_after(proc, float(rng.uniform(0.0, 0.3)), ready):
+            n += 1
+            steps.append(sum(_step_of(models / m) for m in ("detector", "regressor")))
+        else:
+            assert proc.returncode == 0, log.read_text()[-3000:]
+        assert corrupt_files(cut) == []
+    assert n >= 1, "no run was still going when it was killed"
+    assert any(0 < k < 16 for k in steps), steps  # a re-run resumed from a checkpoint
     run_ok([*TV, "train", cut, *argv], log)
     for kind in ("detector", "regressor"):
         assert_same_training(whole / "models" / kind, models / kind)

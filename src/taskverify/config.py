@@ -136,6 +136,7 @@ class TrainConfig:
     """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
+    detector_widths: tuple[int, ...] = (32, 48, 64, 96, 128, 128)  # "small" backbone layers
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     detector_iterations: int = 1500
@@ -157,6 +158,7 @@ class TrainConfig:
     detector_test_post_nms: int = 50
     detector_hflip: bool = True  # random horizontal flips in training
     detector_agnostic_boxes: bool = False  # one box regression shared by all classes
+    detector_dense_weight: float = 0.0  # weight of the auxiliary dense class loss (0: off)
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)

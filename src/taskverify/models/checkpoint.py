@@ -34,12 +34,14 @@ from taskverify.errors import InputError
 
 MODEL_FILE = "model.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
+TRAINING_ONLY = ("aux_dense.",)  # weight prefixes of heads used in training only
 CONFIG_FILE = "config.json"
 VERSION = 1
 FORMATS = {"detector": "taskverify-detector", "regressor": "taskverify-regressor"}
 ARCHITECTURE = {
     "detector": (
         "detector_backbone",
+        "detector_widths",
         "detector_min_size",
         "detector_max_size",
         "detector_object_sizes",
@@ -194,6 +196,8 @@ def load_weights(model: nn.Module, path: Path, step: int | None = None) -> None:
     """Load a safetensors state dict into ``model``, checking names and shapes first."""
     tensors = read_tensors(path, step)
     expected = model.state_dict()
+    for key in [k for k in tensors if k.startswith(TRAINING_ONLY) and k not in expected]:
+        del tensors[key]  # a training-only head (e.g. the dense auxiliary loss's)
     _check_state(path, tensors, expected)
     bad = [f"{k} {tensors[k].dtype}" for k, v in expected.items() if tensors[k].dtype != v.dtype]
     if bad:
@@ -254,7 +258,11 @@ def _check_file_against(path: Path, expected: Mapping[str, Any]) -> None:
         raise InputError(path, "file not found")
     try:
         with safe_open(str(path), framework="pt", device="cpu") as f:
-            slices = {k: f.get_slice(k) for k in f.keys()}
+            slices = {
+                k: f.get_slice(k)
+                for k in f.keys()  # noqa: SIM118 (a safe_open handle is not a dict)
+                if k in expected or not k.startswith(TRAINING_ONLY)
+            }
             _check_state(path, slices, expected)
     except InputError:
         raise
@@ -323,7 +331,7 @@ def load_detector(
         class_names,
         lambda cfg, tc: build_detector(cfg["class_names"], tc, **parts),
     )
-    return model.to(device)
+    return model.to(device, memory_format=torch.channels_last)  # as trained, see train.py
 
 
 def load_regressor(

@@ -147,10 +147,18 @@ class ZFBackbone(nn.Module):
         return self.body(x)
 
 
-def build_backbone(name: str) -> nn.Module:
-    """A backbone by name (``small`` or ``zf``), freshly initialised."""
+def build_backbone(name: str, widths: Sequence[int] | None = None) -> nn.Module:
+    """A backbone by name (``small``, with layer ``widths``, or ``zf``), freshly initialised."""
     if name == "small":
-        return SmallBackbone()
+        if not widths:
+            return SmallBackbone()
+        if len(widths) != 6 or any(int(w) < 8 or int(w) % 8 for w in widths):
+            raise InputError(
+                None,
+                f"the small backbone needs 6 layer widths, multiples of 8, got {list(widths)}",
+                "train.detector_widths",
+            )
+        return SmallBackbone([int(w) for w in widths])
     if name == "zf":
         return ZFBackbone()
     raise InputError(None, f"unknown detector backbone {name!r}; known: {BACKBONES}")
@@ -290,7 +298,8 @@ def build_detector(
     names = list(class_names)
     if not names or len(set(names)) != len(names):
         raise InputError(None, f"need unique, non-empty class names, got {names}", "class_names")
-    backbone = backbone if backbone is not None else build_backbone(cfg.detector_backbone)
+    if backbone is None:
+        backbone = build_backbone(cfg.detector_backbone, cfg.detector_widths)
     channels = int(backbone.out_channels)
     ratios = tuple(float(r) for r in cfg.detector_aspect_ratios)
     anchors = AnchorGenerator(sizes=(anchor_sizes(cfg),), aspect_ratios=(ratios,))

@@ -260,7 +260,7 @@ def _check_file_against(path: Path, expected: Mapping[str, Any]) -> None:
         with safe_open(str(path), framework="pt", device="cpu") as f:
             slices = {
                 k: f.get_slice(k)
-                for k in f.keys()  # noqa: SIM118 (a safe_open handle is not a dict)
+                for k in f.keys()
                 if k in expected or not k.startswith(TRAINING_ONLY)
             }
             _check_state(path, slices, expected)

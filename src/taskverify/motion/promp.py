@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -798,7 +797,7 @@ class ProMP:
                 arrays = {key: data[key] for key in data.files}
         except FileNotFoundError:
             raise InputError(path, "no such file") from None
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        except Exception as exc:  # zipfile, zlib and NumPy's format readers raise many kinds
             raise InputError(path, f"is not a readable .npz file ({exc})") from None
 
         def get(key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:

@@ -8,8 +8,9 @@ images byte for byte, and trained weights bit for bit on a CPU, so the training 
 The default suite runs one kill of each on small inputs (a one-instance spec for record,
 the toy generator and data set for synth and train); the ``slow`` tests kill the real CLI
 verbs several times each on a tiny end-to-end workspace (``make test-slow``).
-Kill moments are drawn from a seeded generator; a process that finished before its kill
-is not counted as a kill survived.
+Kill moments are drawn from a seeded generator as points of progress (a random number of
+frames on disk, of images written, a random training step; then up to 0.2 s more), so a kill
+lands mid-work; a process that finished before its kill is not counted as a kill survived.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def kill_after(proc: subprocess.Popen, seconds: float, ready=lambda: True) -> bo
             return False
         if time.monotonic() - t0 > 300:
             raise AssertionError("the run never got ready to be killed")
-        time.sleep(0.05)
+        time.sleep(0.01)
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if proc.poll() is not None:
@@ -116,23 +117,20 @@ def tree(root: Path, skip=()) -> dict[str, str]:
     }
 
 
-def interrupt(
-    argv, folder: Path, log: Path, rng, kills: int, span: float, ready, on_kill=None
-) -> int:
-    """Run ``argv`` ``kills`` times, each killed at a random moment within ``span`` seconds
-    of ``ready()``; check for corrupt files after each; returns the kills that interrupted
-    (``on_kill()`` is called after each)."""
-    done = 0
-    for _ in range(kills):
+def kills_at_progress(argv, folder, log, rng, thresholds, progress, jitter=0.2) -> int:
+    """Kill ``argv`` once per threshold, when ``progress(t_start) >= threshold`` (plus up to
+    ``jitter`` s); checks for corrupt files after each; returns the kills that interrupted."""
+    n = 0
+    for threshold in thresholds:
+        t_start = time.time()
         proc = spawn(argv, log)
-        if kill_after(proc, float(rng.uniform(0.0, span)), ready):
-            done += 1
-            if on_kill is not None:
-                on_kill()
+        ready = lambda t=threshold, t0=t_start: progress(t0) >= t  # noqa: E731
+        if kill_after(proc, float(rng.uniform(0.0, jitter)), ready):
+            n += 1
         else:
             assert proc.returncode == 0, log.read_text()[-3000:]
         assert corrupt_files(folder) == []
-    return done
+    return n
 
 
 def count(verb: str, n: int) -> None:
@@ -171,19 +169,18 @@ def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_pat
     spec = one_instance_spec(tmp_path)
     log = tmp_path / "log.txt"
     args = ["--task", spec, "--seed", "3", *SMALL_RECORD]
-    t0 = time.monotonic()
     assert main([str(a) for a in ["record", tmp_path / "whole", *args]]) == 0
-    seconds = time.monotonic() - t0
     cut = tmp_path / "cut"
-    frames = cut / "recordings" / "toolbox"
-    n = interrupt(
+    total = len(list((tmp_path / "whole").rglob("*.png")))
+    rng = np.random.default_rng(11)
+    # killed when a random number of its frames is on disk
+    n = kills_at_progress(
         [*TV, "record", cut, *args],
         cut,
         log,
-        np.random.default_rng(11),
-        kills=1,
-        span=0.5 * seconds,
-        ready=lambda: any(frames.rglob("*.png")),  # the first frame is written
+        rng,
+        [int(rng.integers(1, int(0.8 * total)))],
+        lambda t0: len(list(cut.rglob("*.png"))),
     )
     assert n == 1, "the run finished before it was killed"
     assert main([str(a) for a in ["record", cut, *args]]) == 0  # resumes
@@ -236,21 +233,24 @@ def _synth_here(folder: Path, count: int, seed: int, monkeypatch) -> float:
 
 def test_synth_killed_at_a_random_moment_resumes_to_the_same_dataset(tmp_path, monkeypatch):
     log = tmp_path / "log.txt"
-    seconds = _synth_here(tmp_path / "whole", 40, 5, monkeypatch)
+    _synth_here(tmp_path / "whole", 40, 5, monkeypatch)
     cut = tmp_path / "cut"
     # an older, finished dataset (another seed) is there: the kill must not leave its labels
     # marked done over the new images
     _synth_here(cut, 40, 4, monkeypatch)
     images = cut / "synth" / "images"
-    old = {p.name: p.stat().st_mtime_ns for p in images.glob("*.jpg")}
-    n = interrupt(
+
+    def written_since(t0: float) -> int:  # images this run has written
+        return sum(p.stat().st_mtime >= t0 for p in images.glob("*.jpg"))
+
+    rng = np.random.default_rng(12)
+    n = kills_at_progress(
         [sys.executable, "-c", SYNTH_DRIVER, cut, 40, 5],
         cut,
         log,
-        np.random.default_rng(12),
-        kills=1,
-        span=0.5 * seconds,
-        ready=lambda: any(p.stat().st_mtime_ns != old.get(p.name) for p in images.glob("*.jpg")),
+        rng,
+        [int(rng.integers(1, 30))],  # killed after a random number of its 40 images
+        written_since,
     )
     assert n == 1, "the run finished before it was killed"
     assert not (cut / "synth" / "done.json").exists()
@@ -281,7 +281,7 @@ TRAIN_DRIVER = textwrap.dedent(
 TOY_TRAIN = {
     "detector_min_size": 64,
     "detector_max_size": 80,
-    "detector_iterations": 8,
+    "detector_iterations": 10,
     "detector_batch": 2,
     "detector_lr": 0.01,
     "detector_warmup": 2,
@@ -289,7 +289,7 @@ TOY_TRAIN = {
     "detector_rpn_pre_nms": 200,
     "detector_rpn_post_nms": 100,
     "regressor_crop": 32,
-    "regressor_iterations": 8,
+    "regressor_iterations": 12,
     "regressor_batch": 4,
     "regressor_warmup": 2,
     "val_fraction": 0.25,
@@ -348,9 +348,10 @@ def test_training_killed_at_a_random_moment_resumes_to_the_same_model(kind, tmp_
     _train_here(coco, tmp_path / "whole", kind)
     cut = tmp_path / "cut"
     rng = np.random.default_rng(13 if kind == "detector" else 14)
-    # killed after its first checkpoint, during the next steps
+    # killed after a random checkpointed step, during the next one
     argv = [sys.executable, "-c", TRAIN_DRIVER, coco, cut, json.dumps(TOY_TRAIN), kind]
-    n = interrupt(argv, cut, log, rng, kills=1, span=0.3, ready=lambda: _step_of(cut) >= 1)
+    k = int(rng.integers(1, TOY_TRAIN[f"{kind}_iterations"] // 2))  # a random step
+    n = kills_at_progress(argv, cut, log, rng, [k], lambda t0: _step_of(cut), jitter=0.02)
     assert n == 1, "the run finished before it was killed"
     resumed_from = _step_of(cut)
     assert 1 <= resumed_from < TOY_TRAIN[f"{kind}_iterations"]
@@ -395,22 +396,6 @@ def recorded(tmp_path_factory):
     seconds = run_ok([*TV, "record", ws, "--task", "toolbox", *SETS], log)
     run_ok([*TV, "extract", ws, "--task", "toolbox", *SETS], log)
     return ws, seconds
-
-
-def kills_at_progress(argv, folder, log, rng, thresholds, progress) -> int:
-    """Kill ``argv`` once per threshold, when ``progress(t_start) >= threshold`` (plus up to
-    0.2 s); checks for corrupt files after each; returns the kills that interrupted."""
-    n = 0
-    for threshold in thresholds:
-        t_start = time.time()
-        proc = spawn(argv, log)
-        ready = lambda t=threshold, t0=t_start: progress(t0) >= t  # noqa: E731
-        if kill_after(proc, float(rng.uniform(0.0, 0.2)), ready):
-            n += 1
-        else:
-            assert proc.returncode == 0, log.read_text()[-3000:]
-        assert corrupt_files(folder) == []
-    return n
 
 
 @pytest.mark.slow

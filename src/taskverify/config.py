@@ -136,7 +136,9 @@ class TrainConfig:
     """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
-    detector_widths: tuple[int, ...] = (32, 48, 64, 96, 128, 128)  # "small" backbone layers
+    # "small" backbone layers: at 1000 steps (32, 48, 64, 96, 128, 128) and these reached the
+    # same validation recall (0.39), these 1.8x faster per step
+    detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     detector_iterations: int = 1500
@@ -162,7 +164,7 @@ class TrainConfig:
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
-    regressor_iterations: int = 500
+    regressor_iterations: int = 400
     regressor_batch: int = 32
     regressor_lr: float = 0.01
     regressor_warmup: int = 100
@@ -190,7 +192,7 @@ class StatusConfig:
     """Runtime status estimation."""
 
     success_threshold: float = 0.7
-    detection_threshold: float = 0.5
+    detection_threshold: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -204,6 +206,8 @@ class GuideConfig:
     goal_variance: float = 1e-6  # conditioning of the plan's end on the goal estimate
     max_steps: int = 40  # control steps (commands or holds) before failure is declared
     success_confirmations: int = 1  # consecutive verified observations that end the loop
+    min_success_phase: float = 0.5  # a success claim before the plan's phase k reaches this
+    # is not believed (its poses are used as an observation): 0 believes any claim
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged

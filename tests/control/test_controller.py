@@ -3,6 +3,7 @@ no estimator output (NaN, unknown, wild jumps) ever gets a command past the safe
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from types import SimpleNamespace
 
@@ -262,3 +263,29 @@ def test_the_property_test_exercised_the_checks():
     assert COUNTS["steps"] >= 500, COUNTS
     assert COUNTS["checked"] >= 300, COUNTS
     assert COUNTS["refused"] >= 5, COUNTS
+
+
+def test_an_early_success_claim_is_not_believed():
+    """The estimator claims success, with the true poses, while the object is still far
+    (the hovering peg looks like the finished task): the loop goes on and finishes."""
+    rng = np.random.default_rng(3)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+
+    class Eager(ScriptedEstimator):
+        def assess(self, frames, task=None):
+            status = super().assess(frames, task)
+            if self.calls <= 3 and status.status is Status.IN_PROGRESS:
+                return TaskStatus(
+                    Status.SUCCESS, 0.9, "fake", relative_position=status.relative_position
+                )
+            return status
+
+    result = _controller(robot, Eager(robot), _prior(rng), seed=3).run()
+    assert [r.observation for r in result.records[:3]] == ["used"] * 3
+    assert result.status == Status.SUCCESS and is_done(robot)
+    # Believing the claims would have ended the loop at once, away from the goal:
+    robot2 = PointRobot(start_pose(np.random.default_rng(3)), floor_z=FLOOR)
+    believing = dataclasses.replace(CFG, min_success_phase=0.0)
+    ctl = _controller(robot2, Eager(robot2), _prior(np.random.default_rng(3)), believing, 3)
+    early = ctl.run()
+    assert early.status == Status.SUCCESS and not is_done(robot2)

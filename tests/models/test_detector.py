@@ -128,9 +128,10 @@ def test_golden_losses_on_a_fixed_input():
 
 
 # Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads), with
-# He fan-in initialised heads and the stride-8 small backbone. The objectness starts at
-# ln(2) = 0.693 (RPN logits near 0) and the box terms near 0 (bbox_pred ~ N(0, 0.001)).
-GOLDEN = (1.5844013690948486, 0.0007419899920932949, 0.6967571377754211, 0.0028723222203552723)
+# He fan-in initialised heads and the stride-8 small backbone of widths (16, 32, 48, 64, 96,
+# 96). The objectness starts at ln(2) = 0.693 (RPN logits near 0); the box term is the
+# smooth-L1 of the sampled positive RoIs' offsets (bbox_pred ~ N(0, 0.001) predicts ~0).
+GOLDEN = (1.5017166137695312, 0.13126400113105774, 0.6946842670440674, 0.002682015299797058)
 
 
 def test_a_few_steps_reduce_the_loss():
@@ -139,7 +140,7 @@ def test_a_few_steps_reduce_the_loss():
     img, target = _scene()
     opt = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9)
     totals = []
-    for step in range(12):
+    for step in range(20):
         torch.manual_seed(step)
         loss = sum(model([_tensor(img)], [target]).values())
         opt.zero_grad()

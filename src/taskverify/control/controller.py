@@ -152,13 +152,17 @@ def nearest_symmetric(goal: Rotation, current: Rotation, order: int) -> Rotation
     return symmetric_turns(goal, current, order)[0]
 
 
-def relative_of(status: Any) -> np.ndarray | None:
+def relative_of(status: Any, success_too: bool = False) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
-    Usable: the status is neither ``unknown`` nor ``success``, and the relative position is
-    three finite numbers. Works on any object with ``status`` and ``relative_position``.
+    Usable: the status is ``in_progress`` (or, with ``success_too``, ``success``), and the
+    relative position is three finite numbers. Works on any object with ``status`` and
+    ``relative_position``.
     """
-    if str(getattr(status, "status", "unknown")) not in (Status.IN_PROGRESS, "in_progress"):
+    usable = (Status.IN_PROGRESS, "in_progress") + (
+        (Status.SUCCESS, "success") if success_too else ()
+    )
+    if str(getattr(status, "status", "unknown")) not in usable:
         return None
     rel = getattr(status, "relative_position", None)
     if rel is None:
@@ -203,7 +207,8 @@ class StepRecord:
     observation : str
         What the loop made of it: ``"used"``, ``"success"``, ``"unusable"`` (unknown, or no
         finite relative position), ``"jump"`` (rejected: too far from the prediction),
-        ``"none"`` (the open loop looks at nothing).
+        ``"early_success"`` (a success claimed before ``min_success_phase``, without poses:
+        the plan goes on), ``"none"`` (the open loop looks at nothing).
     confidence : float
     phase : float or None
         The controller's phase after the step.
@@ -447,11 +452,20 @@ class GuidanceController:
         move).
         """
         status = self._assess()
-        ok = str(getattr(status, "status", "")) == Status.SUCCESS
+        claimed = str(getattr(status, "status", "")) == Status.SUCCESS
+        # A success claimed before the plan has brought the object to its goal is not
+        # believed (the hovering object looks much like the finished task); its poses, if
+        # any, are used as an in-progress observation.
+        early = claimed and self.k < self.cfg.min_success_phase
+        ok = claimed and not early
         self.confirmations = self.confirmations + 1 if ok else 0
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
-        rel = relative_of(status)
-        self.blind = 0 if (rel is not None or ok) else self.blind + 1
+        rel = relative_of(status, success_too=early)
+        # An early claim without poses is no reason to stop: the plan stands (the robot
+        # moves on along the plan it already has, from earlier observations).
+        self.blind = (
+            0 if (rel is not None or ok or (early and self.rel is not None)) else (self.blind + 1)
+        )
         self.fresh = False
         anchor = self.rel is None  # the first usable observation: k = 0 there
         if rel is not None and not anchor:
@@ -474,7 +488,11 @@ class GuidanceController:
                 else:
                     self.k = self._phase_of(rel)
             self._accept(rel, self.k)
+        if early and rel is None and self.rel is not None:
+            self.fresh = True  # nothing new to learn, nothing wrong either: go on
         seen = "used" if rel is not None else ("success" if ok else "unusable")
+        if early and rel is None:
+            seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
 
     def _accept(self, rel: np.ndarray, phase: float) -> None:

@@ -10,11 +10,18 @@ A checkpoint folder holds
   ``TrainConfig`` fields that shape the network), ``train`` (the whole TrainConfig),
   ``seed``, ``step``, ``iterations``, ``complete``, ``config_hash``, ``history``.
 
-Each file is written atomically (temporary file, then ``os.replace``), the config last, so
-an interrupted save never leaves a half-written file; the step recorded in each file must
-agree. Loading checks everything it relies on and raises :class:`InputError` naming the file
-and the problem: a missing folder or file, a truncated file, another format, other classes
-than expected, missing or unexpected tensors, or tensors of other shapes.
+Each file is written atomically (temporary file, then ``os.replace``), and a save is a
+small transaction, so a save killed at any moment leaves a checkpoint that loads: the new
+weights and optimiser state are written as ``model.next.safetensors`` and
+``optimizer.next.safetensors`` first, then ``config.json`` (the commit point: it names the
+step), then the ``.next`` files are renamed over the old ones. A reader that finds a weights
+file one step behind ``config.json`` finishes the save from the ``.next`` file (which holds
+the step the config names); ``.next`` files of a save killed before its config are ignored
+and overwritten by the next save. The step recorded in each file must agree.
+
+Loading checks everything it relies on and raises :class:`InputError` naming the file and
+the problem: a missing folder or file, a truncated file, another format, other classes than
+expected, missing or unexpected tensors, or tensors of other shapes.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from taskverify.errors import InputError
 
 MODEL_FILE = "model.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
+NEXT = ".next"  # model.next.safetensors: written before config.json, renamed after it
 TRAINING_ONLY = ("aux_dense.",)  # weight prefixes of heads used in training only
 CONFIG_FILE = "config.json"
 VERSION = 1
@@ -106,10 +114,42 @@ def save_checkpoint(
     directory.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMATS[kind], "step": str(int(config["step"]))}
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    write_bytes(directory / MODEL_FILE, save(tensors, meta))
+    files = [MODEL_FILE]
+    write_bytes(_next(directory / MODEL_FILE), save(tensors, meta))
     if optimizer is not None:
-        write_bytes(directory / OPTIMIZER_FILE, save(_momentum_buffers(model, optimizer), meta))
+        files.append(OPTIMIZER_FILE)
+        write_bytes(
+            _next(directory / OPTIMIZER_FILE), save(_momentum_buffers(model, optimizer), meta)
+        )
     write_json(directory / CONFIG_FILE, {"format": FORMATS[kind], "version": VERSION, **config})
+    for name in files:  # committed: the new files take the final names
+        os.replace(_next(directory / name), directory / name)
+
+
+def _next(path: Path) -> Path:
+    """``model.safetensors`` -> ``model.next.safetensors``."""
+    return path.with_name(path.stem + NEXT + path.suffix)
+
+
+def _step_of(path: Path) -> str | None:
+    """The ``step`` in a safetensors file's metadata, or None if it cannot be read."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            return (f.metadata() or {}).get("step")
+    except Exception:
+        return None
+
+
+def _settled(path: Path, step: int | None) -> Path:
+    """``path``, after finishing a save that was killed after its config.json: when ``path``
+    is not at ``step`` and its ``.next`` file is, the ``.next`` file takes its place."""
+    nxt = _next(path)
+    if step is not None and nxt.is_file() and _step_of(nxt) == str(step):
+        if not path.is_file() or _step_of(path) != str(step):
+            os.replace(nxt, path)
+    return path
 
 
 _OPTIMIZER_STATES = ("momentum_buffer", "exp_avg", "exp_avg_sq", "step")
@@ -175,6 +215,7 @@ def read_tensors(path: Path, step: int | None = None) -> dict[str, torch.Tensor]
     """Tensors of a safetensors file (checked complete, and from ``step`` if given)."""
     from safetensors import safe_open
 
+    path = _settled(path, step)
     if not path.is_file():
         raise InputError(path, "file not found")
     try:
@@ -250,10 +291,11 @@ def _check_state(path: Path, tensors: Mapping[str, Any], expected: Mapping[str, 
         raise InputError(path, f"tensors of the wrong shape: {_few(bad)}")
 
 
-def _check_file_against(path: Path, expected: Mapping[str, Any]) -> None:
+def _check_file_against(path: Path, expected: Mapping[str, Any], step: int | None = None) -> None:
     """Check the tensor names and shapes in a safetensors header without reading the data."""
     from safetensors import safe_open
 
+    path = _settled(path, step)
     if not path.is_file():
         raise InputError(path, "file not found")
     try:
@@ -292,7 +334,7 @@ def _build(directory: Path, kind: str, class_names: Sequence[str] | None, builde
             raise InputError(path, f"cannot build the {kind} it describes: {exc}") from exc
 
     skeleton = build("meta")
-    _check_file_against(directory / MODEL_FILE, skeleton.state_dict())
+    _check_file_against(directory / MODEL_FILE, skeleton.state_dict(), cfg["step"])
     del skeleton
     model = build("cpu")
     load_weights(model, directory / MODEL_FILE, cfg["step"])

@@ -130,12 +130,14 @@ class TaskStatusEstimator:
         spec = self.specs[task]
         per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
         success = self._success_score(per_cam)
-        if success >= self.success_threshold:
-            return TaskStatus(Status.SUCCESS, success, task, detections=per_cam, phase=1.0)
         obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
+        rel = self._relative_position(task, obj, tgt) if obj and tgt else None
+        if success >= self.success_threshold:
+            # The poses, where the object and target are also detected, go along: a
+            # controller that has not yet reached its goal may want to check the claim.
+            return TaskStatus(Status.SUCCESS, success, task, obj, tgt, rel, 1.0, per_cam)
         if not obj or not tgt:
             return TaskStatus(Status.UNKNOWN, 0.0, task, obj, tgt, detections=per_cam)
-        rel = self._relative_position(task, obj, tgt)
         phase = self._phase(task, rel)
         return TaskStatus(Status.IN_PROGRESS, conf, task, obj, tgt, rel, phase, per_cam)
 

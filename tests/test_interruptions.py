@@ -473,3 +473,62 @@ def test_cli_train_survives_three_kills_and_ends_with_the_same_metrics(recorded,
     a = read_json(whole / "models" / "estimator.json")
     assert read_json(models / "estimator.json") == a
     count("train", n)
+
+
+# ------------------------------------------------------------------------------ checkpoints
+class Killed(BaseException):
+    """Stands for SIGKILL at one point of a save (nothing after it runs)."""
+
+
+def test_a_checkpoint_save_killed_at_any_point_still_loads(tmp_path, monkeypatch):
+    """Every rename of a checkpoint save (the atomic writes' and the transaction's own) is
+    a point where a kill may land: at each, what is on disk loads, at the old or the new
+    step, with the weights of that step."""
+    import torch
+
+    from taskverify.models import checkpoint as ckpt
+
+    def net_at(value: float):
+        net = torch.nn.Linear(3, 2)
+        with torch.no_grad():
+            for p in net.parameters():
+                p.fill_(value)
+        opt = torch.optim.SGD(net.parameters(), lr=0.1, momentum=0.9)
+        net(torch.ones(1, 3)).sum().backward()
+        opt.step()
+        return net, opt
+
+    real_replace = ckpt.os.replace
+    n_points = None
+    for k in range(12):
+        folder = tmp_path / f"k{k}"
+        net1, opt1 = net_at(1.0)
+        ckpt.save_checkpoint(folder, "regressor", net1, {"step": 1}, opt1)
+        net2, opt2 = net_at(2.0)
+        calls = [0]
+
+        def replace(src, dst, calls=calls, k=k):
+            if calls[0] == k:
+                raise Killed
+            calls[0] += 1
+            return real_replace(src, dst)
+
+        monkeypatch.setattr(ckpt.os, "replace", replace)
+        try:
+            ckpt.save_checkpoint(folder, "regressor", net2, {"step": 2}, opt2)
+            n_points = n_points or k  # the save needed k renames: every point was tried
+        except Killed:
+            pass
+        finally:
+            monkeypatch.setattr(ckpt.os, "replace", real_replace)
+        step = read_json(folder / "config.json")["step"]
+        probe, opt = net_at(0.0)
+        ckpt.load_weights(probe, folder / ckpt.MODEL_FILE, step)
+        ckpt.load_optimizer(folder, probe, opt, step)
+        saved = {1: (net1, opt1), 2: (net2, opt2)}[step]
+        assert torch.equal(probe.weight, saved[0].weight), (k, step)
+        buf = saved[1].state[saved[0].weight]["momentum_buffer"]
+        assert torch.equal(opt.state[probe.weight]["momentum_buffer"], buf), (k, step)
+        if n_points is not None:
+            break
+    assert n_points is not None and n_points >= 4  # model, optimizer, config, 2 renames

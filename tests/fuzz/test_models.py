@@ -7,6 +7,7 @@ import json
 import shutil
 import struct
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -43,8 +44,9 @@ def checkpoint_config(draw, good: dict):
     return draw(mutated(good, max_edits=3))
 
 
+@pytest.mark.parametrize("kind", ["detector", "regressor"])
 @fuzz_settings
-@given(kind=st.sampled_from(["detector", "regressor"]), data=st.data())
+@given(data=st.data())
 def test_checkpoint_config(kind, data, base_checkpoints, scratch):
     root, names = base_checkpoints
     folder = _fresh(root / kind, scratch / kind)
@@ -82,8 +84,9 @@ def _header_edit(blob: bytes, draw) -> bytes:
     return struct.pack("<Q", len(text)) + text + blob[8 + n :]
 
 
+@pytest.mark.parametrize("kind", ["detector", "regressor"])
 @fuzz_settings
-@given(kind=st.sampled_from(["detector", "regressor"]), data=st.data())
+@given(data=st.data())
 def test_checkpoint_weights(kind, data, base_checkpoints, scratch):
     root, names = base_checkpoints
     folder = _fresh(root / kind, scratch / kind)

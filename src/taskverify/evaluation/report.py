@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from taskverify.dataset import Episode, Workspace, read_json, write_image, write_text
+from taskverify.dataset import Episode, Workspace, read_image, read_json, write_image, write_text
 from taskverify.dataset.io import safe_relpath
 from taskverify.errors import InputError
 from taskverify.evaluation import paper
@@ -252,6 +252,37 @@ _PREDICTION_KEYS = {
 }
 
 
+def trial_strip(ws: Workspace, task: str, n: int = 6) -> tuple[str, np.ndarray] | None:
+    """Up to ``n`` evenly spaced step frames of the first saved guided trial of ``task``.
+
+    Reads ``guidance/<task>/<condition>-trialNN/step-*.png`` (both cameras side by side, as
+    the trial runner saves them); each is shown at half size with its step number. None
+    when no trial frames were saved.
+    """
+    import cv2
+
+    root = ws.root / "guidance" / task
+    folders = sorted(p for p in root.glob("*-trial*") if p.is_dir()) if root.is_dir() else []
+    for folder in folders:
+        files = sorted(folder.glob("step-*.png"))
+        if not files:
+            continue
+        pick = [files[int(i)] for i in np.unique(np.linspace(0, len(files) - 1, n).round())]
+        tiles = []
+        for f in pick:
+            img = read_image(f)
+            img = cv2.resize(
+                img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA
+            )
+            cv2.putText(img, f.stem, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+            tiles.append(img)
+        while len(tiles) % 2:
+            tiles.append(np.zeros_like(tiles[0]))
+        rows = [np.hstack(tiles[i : i + 2]) for i in range(0, len(tiles), 2)]
+        return f"{folder.name}", np.vstack(rows)
+    return None
+
+
 def _check_predictions(predictions: Any, path: Path) -> None:
     """``predictions.json`` as ``evaluate`` writes it: a list of objects with the keys the
     report reads (InputError naming the entry otherwise)."""
@@ -292,6 +323,17 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
             )
         if trajectory_figure(ws, task, out / f"trajectories_{task}.png"):
             figures.append((f"{task}: trajectories and ProMP", f"trajectories_{task}.png"))
+        strip = trial_strip(ws, task)
+        if strip is not None:
+            folder, img = strip
+            write_image(out / f"trial_{task}.png", img)
+            figures.append(
+                (
+                    f"{task}: one guided trial ({folder}), steps left to right and top to "
+                    "bottom, both cameras",
+                    f"trial_{task}.png",
+                )
+            )
     tabs = tables(metrics)
     details = metrics.get("evaluation_details", {})
     conf_rows = []

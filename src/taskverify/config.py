@@ -235,7 +235,7 @@ class GuideConfig:
     workspace_min: tuple[float, ...] = (0.25, -0.45, 0.0)  # box around the table workspace
     workspace_max: tuple[float, ...] = (0.95, 0.45, 0.40)
     # trials
-    trials: int = 20  # per task and condition
+    trials: int = 5  # per task and condition (the paper profile runs 20; `guide --trials N`)
     frames_of_trial: int = 0  # the trial whose frames are saved as PNGs (-1: none)
 
 

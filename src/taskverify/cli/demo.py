@@ -1,7 +1,8 @@
 """``taskverify demo``: every stage, in order, for the built-in simulated tasks.
 
-Record -> extract -> synth -> train -> evaluate into one workspace (resumable: re-running
-skips finished stages with the same config). Ends with ``DIR/evaluation/metrics.json``.
+Record -> extract -> synth -> train -> evaluate -> guide (robot trials) -> report into one
+workspace (resumable: re-running skips finished stages with the same config). Ends with
+``DIR/evaluation/metrics.json`` and the report ``DIR/report/index.html``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def register(sub) -> None:
     p.add_argument(
         "--stages",
         default=None,
-        help="comma-separated subset of record,extract,synth,train,evaluate",
+        help="comma-separated subset of record,extract,synth,train,evaluate,guide,report",
     )
     add_config_args(p, default_profile="paper")
     p.set_defaults(func=run)
@@ -58,5 +59,11 @@ def run(args: argparse.Namespace) -> int:
         f"demo ({cfg.profile_name} profile) finished in {total:.0f} s: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in timing.items())
     )
-    print(f"metrics: {Path(args.out) / 'evaluation' / 'metrics.json'}")
+    out = Path(args.out)
+    for name, path in (
+        ("metrics", out / "evaluation" / "metrics.json"),
+        ("report", out / "report" / "index.html"),
+    ):
+        if path.is_file():
+            print(f"{name}: {path}")
     return 0

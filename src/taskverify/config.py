@@ -206,6 +206,7 @@ class GuideConfig:
     goal_variance: float = 1e-6  # conditioning of the plan's end on the goal estimate
     max_steps: int = 40  # control steps (commands or holds) before failure is declared
     success_confirmations: int = 1  # consecutive verified observations that end the loop
+    static_target: bool = True  # the estimator remembers the resting target (trials)
     min_success_phase: float = 0.5  # a success claim before the plan's phase k reaches this
     # is not believed (its poses are used as an observation): 0 believes any claim
     align_phase: float = 0.7  # phase by which the tool has the goal orientation

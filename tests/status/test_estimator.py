@@ -155,3 +155,46 @@ def test_load_refuses_a_folder_that_is_not_a_model(tmp_path):
     (tmp_path / "estimator.json").write_text('{"version": 1, "tasks": ["insertion"]')
     with pytest.raises(InputError, match="truncated"):
         TaskStatusEstimator.load(tmp_path)
+
+
+def test_static_target_is_remembered_while_hidden_and_forgotten_on_reset():
+    seen = {c: scene_detections(c) for c in CAMS}
+    hidden = {c: scene_detections(c, with_target=False) for c in CAMS}
+    current = dict(seen)
+    specs = {"insertion": load_task("insertion")}
+
+    def detector(images):
+        return [current[c] for c in ("base", "side")][: len(images)]
+
+    est = TaskStatusEstimator(
+        detector, box_center_regressor, specs, {"insertion": CAMS}, static_target=True
+    )
+    assert est.assess(frames(), task="insertion").status is Status.IN_PROGRESS
+    current.update(hidden)  # the arm hides the target in both cameras
+    s = est.assess(frames(), task="insertion")
+    assert s.status is Status.IN_PROGRESS
+    np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)
+    est.reset()
+    assert est.assess(frames(), task="insertion").status is Status.UNKNOWN
+    # Without the memory a hidden target is unknown at once.
+    plain = TaskStatusEstimator(detector, box_center_regressor, specs, {"insertion": CAMS})
+    assert plain.assess(frames(), task="insertion").status is Status.UNKNOWN
+
+
+def test_static_target_median_rejects_one_bad_target_detection():
+    current = {c: scene_detections(c) for c in CAMS}
+    specs = {"insertion": load_task("insertion")}
+
+    def detector(images):
+        return [current[c] for c in ("base", "side")][: len(images)]
+
+    est = TaskStatusEstimator(
+        detector, box_center_regressor, specs, {"insertion": CAMS}, static_target=True
+    )
+    for _ in range(2):
+        est.assess(frames(), task="insertion")
+    wrong = [dict(d) for d in current["base"]]
+    wrong[1]["box"] = [b + 40 for b in wrong[1]["box"]]  # the target box 40 px off, once
+    current["base"] = wrong
+    s = est.assess(frames(), task="insertion")
+    np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)

@@ -113,6 +113,8 @@ def run_trial(
         truth.append(true_relative(world).round(6).tolist())
         return f
 
+    if callable(getattr(estimator, "reset", None)):
+        estimator.reset()  # a new scene: forget what an earlier trial saw
     controller = GuidanceController(
         world.robot,
         estimator,
@@ -358,7 +360,8 @@ def run_guidance(
     if "closed" in modes and estimator is None and not oracle:
         from taskverify.status import TaskStatusEstimator
 
-        estimator = TaskStatusEstimator.load(ws.models)
+        # The target rests during a trial: remember where it was seen (reset per trial).
+        estimator = TaskStatusEstimator.load(ws.models, static_target=cfg.guide.static_target)
     show = sys.stderr.isatty() if progress is None else progress
     summary: dict[str, dict[str, dict[str, Any]]] = {}
     ran = 0

@@ -13,6 +13,10 @@ Rules (documented choices):
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.
+* Static target (``static_target=True``, for guidance, where the target rests): the target's
+  regressed image pose in each camera is remembered across calls and the median of what was
+  seen is used, also in a frame where the target is hidden (the arm over it). Object and
+  target are then regressed independently. :meth:`reset` forgets (a new trial).
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ class TaskStatusEstimator:
         promps: Mapping[str, ProMP] | None = None,
         success_threshold: float = 0.7,
         detection_threshold: float = 0.5,
+        static_target: bool = False,
     ):
         self.detector = detector
         self.regressor = regressor
@@ -68,6 +73,12 @@ class TaskStatusEstimator:
         self.promps = dict(promps or {})
         self.success_threshold = float(success_threshold)
         self.detection_threshold = float(detection_threshold)
+        self.static_target = bool(static_target)
+        self._targets: dict[str, list[Pose2D]] = {}
+
+    def reset(self) -> None:
+        """Forget the remembered target poses (``static_target``): a new scene."""
+        self._targets = {}
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -131,6 +142,9 @@ class TaskStatusEstimator:
         per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
         success = self._success_score(per_cam)
         obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
+        if self.static_target:
+            tgt = self._remembered_targets(tgt)
+            obj = {c: p for c, p in obj.items() if c in tgt}
         rel = self._relative_position(task, obj, tgt) if obj and tgt else None
         if success >= self.success_threshold:
             # The poses, where the object and target are also detected, go along: a
@@ -212,6 +226,19 @@ class TaskStatusEstimator:
                 pair.sort(key=lambda d: d.center[1])  # the held part is higher in the image
                 o, t = pair
             else:
+                if self.static_target and bool(objs) != bool(tgts):
+                    # One of the two: regress it alone (the target's memory fills the gap).
+                    d, role = (objs[0], "object") if objs else (tgts[0], "target")
+                    pose = np.asarray(
+                        self.regressor(
+                            images[cam], d.box[None], [f"{spec.name}/{spec.classes[role]}"]
+                        ),
+                        float,
+                    )
+                    if np.all(np.isfinite(pose)):
+                        (obj_pose if role == "object" else tgt_pose)[cam] = Pose2D(*pose[0])
+                        scores.append(d.score)
+                    continue
                 if not objs or not tgts:
                     continue
                 o, t = objs[0], tgts[0]
@@ -231,6 +258,16 @@ class TaskStatusEstimator:
                 elif d is t:
                     dets[i] = Detection(d.task, "target", d.box, d.score, tgt_pose[cam])
         return obj_pose, tgt_pose, float(np.mean(scores)) if scores else 0.0
+
+    def _remembered_targets(self, tgt: dict[str, Pose2D]) -> dict[str, Pose2D]:
+        """Add this frame's target poses to the memory; the per-camera medians of it."""
+        for cam, pose in tgt.items():
+            self._targets.setdefault(cam, []).append(pose)
+        out = {}
+        for cam, poses in self._targets.items():
+            xy = np.median([p.xy for p in poses], axis=0)
+            out[cam] = Pose2D(float(xy[0]), float(xy[1]), float(poses[-1].theta))
+        return out
 
     def _relative_position(
         self, task, obj: dict[str, Pose2D], tgt: dict[str, Pose2D]

@@ -141,7 +141,7 @@ class TrainConfig:
     detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
-    detector_iterations: int = 1500
+    detector_iterations: int = 3000  # 1500 -> 3000: insertion F1 0.18 -> 0.54 (quick eval set)
     detector_batch: int = 4
     detector_lr: float = 0.02
     detector_warmup: int = 100

@@ -136,8 +136,9 @@ class TrainConfig:
     """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
-    # "small" backbone layers: at 1000 steps (32, 48, 64, 96, 128, 128) and these reached the
-    # same validation recall (0.39), these 1.8x faster per step
+    # "small" backbone layers, 1.8x cheaper per step than (32, 48, 64, 96, 128, 128); at 1000
+    # steps they reached a synth-val recall of 0.39 (the wider ones 0.32, measured on the
+    # earlier synthetic-only set, so not a like-for-like comparison)
     detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels

@@ -119,7 +119,7 @@ def save_checkpoint(
     if optimizer is not None:
         files.append(OPTIMIZER_FILE)
         write_bytes(
-            _next(directory / OPTIMIZER_FILE), save(_momentum_buffers(model, optimizer), meta)
+            _next(directory / OPTIMIZER_FILE), save(_optimizer_state(model, optimizer), meta)
         )
     write_json(directory / CONFIG_FILE, {"format": FORMATS[kind], "version": VERSION, **config})
     for name in files:  # committed: the new files take the final names
@@ -158,7 +158,7 @@ _OPTIMIZER_STATES = ("momentum_buffer", "exp_avg", "exp_avg_sq", "step")
 _STATE_PREFIX = {"momentum_buffer": "momentum"}
 
 
-def _momentum_buffers(model: nn.Module, optimizer: torch.optim.Optimizer) -> dict:
+def _optimizer_state(model: nn.Module, optimizer: torch.optim.Optimizer) -> dict:
     """Every tensor of the optimiser's per-parameter state, as ``"<state>/<parameter>"``.
 
     SGD keeps ``momentum/<name>``; AdamW ``exp_avg/``, ``exp_avg_sq/`` and ``step/``.

@@ -378,13 +378,13 @@ class DenseClassLoss:
 
     A from-scratch backbone learns slowly from the detector's losses alone, which reach it
     only through a few dozen sampled RoIs and anchors per image. This head (a 1 x 1
-    convolution, used in training only and not saved with the model) asks every feature
-    cell for the class of the smallest ground-truth box covering it (else background), a
-    dense signal from the first step, like the semantic-segmentation auxiliary heads of
-    detectors trained from scratch. The features are caught by a forward hook on the
-    backbone, so nothing is computed twice; the boxes are taken from the targets after
-    FasterRCNN's own resizing (a pre-hook on ``roi_heads`` sees them in the network's
-    pixels).
+    convolution, used in training only: checkpoints keep it for resuming, loading for
+    inference drops it) asks every feature cell for the class of the smallest ground-truth
+    box covering it (else background), a dense signal from the first step, like the
+    semantic-segmentation auxiliary heads of detectors trained from scratch. The features
+    are caught by a forward hook on the backbone, so nothing is computed twice; the boxes
+    are taken from the targets after FasterRCNN's own resizing (a pre-hook on ``roi_heads``
+    sees them in the network's pixels).
     """
 
     def __init__(self, net: nn.Module, num_classes: int):

@@ -51,7 +51,6 @@ def pose_box(cut: Cutout, x: float, y: float, theta: float, scale: float, size) 
     if xs.size == 0:
         return None
     M = paste_matrix(cut, x, y, theta - cut.theta, scale / max(cut.scale, 1e-6))
-    # The mask's outline is enough: the corners of each row's extreme pixels.
     pts = np.stack([xs, ys], 1).astype(float)
     uv = pts @ M[:, :2].T + M[:, 2]
     W, H = size
@@ -105,12 +104,15 @@ def real_samples(
             "camera": cam,
         }
 
-    for demo in traj.get("demos", []):
-        inst = demo.get("instance")
-        if inst not in learned:
-            continue
-        rel = demo.get("episode", "")
-        ep = Episode.load(safe_relpath(ws.root, rel, traj_path))
+    def learned_episodes(key: str):
+        """(index, entry, instance, episode path, Episode) of the learned instances' entries."""
+        for i, entry in enumerate(traj.get(key, [])):
+            if entry.get("instance") in learned:
+                rel = entry.get("episode", "")
+                ep = Episode.load(safe_relpath(ws.root, rel, traj_path))
+                yield i, entry, entry["instance"], rel, ep
+
+    for _, demo, inst, rel, ep in learned_episodes("demos"):
         for fr in demo.get("frames", []):
             phase = fr.get("phase")
             if phase is None or PROGRESS_PHASE < phase < SUCCESS_PHASE:
@@ -161,12 +163,7 @@ def real_samples(
                         ),
                     ]
                 yield rel, index, cam, Sample(image, labels)
-    for s, cap in enumerate(traj.get("success", [])):
-        inst = cap.get("instance")
-        if inst not in learned:
-            continue
-        rel = cap.get("episode", "")
-        ep = Episode.load(safe_relpath(ws.root, rel, traj_path))
+    for s, cap, inst, rel, ep in learned_episodes("success"):
         for fr in cap.get("frames", []):
             index = int(fr["index"])
             for cam, v in fr.get("views", {}).items():

@@ -1,21 +1,24 @@
-"""Assessment speed: frames per second of the status estimator's networks, vs torchvision.
+"""Assessment speed: frames per second of the status estimator, vs torchvision's detector.
 
 For one 400 x 320 frame and for a pair (the two cameras of one assessment), times
 
-* ours: the quick-profile detector (:func:`taskverify.models.detect`) plus the pose
-  regressor on the two best detections per frame (:func:`taskverify.models.predict_poses`),
-  i.e. the network work of :meth:`TaskStatusEstimator.assess`;
+* ``assess``: :meth:`TaskStatusEstimator.assess` end to end (detector, pose regressor on
+  the object and target boxes, triangulation, phase), with the PyTorch backend and with the
+  onnxruntime backend (the graphs of ``taskverify export MODEL_DIR --onnx``);
+* ``networks``: the detector plus the regressor on the two best detections per frame,
+  without the estimator's bookkeeping, each backend;
 * baseline: torchvision's ``fasterrcnn_mobilenet_v3_large_320_fpn(weights=None,
   weights_backbone=None)`` (its smallest Faster R-CNN), detection only, same frames,
   same process, same thread count.
 
-With ``--model DIR`` (a model folder from ``taskverify train``) and ``--workspace WS`` the
-trained networks run on that workspace's evaluation frames; otherwise freshly initialised
-networks of the quick profile run on procedural frames. The inference cost does not depend
-on the weights: the detector always scores a fixed number of proposals
+The model folder (``--model``, default ``runs/demo/models`` of ``make demo``) is exported to
+ONNX first if it has no current export. Frames are the insertion task's evaluation frames of
+``--workspace`` (default: the model folder's workspace), else procedural ones. The cost does
+not depend on what the frames show: the detector always scores a fixed number of proposals
 (``train.detector_test_post_nms``) and the regressor sees at most two boxes per frame.
 
-Run: ``python benchmarks/bench_assess.py [--repeats N] [--threads T] [--model DIR --workspace WS]``.
+Run: ``python benchmarks/bench_assess.py [--repeats N] [--threads T] [--model DIR]
+[--workspace WS]``.
 """
 
 from __future__ import annotations
@@ -29,26 +32,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from taskverify.config import Config
-from taskverify.models import detect, predict_poses
-from taskverify.models.detector import build_detector
-from taskverify.models.regressor import build_regressor
+from taskverify.models.deploy import export_onnx, has_current_export
+from taskverify.status import TaskStatusEstimator
 from taskverify.synth.backgrounds import procedural_background
-from taskverify.tasks import BUILTIN_TASKS, category_names, load_task
+from taskverify.tasks import BUILTIN_TASKS
 
 
-def frames_from(workspace: str | None, n: int) -> list[np.ndarray]:
-    if workspace:
+def frames_from(workspace: Path | None, n: int) -> list[np.ndarray]:
+    if workspace is not None and (workspace / "workspace.json").is_file():
         from taskverify.dataset import Workspace, find_episodes
 
         ws = Workspace(workspace)
         eps = find_episodes(ws.episodes_dir(BUILTIN_TASKS[0], "eval"))
-        return [img for ep in eps for img in ep.images(0).values()][:n]
+        found = [img for ep in eps[:1] for img in ep.images(len(ep) // 2).values()][:n]
+        if len(found) == n:
+            return found
     rng = np.random.default_rng(0)
     return [procedural_background(rng, 400, 320) for _ in range(n)]
 
 
-def per_call(fn, batch: list, repeats: int) -> float:
+def per_call(fn, batch, repeats: int) -> float:
     """Seconds per call of ``fn(batch)`` (median of ``repeats`` after two warm-ups)."""
     for _ in range(2):
         fn(batch)
@@ -64,37 +67,39 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
-    ap.add_argument("--model", default=None, help="a trained model folder")
-    ap.add_argument("--workspace", default=None, help="workspace whose eval frames to use")
+    ap.add_argument("--model", type=Path, default=Path("runs/demo/models"))
+    ap.add_argument("--workspace", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = Config.profile("quick").train
-    specs = [load_task(t) for t in BUILTIN_TASKS]
-    names = category_names(specs)
-    if args.model:
-        from taskverify.models import load_detector, load_regressor
-
-        det = load_detector(Path(args.model) / "detector", names)
-        reg = load_regressor(Path(args.model) / "regressor", names)
-    else:
-        from taskverify.models import class_symmetry_orders
-
-        torch.manual_seed(0)
-        det = build_detector(names, cfg).to(memory_format=torch.channels_last).eval()
-        reg = build_regressor(names, class_symmetry_orders(specs), cfg).eval()
+    if not (args.model / "estimator.json").is_file():
+        raise SystemExit(f"{args.model}: no model folder (train one: make demo)")
+    if not has_current_export(args.model):
+        export_onnx(args.model)
+    estimators = {b: TaskStatusEstimator.load(args.model, backend=b) for b in ("torch", "onnx")}
+    names = estimators["torch"].class_names
     from torchvision.models.detection import fasterrcnn_mobilenet_v3_large_320_fpn
 
     base = fasterrcnn_mobilenet_v3_large_320_fpn(
         weights=None, weights_backbone=None, num_classes=len(names) + 1
     ).eval()
-    frames = frames_from(args.workspace, 2)
+    frames = frames_from(args.workspace or args.model.parent, 2)
+    cams = list(estimators["torch"].cameras[BUILTIN_TASKS[0]])
 
-    def ours(batch):
-        for img, dets in zip(batch, detect(det, batch, 0.0), strict=True):
-            top = dets[:2]
-            if top:
-                boxes = np.stack([d["box"] for d in top])
-                predict_poses(reg, img, boxes, [d["class_name"] for d in top])
+    def networks(est):
+        def run(batch):
+            for img, dets in zip(batch, est.detector(batch), strict=True):
+                top = dets[:2]
+                if top:
+                    boxes = np.stack([d["box"] for d in top])
+                    est.regressor(img, boxes, [d["class_name"] for d in top])
+
+        return run
+
+    def assess(est):
+        def run(batch):
+            est.assess(dict(zip(cams, batch, strict=False)), task=BUILTIN_TASKS[0])
+
+        return run
 
     def baseline(batch):
         with torch.no_grad():
@@ -102,18 +107,22 @@ def main() -> None:
 
     print(
         f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-        f"{args.threads} threads, {'trained' if args.model else 'untrained'} networks"
+        f"{args.threads} threads, model {args.model}"
     )
     results = {}
     for label, batch in (("one frame", frames[:1]), ("frame pair", frames[:2])):
-        t_ours = per_call(ours, batch, args.repeats)
         t_base = per_call(baseline, batch, args.repeats)
-        results[label] = {"ours_fps": 1 / t_ours, "baseline_fps": 1 / t_base}
-        print(
-            f"{label:10s}: ours {1 / t_ours:6.1f} /s ({t_ours * 1e3:6.1f} ms), "
-            f"mobilenet_v3 FPN {1 / t_base:6.1f} /s ({t_base * 1e3:6.1f} ms), "
-            f"ratio {t_base / t_ours:4.1f}x"
-        )
+        row = {"mobilenet_v3_fpn": 1 / t_base}
+        print(f"{label}: mobilenet_v3 FPN {1 / t_base:6.1f} /s ({t_base * 1e3:6.1f} ms)")
+        for what, make in (("assess", assess), ("networks", networks)):
+            for backend, est in estimators.items():
+                t = per_call(make(est), batch, args.repeats)
+                row[f"{what}_{backend}"] = 1 / t
+                print(
+                    f"{label}: {what:8s} {backend:5s} {1 / t:6.1f} /s ({t * 1e3:6.1f} ms), "
+                    f"{t_base / t:4.1f}x the baseline"
+                )
+        results[label] = row
     print(json.dumps(results))
 
 

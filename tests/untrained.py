@@ -30,9 +30,11 @@ CAMS = {
 }
 
 
-def write_untrained_model(root: Path, tasks=("insertion",)) -> list[str]:
-    """A model folder (estimator.json, checkpoints, specs, 40 x 32 cameras, ProMPs) for
-    ``tasks`` with untrained networks; returns its class names."""
+def write_untrained_model(
+    root: Path, tasks=("insertion",), train: TrainConfig = TINY_TRAIN, cams=None, seed: int = 0
+) -> list[str]:
+    """A model folder (estimator.json, checkpoints, specs, cameras (default 40 x 32), ProMPs)
+    for ``tasks`` with untrained networks shaped by ``train``; returns its class names."""
     import torch
 
     from taskverify.models import build_detector, build_regressor, class_symmetry_orders
@@ -41,7 +43,8 @@ def write_untrained_model(root: Path, tasks=("insertion",)) -> list[str]:
     from taskverify.status.bundle import write_bundle
     from taskverify.tasks import category_names, load_task
 
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
+    cams = cams or CAMS
     specs = [load_task(t) for t in tasks]
     names = category_names(specs)
     orders = class_symmetry_orders(specs)
@@ -49,19 +52,19 @@ def write_untrained_model(root: Path, tasks=("insertion",)) -> list[str]:
     save_checkpoint(
         root / "detector",
         "detector",
-        build_detector(names, TINY_TRAIN),
-        common | {"architecture": architecture("detector", TINY_TRAIN)},
+        build_detector(names, train),
+        common | {"architecture": architecture("detector", train)},
     )
     save_checkpoint(
         root / "regressor",
         "regressor",
-        build_regressor(names, orders, TINY_TRAIN),
-        common | {"architecture": architecture("regressor", TINY_TRAIN), "symmetry_orders": orders},
+        build_regressor(names, orders, train),
+        common | {"architecture": architecture("regressor", train), "symmetry_orders": orders},
     )
     t = np.linspace(0, 1, 20)[:, None]
     trajs = [np.hstack([t, t, 1 - t]) * 0.05 + 0.01 * i for i in range(3)]
     promps = {s.name: ProMP(3, n_basis=5).fit(trajs) for s in specs}
-    write_bundle(root, specs, {s.name: CAMS for s in specs}, promps, names, 0.7, 0.5)
+    write_bundle(root, specs, {s.name: cams for s in specs}, promps, names, 0.7, 0.5)
     return names
 
 

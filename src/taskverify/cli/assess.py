@@ -18,13 +18,20 @@ def register(sub) -> None:
     p.add_argument("images", nargs="+", metavar="IMAGE", help="FILE or CAMERA=FILE")
     p.add_argument("--task", default=None, help="assess this task (default: the most likely)")
     p.add_argument("--device", default="cpu")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "torch", "onnx"),
+        default="auto",
+        help="onnx: the graphs of `taskverify export`; auto (default): onnx on the CPU when "
+        "the model folder has an export of its current weights, else torch",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from taskverify.status import TaskStatusEstimator
 
-    est = TaskStatusEstimator.load(args.model_dir, device=args.device)
+    est = TaskStatusEstimator.load(args.model_dir, device=args.device, backend=args.backend)
     cams = sorted({c for t in est.cameras.values() for c in t})
     task = args.task
     if task is not None and task not in est.specs:

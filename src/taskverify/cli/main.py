@@ -23,6 +23,7 @@ VERBS = (
     "evaluate",
     "guide",
     "assess",
+    "export",
     "report",
     "validate",
     "tasks",

@@ -379,28 +379,42 @@ def detect(
         for start in range(0, len(images), batch_size):
             batch = images_to_tensors(images[start : start + batch_size], device)
             for out in model(batch):
-                dets = []
-                for box, label, score in zip(
-                    out["boxes"].cpu().numpy(),
-                    out["labels"].cpu().numpy(),
-                    out["scores"].cpu().numpy(),
-                    strict=True,
-                ):
-                    if score < score_threshold:
-                        continue
-                    cname = model.class_names[int(label) - 1]
-                    task, _, name = cname.rpartition("/")
-                    dets.append(
-                        {
-                            "class_name": cname,
-                            "task": task,
-                            "name": name,
-                            "label": int(label),
-                            "box": box.astype(np.float64),
-                            "score": float(score),
-                        }
+                results.append(
+                    detection_dicts(
+                        model.class_names,
+                        out["boxes"].cpu().numpy(),
+                        out["labels"].cpu().numpy(),
+                        out["scores"].cpu().numpy(),
+                        score_threshold,
                     )
-                results.append(dets)
+                )
     finally:
         model.train(was_training)
     return results
+
+
+def detection_dicts(
+    class_names: Sequence[str],
+    boxes: np.ndarray,
+    labels: np.ndarray,
+    scores: np.ndarray,
+    score_threshold: float,
+) -> list[dict[str, Any]]:
+    """One image's detector outputs as :func:`detect`'s dicts (those >= ``score_threshold``)."""
+    dets = []
+    for box, label, score in zip(boxes, labels, scores, strict=True):
+        if score < score_threshold:
+            continue
+        cname = class_names[int(label) - 1]
+        task, _, name = cname.rpartition("/")
+        dets.append(
+            {
+                "class_name": cname,
+                "task": task,
+                "name": name,
+                "label": int(label),
+                "box": np.asarray(box, np.float64),
+                "score": float(score),
+            }
+        )
+    return dets

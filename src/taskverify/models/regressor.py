@@ -332,19 +332,9 @@ def predict_poses(
     array, shape (N, 3): x, y (pixels, full image) and theta (radians, wrapped to the
     class's symmetry period).
     """
-    image = check_image(image)
-    boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
-    if len(boxes) != len(labels):
-        raise InputError(None, f"{len(boxes)} boxes but {len(labels)} labels", "labels")
+    image, boxes, lab = check_pose_inputs(model.class_names, image, boxes, labels)
     if len(boxes) == 0:
         return np.zeros((0, 3))
-    index = {c: k + 1 for k, c in enumerate(model.class_names)}
-    try:
-        lab = [index[v] if isinstance(v, str) else int(v) for v in labels]
-    except KeyError as exc:
-        raise InputError(None, f"unknown class {exc.args[0]!r}", "labels") from exc
-    if not all(1 <= v <= len(model.class_names) for v in lab):
-        raise InputError(None, f"labels must be in 1..{len(model.class_names)}, got {lab}")
     was_training = model.training
     model.eval()
     try:
@@ -353,10 +343,32 @@ def predict_poses(
         box_t = torch.from_numpy(boxes).to(device)
         lab_t = torch.tensor(lab, dtype=torch.int64, device=device)
         raw = model(crop_boxes(img, box_t, model.crop), lab_t)
-        orders = model.label_orders(lab_t)
-        xy, theta = decode_pose(box_t, raw, orders)
+        return finish_poses(box_t, raw, model.label_orders(lab_t))
     finally:
         model.train(was_training)
+
+
+def check_pose_inputs(
+    class_names: Sequence[str], image: np.ndarray, boxes: np.ndarray, labels: Sequence[int | str]
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Checked ``image``, ``boxes`` as float32 (N, 4) and 1-based integer labels."""
+    image = check_image(image)
+    boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
+    if len(boxes) != len(labels):
+        raise InputError(None, f"{len(boxes)} boxes but {len(labels)} labels", "labels")
+    index = {c: k + 1 for k, c in enumerate(class_names)}
+    try:
+        lab = [index[v] if isinstance(v, str) else int(v) for v in labels]
+    except KeyError as exc:
+        raise InputError(None, f"unknown class {exc.args[0]!r}", "labels") from exc
+    if not all(1 <= v <= len(class_names) for v in lab):
+        raise InputError(None, f"labels must be in 1..{len(class_names)}, got {lab}")
+    return image, boxes, lab
+
+
+def finish_poses(boxes: torch.Tensor, raw: torch.Tensor, orders: torch.Tensor) -> np.ndarray:
+    """Raw network outputs of ``boxes`` -> (N, 3) ``x, y, theta`` (theta symmetry-wrapped)."""
+    xy, theta = decode_pose(boxes, raw, orders)
     xy, theta, orders = xy.cpu().numpy(), theta.cpu().numpy(), orders.cpu().numpy()
     theta = np.array([wrap_to_symmetry(t, int(n)) for t, n in zip(theta, orders, strict=True)])
     return np.concatenate([xy, theta[:, None]], axis=1).astype(np.float64)

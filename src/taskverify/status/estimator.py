@@ -36,6 +36,8 @@ from taskverify.status.bundle import read_manifest
 from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
+BACKENDS = ("auto", "torch", "onnx")
+
 
 class TaskStatusEstimator:
     """Assess a task's status from one frame per camera.
@@ -83,16 +85,31 @@ class TaskStatusEstimator:
     # ------------------------------------------------------------------ loading
     @classmethod
     def load(
-        cls, model_dir: str | os.PathLike, device: str = "cpu", **overrides: Any
+        cls,
+        model_dir: str | os.PathLike,
+        device: str = "cpu",
+        backend: str = "auto",
+        **overrides: Any,
     ) -> TaskStatusEstimator:
-        """Load a model folder written by ``taskverify train`` (see :mod:`.bundle`)."""
-        from taskverify.models import detect, load_detector, load_regressor, predict_poses
+        """Load a model folder written by ``taskverify train`` (see :mod:`.bundle`).
 
+        ``backend``: ``"torch"`` runs the checkpoints with PyTorch on ``device``; ``"onnx"``
+        runs the graphs ``taskverify export MODEL_DIR --onnx`` wrote (``train`` writes them
+        too) with onnxruntime on the CPU, about 1.5x faster there (see
+        :mod:`taskverify.models.deploy`); ``"auto"`` (default) takes ``"onnx"`` when
+        ``device`` is the CPU and the folder holds an export of its current weights, else
+        ``"torch"``. Both give the same detections and poses within 1e-3 px.
+        """
         root = Path(model_dir)
         man = read_manifest(root)
         names = man["class_names"]
-        det = load_detector(root / "detector", names, device=device)
-        reg = load_regressor(root / "regressor", names, device=device)
+        if backend not in BACKENDS:
+            raise InputError(None, f"unknown backend {backend!r}; known: {BACKENDS}", "backend")
+        if backend == "auto":
+            from taskverify.models.deploy import has_current_export
+
+            cpu = str(device).split(":")[0] == "cpu"
+            backend = "onnx" if cpu and has_current_export(root) else "torch"
         specs = {t: load_task(root / "tasks" / f"{t}.toml") for t in man["tasks"]}
         for t, spec in specs.items():
             if spec.name != t:
@@ -112,12 +129,30 @@ class TaskStatusEstimator:
             if (root / "promp" / f"{t}.npz").is_file()
         }
         thr = min(man["detection_threshold"], man["success_threshold"], 0.05)
+        if backend == "onnx":
+            from taskverify.models.deploy import load_onnx
 
-        def detector(images):
-            return detect(det, images, score_threshold=thr)
+            onnx_det, onnx_reg = load_onnx(root)
+            if onnx_det.class_names != list(names):
+                raise InputError(
+                    root / "onnx", f"exported for classes {onnx_det.class_names}, not {names}"
+                )
 
-        def regressor(image, boxes, classes):
-            return predict_poses(reg, image, boxes, classes)
+            def detector(images):
+                return onnx_det(images, score_threshold=thr)
+
+            regressor = onnx_reg
+        else:
+            from taskverify.models import detect, load_detector, load_regressor, predict_poses
+
+            det = load_detector(root / "detector", names, device=device)
+            reg = load_regressor(root / "regressor", names, device=device)
+
+            def detector(images):
+                return detect(det, images, score_threshold=thr)
+
+            def regressor(image, boxes, classes):
+                return predict_poses(reg, image, boxes, classes)
 
         kw = {
             "success_threshold": man["success_threshold"],
@@ -126,6 +161,7 @@ class TaskStatusEstimator:
         }
         est = cls(detector, regressor, specs, cams, promps, **kw)
         est.class_names = names
+        est.backend = backend
         return est
 
     # ------------------------------------------------------------------ assess

@@ -80,7 +80,10 @@ def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
 def train_stage(
     ws: Workspace, specs: Sequence[TaskSpec], cfg: Config, progress: bool | None = None
 ) -> dict:
-    """Train both networks (resumable), fit the ProMPs and write the model bundle."""
+    """Train both networks (resumable), fit the ProMPs and write the model bundle.
+
+    With onnx and onnxruntime installed (they are dependencies), the bundle's ONNX export
+    (:func:`taskverify.models.deploy.export_onnx`) is written too."""
     from taskverify.models import class_symmetry_orders, train_detector, train_regressor
 
     coco = ws.synth / "annotations.json"
@@ -123,14 +126,31 @@ def train_stage(
         cfg.status.detection_threshold,
         extra={"profile": cfg.profile_name, "seed": cfg.seed},
     )
+    t3 = time.perf_counter()
+    export_s = None
+    if _can_export():
+        from taskverify.models.deploy import export_onnx
+
+        export_onnx(ws.models)  # the estimator's faster CPU path (backend "auto")
+        export_s = time.perf_counter() - t3
     stats = {
         "detector_s": t1 - t0,
         "regressor_s": t2 - t1,
+        "export_s": export_s,
         "detector": _last(det),
         "regressor": _last(reg),
     }
     ws.mark_done("models", key, **stats)
     return stats
+
+
+def _can_export() -> bool:
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _last(result) -> dict:

@@ -119,6 +119,25 @@ def test_a_perfect_estimator_guides_the_fake_robot_to_success(seed):
     assert result.safety["refused"] == 0 and result.safety["checked"] == len(robot.commands)
 
 
+def test_each_step_records_the_plan_through_its_observation():
+    from taskverify.control.controller import PLAN_PHASES
+
+    rng = np.random.default_rng(0)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    result = _controller(robot, ScriptedEstimator(robot), _prior(rng)).run()
+    used = [r for r in result.records if r.observation == "used"]
+    assert len(used) >= 3 and all(r.plan is not None for r in used)
+    for r in used:
+        plan = np.asarray(r.plan)
+        assert plan.shape == (len(PLAN_PHASES), 3)
+        # conditioned on the observation with variance 1e-4 m^2: the plan passes within a
+        # few centimetres of what was seen, at the phase it was seen
+        at = np.array([np.interp(r.phase, PLAN_PHASES, plan[:, d]) for d in range(3)])
+        assert np.linalg.norm(at - r.relative_position) < 0.03
+    first, last = np.asarray(used[0].plan), np.asarray(used[-1].plan)
+    assert not np.allclose(first, last)  # it was updated along the way
+
+
 def test_without_a_prior_it_keeps_the_orientation_and_still_arrives():
     rng = np.random.default_rng(5)
     start = start_pose(rng)

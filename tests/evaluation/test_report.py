@@ -1,9 +1,12 @@
 """Report pieces that need no trained model: the guided-trial strip and the tables."""
 
+import json
+
 import numpy as np
 
-from taskverify.dataset import Workspace, write_image
-from taskverify.evaluation.report import tables, trial_strip
+from taskverify.control.controller import PLAN_PHASES
+from taskverify.dataset import Workspace, read_image, write_image
+from taskverify.evaluation.report import plan_updates_figure, tables, trial_strip
 
 
 def test_trial_strip_picks_evenly_spaced_steps(tmp_path):
@@ -42,3 +45,40 @@ def test_tables_carry_the_measured_numbers_beside_the_paper():
     assert guidance[0][2] == "90% of 20"
     timing = next(rows for name, rows in tabs.items() if name.startswith("Time per stage"))
     assert timing == [["55", "400"]]
+
+
+def _trial_with_plans(tmp_path, records):
+    folder = tmp_path / "guidance" / "insertion" / "same-trial01"
+    folder.mkdir(parents=True)
+    write_image(folder / "step-00.png", np.zeros((32, 80, 3), np.uint8))
+    line = {"trial": 1, "mode": "closed", "records": records, "true_relative": None}
+    (folder.parent / "same.jsonl").write_text(
+        json.dumps({"trial": 0, "mode": "closed", "records": []}) + "\n" + json.dumps(line) + "\n"
+    )
+    return Workspace(tmp_path)
+
+
+def test_plan_figure_draws_the_recorded_plans(tmp_path):
+    plan = np.c_[np.zeros((len(PLAN_PHASES), 2)), 0.1 - 0.1 * PLAN_PHASES]
+    steps = [
+        {
+            "observation": "used",
+            "phase": k,
+            "relative_position": [0, 0, 0.1 - k / 10],
+            "plan": (plan + 0.01 * i).tolist(),
+        }
+        for i, k in enumerate((0.0, 0.3, 0.6))
+    ]
+    ws = _trial_with_plans(tmp_path, steps)
+    out = tmp_path / "plan.png"
+    assert plan_updates_figure(ws, "insertion", out) == "same-trial01"
+    img = read_image(out)
+    assert img.shape[1] > 600 and img.std() > 10  # three panels with lines drawn
+    assert plan_updates_figure(ws, "toolbox", tmp_path / "none.png") is None
+
+
+def test_plan_figure_leaves_out_a_malformed_record(tmp_path):
+    steps = [{"observation": "used", "phase": "soon", "relative_position": "here", "plan": [[1]]}]
+    ws = _trial_with_plans(tmp_path, steps)
+    assert plan_updates_figure(ws, "insertion", tmp_path / "plan.png") is None
+    assert not (tmp_path / "plan.png").exists()

@@ -187,6 +187,7 @@ def _confidence(status: Any) -> float:
 
 
 # ------------------------------------------------------------------------------ records
+PLAN_PHASES = np.linspace(0.0, 1.0, 21)  # where StepRecord.plan samples the plan
 
 
 @dataclass
@@ -220,6 +221,11 @@ class StepRecord:
         The observed relative position, metres.
     seconds : float
         Wall time of the step (command, render, assessment).
+    plan : list of lists of 3 floats or None
+        The plan after the step: the mean relative position of the ProMP conditioned on
+        every accepted observation and the goal, at the phases :data:`PLAN_PHASES`, metres
+        (None before the first usable observation). How the plan changed during a trial,
+        as the paper's Fig. 5.
     """
 
     step: int
@@ -232,6 +238,7 @@ class StepRecord:
     move: str | None = None
     relative_position: list[float] | None = None
     seconds: float = 0.0
+    plan: list[list[float]] | None = None
 
 
 @dataclass
@@ -656,6 +663,7 @@ class GuidanceController:
             move=None if res is None else res.reason,
             relative_position=None if rel is None else [float(v) for v in rel],
             seconds=time.perf_counter() - self._step_t0,
+            plan=None if self.rel is None else self._plan().mean(PLAN_PHASES).round(5).tolist(),
         )
 
     def _record_blind(self, action: str, k: float, res: MoveResult | None) -> None:

@@ -6,7 +6,9 @@
   paper's numbers (:mod:`taskverify.evaluation.paper`);
 * detection and pose overlays on evaluation frames, learned and novel (the paper's Fig. 8),
   from ``evaluation/predictions.json``;
-* the demonstrated relative trajectories and the learned ProMP (the paper's Fig. 5);
+* the demonstrated relative trajectories and the learned ProMP (the paper's Fig. 5a), and
+  the plan's updates during one guided trial (Fig. 5b) from its trial record;
+* frames of that trial;
 * the status confusion per task; the time each stage took.
 
 Report writing is kept apart from evaluation (it only reads what evaluation wrote).
@@ -252,35 +254,121 @@ _PREDICTION_KEYS = {
 }
 
 
+def shown_trial(ws: Workspace, task: str) -> tuple[str, int, Path] | None:
+    """The guided trial the report shows: the first ``guidance/<task>/<condition>-trialNN``
+    folder (alphabetically) holding saved frames, as ``(condition, index, folder)``."""
+    root = ws.root / "guidance" / task
+    if not root.is_dir():
+        return None
+    for folder in sorted(p for p in root.glob("*-trial*") if p.is_dir()):
+        cond, _, index = folder.name.rpartition("-trial")
+        if cond and index.isdigit() and any(folder.glob("step-*.png")):
+            return cond, int(index), folder
+    return None
+
+
+def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
+    """How the plan changed during the shown trial, per axis over the phase (Fig. 5b).
+
+    The learned ProMP (mean, 2-sigma band), the plan after each step (the conditioned
+    mean the controller recorded, light to dark), the observed relative positions at their
+    phases and, where the record has them, the true ones. Returns the trial's name, or
+    None when there is no such trial record with plans.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from taskverify.control.controller import PLAN_PHASES
+    from taskverify.control.trials import read_trials
+    from taskverify.motion import ProMP
+
+    shown = shown_trial(ws, task)
+    if shown is None:
+        return None
+    cond, index, folder = shown
+    records = [
+        r
+        for r in read_trials(folder.parent / f"{cond}.jsonl")
+        if r.get("trial") == index and r.get("mode") == "closed"
+    ]
+    steps = records[-1].get("records", []) if records else []
+    try:  # a record edited by hand into something else is left out of the report
+        steps = [r for r in steps if isinstance(r, dict)]
+        plans = [np.asarray(r["plan"], float) for r in steps if isinstance(r.get("plan"), list)]
+        plans = [p for p in plans if p.shape == (len(PLAN_PHASES), 3)]
+        truth = np.asarray(records[-1].get("true_relative"), float)
+        truth = truth if truth.shape == (len(steps), 3) else None
+        obs = [
+            (float(r["phase"]), np.asarray(r["relative_position"], float).reshape(3), i)
+            for i, r in enumerate(steps)
+            if r.get("observation") == "used"
+            and r.get("phase") is not None
+            and r.get("relative_position") is not None
+        ]
+    except (TypeError, ValueError, KeyError, AttributeError):
+        return None
+    if not plans:
+        return None
+    promp_path = ws.models / "promp" / f"{task}.npz"
+    promp = ProMP.load(promp_path) if promp_path.is_file() else None
+    k = np.linspace(0, 1, 100)
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
+    cmap = plt.get_cmap("viridis")
+    for dim, ax in enumerate(axes):
+        if promp is not None:
+            m, sd = promp.mean(k)[:, dim], promp.std(k)[:, dim]
+            ax.fill_between(k, 1e3 * (m - 2 * sd), 1e3 * (m + 2 * sd), color="0.85")
+            ax.plot(k, 1e3 * m, color="0.4", lw=1.5, label="learned ProMP")
+        for n, p in enumerate(plans):
+            frac = n / max(1, len(plans) - 1)
+            label = "plan after each step" if n == len(plans) - 1 else None
+            ax.plot(PLAN_PHASES, 1e3 * p[:, dim], color=cmap(0.9 * frac), lw=1, label=label)
+        if obs:
+            ph = np.array([o[0] for o in obs])
+            seen = np.array([o[1][dim] for o in obs])
+            ax.plot(ph, 1e3 * seen, "o", ms=4, color="C3", label="observed")
+            if truth is not None:
+                true = truth[[o[2] for o in obs], dim]
+                ax.plot(ph, 1e3 * true, "x", ms=5, color="k", label="true")
+        ax.set_xlabel("phase k")
+        ax.set_ylabel(f"object - target, {'xyz'[dim]} (mm)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    name = folder.name
+    fig.suptitle(f"{task}: the plan during guided trial {name}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return name
+
+
 def trial_strip(ws: Workspace, task: str, n: int = 6) -> tuple[str, np.ndarray] | None:
-    """Up to ``n`` evenly spaced step frames of the first saved guided trial of ``task``.
+    """Up to ``n`` evenly spaced step frames of the shown guided trial of ``task``.
 
     Reads ``guidance/<task>/<condition>-trialNN/step-*.png`` (both cameras side by side, as
-    the trial runner saves them); each is shown at half size with its step number. None
-    when no trial frames were saved.
+    the trial runner saves them, see :func:`shown_trial`); each is shown at half size with
+    its step number. None when no trial frames were saved.
     """
     import cv2
 
-    root = ws.root / "guidance" / task
-    folders = sorted(p for p in root.glob("*-trial*") if p.is_dir()) if root.is_dir() else []
-    for folder in folders:
-        files = sorted(folder.glob("step-*.png"))
-        if not files:
-            continue
-        pick = [files[int(i)] for i in np.unique(np.linspace(0, len(files) - 1, n).round())]
-        tiles = []
-        for f in pick:
-            img = read_image(f)
-            img = cv2.resize(
-                img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA
-            )
-            cv2.putText(img, f.stem, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
-            tiles.append(img)
-        while len(tiles) % 2:
-            tiles.append(np.zeros_like(tiles[0]))
-        rows = [np.hstack(tiles[i : i + 2]) for i in range(0, len(tiles), 2)]
-        return f"{folder.name}", np.vstack(rows)
-    return None
+    shown = shown_trial(ws, task)
+    if shown is None:
+        return None
+    folder = shown[2]
+    files = sorted(folder.glob("step-*.png"))
+    pick = [files[int(i)] for i in np.unique(np.linspace(0, len(files) - 1, n).round())]
+    tiles = []
+    for f in pick:
+        img = read_image(f)
+        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        cv2.putText(img, f.stem, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+        tiles.append(img)
+    while len(tiles) % 2:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i : i + 2]) for i in range(0, len(tiles), 2)]
+    return folder.name, np.vstack(rows)
 
 
 def _check_predictions(predictions: Any, path: Path) -> None:
@@ -323,6 +411,16 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
             )
         if trajectory_figure(ws, task, out / f"trajectories_{task}.png"):
             figures.append((f"{task}: trajectories and ProMP", f"trajectories_{task}.png"))
+        shown = plan_updates_figure(ws, task, out / f"plan_{task}.png")
+        if shown is not None:
+            figures.append(
+                (
+                    f"{task}: the plan's updates during guided trial {shown} (learned ProMP "
+                    "grey; the plan after each step, light to dark; observed and true "
+                    "relative positions)",
+                    f"plan_{task}.png",
+                )
+            )
         strip = trial_strip(ws, task)
         if strip is not None:
             folder, img = strip

@@ -24,6 +24,7 @@ import argparse
 import platform
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -32,7 +33,7 @@ from taskverify.config import Config, TrainConfig
 from taskverify.models.data import CocoSamples
 from taskverify.models.detector import build_detector
 from taskverify.models.losses import pose_loss
-from taskverify.models.regressor import build_regressor, encode_pose
+from taskverify.models.regressor import build_regressor, crop_windows, encode_pose
 from taskverify.models.toy import TOY_SYMMETRY_ORDERS, write_toy_coco
 from taskverify.models.train import _DetectorBatch, _RegressorBatch, _StepBatches
 
@@ -159,6 +160,11 @@ def main() -> None:
                 cfg.regressor_jitter_shift,
                 cfg.regressor_jitter_scale,
                 None,
+                partial(
+                    crop_windows,
+                    square=cfg.regressor_square_crop,
+                    context=cfg.regressor_crop_context,
+                ),
             )
             sb = _StepBatches(len(src), cfg.regressor_batch, 0, maker)
             return [sb[s] for s in range(n)]

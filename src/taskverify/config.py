@@ -164,6 +164,12 @@ class TrainConfig:
     detector_dense_weight: float = 0.0  # weight of the auxiliary dense class loss (0: off)
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
+    # The crop is a square around the box (side: the box's longer side x (1 + context))
+    # rather than the box itself stretched to a square (the paper): stretching makes an
+    # object that fills its box look the same at every angle (a peg's orientation error was
+    # 0.63 rad on its own training images).
+    regressor_square_crop: bool = True
+    regressor_crop_context: float = 0.1  # on the quick eval set 0.1 and 0.25 came out alike
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
     regressor_iterations: int = 400
     regressor_batch: int = 32

@@ -41,6 +41,27 @@ def test_crop_follows_the_pixel_centre_convention():
     torch.testing.assert_close(crop[0], ref)
 
 
+def test_crop_windows_keep_the_aspect_of_what_is_inside():
+    from taskverify.models.regressor import crop_windows
+
+    boxes = torch.tensor([[10.0, 20.0, 30.0, 80.0], [0.0, 0.0, 50.0, 10.0]])
+    win = crop_windows(boxes, square=True, context=0.1)
+    size = win[:, 2:] - win[:, :2]
+    torch.testing.assert_close(size[:, 0], size[:, 1])  # square
+    torch.testing.assert_close(size[:, 0], torch.tensor([66.0, 55.0]))  # longer side x 1.1
+    torch.testing.assert_close((win[:, :2] + win[:, 2:]) / 2, (boxes[:, :2] + boxes[:, 2:]) / 2)
+    torch.testing.assert_close(crop_windows(boxes, square=False, context=0.0), boxes)
+    # A vertical and a horizontal bar filling their boxes give different square crops
+    # (stretched to a square, both would be a uniform patch).
+    img = torch.zeros(1, 100, 100)
+    img[:, 20:80, 45:55] = 1.0
+    vertical = crop_boxes(img, crop_windows(torch.tensor([[44.5, 19.5, 54.5, 79.5]])), 16)
+    img = img.transpose(1, 2).contiguous()
+    horizontal = crop_boxes(img, crop_windows(torch.tensor([[19.5, 44.5, 79.5, 54.5]])), 16)
+    torch.testing.assert_close(vertical[0, 0].T, horizontal[0, 0])
+    assert vertical[0, 0, :, 8].mean() > 0.8 and vertical[0, 0, 8, :].mean() < 0.4
+
+
 def test_jitter_boxes_shift_and_scale_within_bounds():
     boxes = np.array([[40.0, 30.0, 60.0, 70.0]] * 2000)
     out = jitter_boxes(boxes, np.random.default_rng(0), 0.15, 0.2, (400, 320))
@@ -111,9 +132,9 @@ def test_predict_poses_decodes_into_the_image():
     img = np.zeros((64, 80, 3), np.uint8)
     boxes = np.array([[10.0, 20.0, 30.0, 60.0], [0.0, 0.0, 8.0, 8.0]])
     poses = predict_poses(model, img, boxes, ["a/peg", 3])
-    # centre = box centre + offset * size; theta = atan2(1, 0) / n
-    np.testing.assert_allclose(poses[0], [20 + 0.25 * 20, 40 - 0.5 * 40, math.pi / 4], atol=1e-5)
-    np.testing.assert_allclose(poses[1], [4 + 2, 4 - 4, math.pi / 2], atol=1e-5)
+    # centre = box centre + offset * window side (the longer side x 1.1); theta = atan2(1, 0) / n
+    np.testing.assert_allclose(poses[0], [20 + 0.25 * 44, 40 - 0.5 * 44, math.pi / 4], atol=1e-5)
+    np.testing.assert_allclose(poses[1], [4 + 0.25 * 8.8, 4 - 0.5 * 8.8, math.pi / 2], atol=1e-5)
     assert predict_poses(model, img, np.zeros((0, 4)), []).shape == (0, 3)
     with pytest.raises(InputError, match="unknown class"):
         predict_poses(model, img, boxes[:1], ["z/nothing"])

@@ -151,18 +151,18 @@ def test_torch_settings_are_restored(toy_coco, tiny_cfg, tmp_path):
 
 def test_regressor_crops_from_a_window_equal_crops_from_the_whole_image(toy_coco):
     from taskverify.models.data import CocoSamples
-    from taskverify.models.regressor import crop_boxes
+    from taskverify.models.regressor import crop_boxes, crop_windows
     from taskverify.models.train import _RegressorBatch
 
     src = CocoSamples(toy_coco)
-    maker = _RegressorBatch(src, 32, 0.3, 0.3, None)
+    maker = _RegressorBatch(src, 32, 0.3, 0.3, None, crop_windows)
     checked = 0
     for i in range(len(src)):
         sample = src[i]
         for k in range(len(sample.boxes)):
             crop, _, box, _, _ = maker.item(sample, k, np.random.default_rng([i, k]))
             whole = torch.from_numpy(np.ascontiguousarray(sample.image)).permute(2, 0, 1) / 255.0
-            expected = crop_boxes(whole.float(), box[None], 32)[0]
+            expected = crop_boxes(whole.float(), box[None], 32)[0]  # box: the window
             assert torch.allclose(crop, expected, atol=1e-4)
             checked += 1
     assert checked >= len(src)

@@ -62,7 +62,13 @@ ARCHITECTURE = {
         "detector_rpn_post_nms",
         "detector_agnostic_boxes",
     ),
-    "regressor": ("regressor_backbone", "regressor_crop", "regressor_head_dim"),
+    "regressor": (
+        "regressor_backbone",
+        "regressor_crop",
+        "regressor_head_dim",
+        "regressor_square_crop",
+        "regressor_crop_context",
+    ),
 }
 
 

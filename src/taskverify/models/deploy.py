@@ -35,7 +35,7 @@ from torch import nn
 
 from taskverify.dataset.io import atomic_path, read_json, write_json
 from taskverify.errors import InputError
-from taskverify.types import check_image
+from taskverify.types import check_image, is_finite_number
 
 ONNX_DIR = "onnx"
 FORMAT = "taskverify-onnx"
@@ -76,7 +76,7 @@ class _RegressorGraph(nn.Module):
     def forward(self, image: torch.Tensor, boxes: torch.Tensor, labels: torch.Tensor):
         from taskverify.models.regressor import crop_boxes
 
-        return self.model(crop_boxes(image, boxes, self.model.crop), labels)
+        return self.model(crop_boxes(image, self.model.windows(boxes), self.model.crop), labels)
 
 
 @contextlib.contextmanager
@@ -172,6 +172,8 @@ def export_onnx(model_dir: str | os.PathLike, opset: int = OPSET) -> Path:
             "regressor": {
                 "weights_sha256": file_sha256(root / "regressor" / MODEL_FILE),
                 "crop": int(reg.crop),
+                "square_crop": reg.square_crop,
+                "crop_context": reg.crop_context,
                 "symmetry_orders": reg.symmetry_orders,
             },
         },
@@ -219,6 +221,11 @@ def read_export(model_dir: str | os.PathLike) -> dict[str, Any]:
         raise InputError(path, "expected class -> symmetry order >= 1", "symmetry_orders")
     if isinstance(crop, bool) or not isinstance(crop, int) or crop < 1:
         raise InputError(path, f"expected a crop size >= 1, got {crop!r}", "crop")
+    square, context = meta["regressor"].get("square_crop"), meta["regressor"].get("crop_context")
+    if not isinstance(square, bool):
+        raise InputError(path, f"expected true or false, got {square!r}", "square_crop")
+    if not is_finite_number(context) or not 0.0 <= context <= 3.0:
+        raise InputError(path, f"expected a number in [0, 3], got {context!r}", "crop_context")
     return meta
 
 
@@ -285,13 +292,14 @@ class OnnxDetector:
 class OnnxRegressor:
     """``regressor.onnx`` in onnxruntime, called like :func:`~.regressor.predict_poses`."""
 
-    def __init__(self, session, class_names: Sequence[str], symmetry_orders: dict[str, int]):
+    def __init__(self, session, class_names: Sequence[str], meta: dict[str, Any]):
         self.session = session
         self.class_names = list(class_names)
-        self.orders = torch.tensor([symmetry_orders[c] for c in self.class_names])
+        self.orders = torch.tensor([meta["symmetry_orders"][c] for c in self.class_names])
+        self.square_crop, self.crop_context = meta["square_crop"], float(meta["crop_context"])
 
     def __call__(self, image: np.ndarray, boxes: np.ndarray, labels) -> np.ndarray:
-        from taskverify.models.regressor import check_pose_inputs, finish_poses
+        from taskverify.models.regressor import check_pose_inputs, crop_windows, finish_poses
 
         image, boxes, lab = check_pose_inputs(self.class_names, image, boxes, labels)
         if len(boxes) == 0:
@@ -301,7 +309,8 @@ class OnnxRegressor:
             None, {"image": x, "boxes": boxes, "labels": np.asarray(lab, np.int64)}
         )
         lab_t = torch.as_tensor(lab, dtype=torch.int64)
-        return finish_poses(torch.from_numpy(boxes), torch.from_numpy(raw), self.orders[lab_t - 1])
+        win = crop_windows(torch.from_numpy(boxes), self.square_crop, self.crop_context)
+        return finish_poses(win, torch.from_numpy(raw), self.orders[lab_t - 1])
 
 
 def load_onnx(
@@ -321,7 +330,7 @@ def load_onnx(
     det = _session(root / ONNX_DIR / DETECTOR_FILE, threads)
     reg = _session(root / ONNX_DIR / REGRESSOR_FILE, threads)
     names = meta["class_names"]
-    return OnnxDetector(det, names), OnnxRegressor(reg, names, meta["regressor"]["symmetry_orders"])
+    return OnnxDetector(det, names), OnnxRegressor(reg, names, meta["regressor"])
 
 
 def check_parity(

@@ -7,8 +7,10 @@ the class one-hot is concatenated to them and three fully connected layers regre
 
 Output coding (the network's four outputs), see :func:`encode_pose` / :func:`decode_pose`:
 
-* ``(u, v)``: the object centre minus the box centre, divided by the box width and height.
-  A box-relative offset is what a crop can see; decoding gives full-image pixels.
+* ``(u, v)``: the object centre minus the crop window's centre, divided by the window's
+  width and height (the window is the box, or a square around it, see
+  :func:`crop_windows`). A window-relative offset is what a crop can see; decoding gives
+  full-image pixels.
 * ``(c, s) ~ (cos n theta, sin n theta)`` with n the class's symmetry order: angles equal
   modulo ``2 pi / n`` map to the same point, so the target has no wrap discontinuity.
 
@@ -19,6 +21,7 @@ grid puts pixel i's value at coordinate i, which is taskverify's pixel-centre co
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -135,6 +138,23 @@ def jitter_boxes(
     return out.astype(np.float32)
 
 
+def crop_windows(boxes: torch.Tensor, square: bool = True, context: float = 0.1) -> torch.Tensor:
+    """The image windows the regressor crops for ``boxes`` (B, 4) xyxy -> (B, 4) xyxy.
+
+    ``square``: a square centred on the box, of side the box's longer side x
+    ``(1 + context)``, so the crop keeps the object's aspect and orientation (a box
+    stretched to a square shows a peg that fills it the same way at any angle). Otherwise
+    the box grown by ``context`` on each axis (``context = 0``: the box itself, the paper's
+    crop). Windows may reach past the image; RoI-align reads zeros there.
+    """
+    ctr = (boxes[:, :2] + boxes[:, 2:]) / 2.0
+    size = (boxes[:, 2:] - boxes[:, :2]).clamp(min=1.0)
+    if square:
+        size = size.max(dim=1, keepdim=True).values.expand(-1, 2)
+    half = size * (1.0 + context) / 2.0
+    return torch.cat([ctr - half, ctr + half], dim=1)
+
+
 def crop_boxes(image: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Tensor:
     """Crop and resize boxes of one image with bilinear RoI-align.
 
@@ -213,6 +233,9 @@ class PoseRegressor(nn.Module):
         Input side, pixels.
     head_dim : int
         Width of the two hidden fully connected layers.
+    square_crop, crop_context : bool, float
+        The window cropped around each box (:func:`crop_windows`).
+
     dropout : float
         Dropout before each hidden layer's output (AlexNet's 0.5 in the paper profile).
     init_std : float
@@ -229,8 +252,16 @@ class PoseRegressor(nn.Module):
         head_dim: int = 256,
         dropout: float = 0.0,
         init_std: float = 0.01,
+        square_crop: bool = True,
+        crop_context: float = 0.1,
     ):
         super().__init__()
+        self.square_crop = bool(square_crop)
+        self.crop_context = float(crop_context)
+        if not (math.isfinite(self.crop_context) and 0.0 <= self.crop_context <= 3.0):
+            raise InputError(
+                None, f"crop context must be in [0, 3], got {crop_context}", "crop_context"
+            )
         self.class_names = list(class_names)
         missing = [c for c in self.class_names if c not in symmetry_orders]
         if missing:
@@ -260,6 +291,10 @@ class PoseRegressor(nn.Module):
         self.register_buffer("orders", torch.tensor(orders, dtype=torch.int64), persistent=False)
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+
+    def windows(self, boxes: torch.Tensor) -> torch.Tensor:
+        """The windows this network crops for ``boxes`` (:func:`crop_windows`)."""
+        return crop_windows(boxes, self.square_crop, self.crop_context)
 
     def label_orders(self, labels: torch.Tensor) -> torch.Tensor:
         """Symmetry orders of 1-based ``labels``, shape (B,)."""
@@ -307,6 +342,8 @@ def build_regressor(
         head_dim=cfg.regressor_head_dim,
         dropout=dropout,
         init_std=cfg.init_std,
+        square_crop=cfg.regressor_square_crop,
+        crop_context=cfg.regressor_crop_context,
     )
 
 
@@ -342,8 +379,9 @@ def predict_poses(
         img = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1) / 255.0
         box_t = torch.from_numpy(boxes).to(device)
         lab_t = torch.tensor(lab, dtype=torch.int64, device=device)
-        raw = model(crop_boxes(img, box_t, model.crop), lab_t)
-        return finish_poses(box_t, raw, model.label_orders(lab_t))
+        win = model.windows(box_t)
+        raw = model(crop_boxes(img, win, model.crop), lab_t)
+        return finish_poses(win, raw, model.label_orders(lab_t))
     finally:
         model.train(was_training)
 
@@ -366,9 +404,10 @@ def check_pose_inputs(
     return image, boxes, lab
 
 
-def finish_poses(boxes: torch.Tensor, raw: torch.Tensor, orders: torch.Tensor) -> np.ndarray:
-    """Raw network outputs of ``boxes`` -> (N, 3) ``x, y, theta`` (theta symmetry-wrapped)."""
-    xy, theta = decode_pose(boxes, raw, orders)
+def finish_poses(windows: torch.Tensor, raw: torch.Tensor, orders: torch.Tensor) -> np.ndarray:
+    """Raw network outputs of the crops of ``windows`` (:func:`crop_windows`) -> (N, 3)
+    ``x, y, theta`` (theta symmetry-wrapped)."""
+    xy, theta = decode_pose(windows, raw, orders)
     xy, theta, orders = xy.cpu().numpy(), theta.cpu().numpy(), orders.cpu().numpy()
     theta = np.array([wrap_to_symmetry(t, int(n)) for t, n in zip(theta, orders, strict=True)])
     return np.concatenate([xy, theta[:, None]], axis=1).astype(np.float64)

@@ -606,9 +606,13 @@ def _pose_objects(sample, classes: set[int] | None) -> np.ndarray:
 
 
 class _RegressorBatch:
-    """Crops of one random posed object per drawn image, with jittered boxes."""
+    """Crops of one random posed object per drawn image, with jittered boxes.
 
-    def __init__(self, source, crop: int, shift: float, scale: float, classes):
+    Items are ``(crop, label, window, centre, theta)``: the pose is coded relative to the
+    crop's window (:meth:`PoseRegressor.windows` of the jittered box), which is what the
+    network sees."""
+
+    def __init__(self, source, crop: int, shift: float, scale: float, classes, windows):
         self.source, self.crop, self.shift, self.scale, self.classes = (
             source,
             crop,
@@ -616,6 +620,7 @@ class _RegressorBatch:
             scale,
             classes,
         )
+        self.windows = windows  # boxes -> the windows cropped (PoseRegressor.windows)
 
     def item(self, sample, k: int, rng: np.random.Generator | None):
         h, w = sample.image.shape[:2]
@@ -623,20 +628,23 @@ class _RegressorBatch:
         if rng is not None:
             box = jitter_boxes(box, rng, self.shift, self.scale, (w, h))
         box_t = torch.as_tensor(box, dtype=torch.float32)
-        # Only the box's window (plus the bilinear taps' margin) becomes float: converting the
-        # whole image for one crop was most of a step's cost. Windows end at the image's
-        # edges, so the crop is the same as from the whole image.
-        x0, y0 = (max(0, int(np.floor(v)) - 2) for v in box[0, :2])
-        x1, y1 = min(w, int(np.ceil(box[0, 2])) + 3), min(h, int(np.ceil(box[0, 3])) + 3)
+        win = self.windows(box_t)
+        # Only the crop window (plus the bilinear taps' margin) becomes float: converting the
+        # whole image for one crop was most of a step's cost. Windows are cut at the image's
+        # edges, and RoI-align reads zeros beyond them either way, so the crop is the same
+        # as from the whole image.
+        wx0, wy0, wx1, wy1 = (float(v) for v in win[0])
+        x0, y0 = max(0, int(np.floor(wx0)) - 2), max(0, int(np.floor(wy0)) - 2)
+        x1, y1 = min(w, int(np.ceil(wx1)) + 3), min(h, int(np.ceil(wy1)) + 3)
         x0, y0 = min(x0, max(0, x1 - 1)), min(y0, max(0, y1 - 1))
         window = np.ascontiguousarray(sample.image[y0:y1, x0:x1])
         img = torch.from_numpy(window).permute(2, 0, 1).float() / 255
-        shifted = box_t - torch.tensor([x0, y0, x0, y0], dtype=torch.float32)
+        shifted = win - torch.tensor([x0, y0, x0, y0], dtype=torch.float32)
         crop = crop_boxes(img, shifted, self.crop)[0]
-        return (
+        return (  # the pose is coded relative to the window the network sees
             crop,
             int(sample.labels[k]),
-            box_t[0],
+            win[0],
             torch.as_tensor(sample.centers[k], dtype=torch.float32),
             float(sample.thetas[k]),
         )
@@ -726,7 +734,12 @@ def train_regressor(
         if net.class_names != names:
             raise InputError(None, "the model's classes differ from the data's", "model")
         maker = _RegressorBatch(
-            train_src, net.crop, cfg.regressor_jitter_shift, cfg.regressor_jitter_scale, wanted
+            train_src,
+            net.crop,
+            cfg.regressor_jitter_shift,
+            cfg.regressor_jitter_scale,
+            wanted,
+            net.windows,
         )
         val_batch = _regressor_validation_set(maker, val_src, cfg.val_images, seed)
         batches = _StepBatches(len(train_src), cfg.regressor_batch, seed, maker)

@@ -142,7 +142,10 @@ class TrainConfig:
     detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
-    detector_iterations: int = 3000  # 1500 -> 3000: insertion F1 0.18 -> 0.54 (quick eval set)
+    # 1500 -> 3000 steps (RoI max-pooling): insertion F1 0.18 -> 0.54 (quick eval set); with
+    # RoI-align, 48 RoIs per image and 500/250 proposals, 2400 steps cost as much as those
+    # 3000 and took the insertion box-centre error from 10.6 to 5.7 px (F1 alike)
+    detector_iterations: int = 2250
     detector_batch: int = 4
     detector_lr: float = 0.02
     detector_warmup: int = 100
@@ -150,11 +153,11 @@ class TrainConfig:
     detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)
     detector_aspect_ratios: tuple[float, ...] = (0.5, 1.0, 2.0)
     detector_head_dim: int = 256  # box head MLP width (4096 in the paper's ZF net)
-    detector_roi_pool: str = "pool"  # "pool" (RoI max-pooling, as the paper) or "align"
+    detector_roi_pool: str = "align"  # "align" (RoI-align) or "pool" (max-pooling, the paper)
     detector_roi_size: int = 7  # pooled side (6 in the paper's ZF net)
-    detector_rois_per_image: int = 64  # sampled RoIs per image for the box head
-    detector_rpn_pre_nms: int = 1000  # proposals kept before / after NMS in training
-    detector_rpn_post_nms: int = 500
+    detector_rois_per_image: int = 48  # sampled RoIs per image for the box head
+    detector_rpn_pre_nms: int = 500  # proposals kept before / after NMS in training
+    detector_rpn_post_nms: int = 250
     # At inference: a scene holds a few parts, and the box head's cost grows with the
     # proposals: 250 -> 50 took `assess` of a frame pair from 0.38 s to 0.064 s (1 thread).
     detector_test_pre_nms: int = 300
@@ -290,6 +293,7 @@ class Config:
                     detector_lr_steps=(0.5,),
                     detector_head_dim=4096,
                     detector_roi_size=6,
+                    detector_roi_pool="pool",  # the paper's RoI max-pooling
                     detector_rois_per_image=128,
                     detector_rpn_pre_nms=6000,
                     detector_rpn_post_nms=2000,

@@ -129,8 +129,9 @@ def test_golden_losses_on_a_fixed_input():
 
 # Printed by the lines of the test above on 2026-12-13 (same with 1 or 2 threads), with
 # He fan-in initialised heads, the stride-8 small backbone of widths (16, 32, 48, 64, 96,
-# 96) and RoI-align pooling. The objectness starts at ln(2) = 0.693 (RPN logits near 0); the box term is the
-# smooth-L1 of the sampled positive RoIs' offsets (bbox_pred ~ N(0, 0.001) predicts ~0).
+# 96) and RoI-align pooling. The objectness starts at ln(2) = 0.693 (RPN logits near 0);
+# the box term is the smooth-L1 of the sampled positive RoIs' offsets (bbox_pred ~ N(0,
+# 0.001) predicts ~0).
 GOLDEN = (1.4892752170562744, 0.13118579983711243, 0.6946842670440674, 0.002682015299797058)
 
 

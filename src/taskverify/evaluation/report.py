@@ -268,7 +268,7 @@ def shown_trial(ws: Workspace, task: str) -> tuple[str, int, Path] | None:
 
 
 def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
-    """How the plan changed during the shown trial, per axis over the phase (Fig. 5b).
+    """How the plan changed during one guided trial, per axis over the phase (Fig. 5b).
 
     The learned ProMP (mean, 2-sigma band), the plan after each step (the conditioned
     mean the controller recorded, light to dark), the observed relative positions at their
@@ -284,15 +284,33 @@ def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
     from taskverify.control.trials import read_trials
     from taskverify.motion import ProMP
 
+    root = ws.root / "guidance" / task
     shown = shown_trial(ws, task)
-    if shown is None:
+    # the trial whose frames are shown if it has plans, else the first closed-loop trial
+    # (conditions alphabetically) that planned more than once
+    candidates = []
+    if shown is not None:
+        candidates.append((shown[0], shown[1]))
+    for jsonl in sorted(root.glob("*.jsonl")) if root.is_dir() else []:
+        for r in read_trials(jsonl):
+            if r.get("mode") == "closed" and isinstance(r.get("trial"), int):
+                candidates.append((jsonl.stem, r["trial"]))
+    records, name = [], None
+    for cond, index in candidates:
+        found = [
+            r
+            for r in read_trials(root / f"{cond}.jsonl")
+            if r.get("trial") == index and r.get("mode") == "closed"
+        ]
+        recs = found[-1].get("records") if found else None
+        if (
+            isinstance(recs, list)
+            and sum(isinstance(x, dict) and bool(x.get("plan")) for x in recs) > 1
+        ):
+            records, name = found, f"{cond}-trial{index:02d}"
+            break
+    if not records:
         return None
-    cond, index, folder = shown
-    records = [
-        r
-        for r in read_trials(folder.parent / f"{cond}.jsonl")
-        if r.get("trial") == index and r.get("mode") == "closed"
-    ]
     steps = records[-1].get("records", []) if records else []
     try:  # a record edited by hand into something else is left out of the report
         steps = [r for r in steps if isinstance(r, dict)]
@@ -336,7 +354,6 @@ def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
         ax.set_ylabel(f"object - target, {'xyz'[dim]} (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    name = folder.name
     fig.suptitle(f"{task}: the plan during guided trial {name}")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -237,11 +237,17 @@ def trajectory_figure(ws: Workspace, task: str, path: Path) -> bool:
         ax.set_ylabel("object - target, z (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{task}: demonstrated trajectories relative to the target")
+    _save_figure(fig, f"{task}: demonstrated trajectories relative to the target", path)
+    return True
+
+
+def _save_figure(fig, title: str, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
-    return True
 
 
 _PREDICTION_KEYS = {
@@ -354,10 +360,7 @@ def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
         ax.set_ylabel(f"object - target, {'xyz'[dim]} (mm)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{task}: the plan during guided trial {name}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save_figure(fig, f"{task}: the plan during guided trial {name}", path)
     return name
 
 

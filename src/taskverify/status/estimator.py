@@ -95,7 +95,7 @@ class TaskStatusEstimator:
 
         ``backend``: ``"torch"`` runs the checkpoints with PyTorch on ``device``; ``"onnx"``
         runs the graphs ``taskverify export MODEL_DIR --onnx`` wrote (``train`` writes them
-        too) with onnxruntime on the CPU, about 1.5x faster there (see
+        too) with onnxruntime on the CPU, about 1.4x faster there (see
         :mod:`taskverify.models.deploy`); ``"auto"`` (default) takes ``"onnx"`` when
         ``device`` is the CPU and the folder holds an export of its current weights, else
         ``"torch"``. Both give the same detections and poses within 1e-3 px.

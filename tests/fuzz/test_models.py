@@ -133,3 +133,69 @@ def test_model_folder_manifest(data, base_checkpoints, scratch):
         )
         p.write_text(dumps(doc))
     check_documented("estimator.json", TaskStatusEstimator.load, folder)
+
+
+@pytest.fixture(scope="module")
+def exported_model(base_checkpoints, tmp_path_factory):
+    """The base model folder with an ONNX export of its weights."""
+    pytest.importorskip("onnxruntime")
+    from taskverify.models.deploy import export_onnx
+
+    root, names = base_checkpoints
+    folder = tmp_path_factory.mktemp("exported") / "model"
+    shutil.copytree(root, folder)
+    export_onnx(folder)
+    return folder, names
+
+
+@fuzz_settings
+@given(data=st.data())
+def test_onnx_export_manifest(data, exported_model, scratch):
+    from taskverify.models.deploy import load_onnx
+
+    root, names = exported_model
+    folder = _fresh(root, scratch / "model")
+    good = json.loads((root / "onnx" / "export.json").read_text())
+    p = folder / "onnx" / "export.json"
+    if data.draw(st.integers(0, 3)) == 0:
+        p.write_bytes(data.draw(damaged_bytes(json.dumps(good).encode())))
+    else:
+        edits = st.sampled_from(
+            [
+                {"class_names": names[:1]},
+                {"class_names": "x"},
+                {"regressor": good["regressor"] | {"crop_context": 1e300}},
+                {"regressor": good["regressor"] | {"square_crop": "yes"}},
+                {"regressor": good["regressor"] | {"symmetry_orders": {n: 0 for n in names}}},
+                {"detector": good["detector"] | {"weights_sha256": "0" * 64}},
+                {"detector": None},
+                {"version": 2},
+            ]
+        )
+        doc = (
+            good | data.draw(edits)
+            if data.draw(st.booleans())
+            else data.draw(mutated(good, max_edits=3))
+        )
+        p.write_text(dumps(doc))
+    pair = check_documented("ONNX export.json", load_onnx, folder, names=folder / "onnx")
+    if pair is not None:  # it loaded: it must also run
+        import numpy as np
+
+        det, reg = pair
+        img = np.zeros((32, 40, 3), np.uint8)
+        det([img])
+        reg(img, np.array([[2.0, 2.0, 20.0, 20.0]]), [names[0]])
+
+
+@pytest.mark.parametrize("graph", ["detector.onnx", "regressor.onnx"])
+@fuzz_settings
+@given(data=st.data())
+def test_onnx_graph_file(graph, data, exported_model, scratch):
+    from taskverify.models.deploy import load_onnx
+
+    root, _ = exported_model
+    folder = _fresh(root, scratch / "model")
+    p = folder / "onnx" / graph
+    p.write_bytes(data.draw(damaged_bytes(p.read_bytes()[:4096])))
+    check_documented(f"ONNX {graph}", load_onnx, folder, names=p)

@@ -175,7 +175,7 @@ def read_image(
     try:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     except cv2.error as exc:
-        raise InputError(path, f"not a readable {kind} image ({_first_line(exc)})") from exc
+        raise InputError(path, f"not a readable {kind} image ({error_line(exc)})") from exc
     if img is None or img.size == 0:
         raise InputError(path, f"not a readable {kind} image (truncated or corrupt)")
     if img.dtype != np.uint8:  # 16-bit PNG or TIFF
@@ -193,7 +193,8 @@ def read_image(
     return img
 
 
-def _first_line(exc: BaseException) -> str:
+def error_line(exc: BaseException) -> str:
+    """The last non-empty line of an exception's message (its gist), for one-line errors."""
     lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
     return lines[-1] if lines else type(exc).__name__
 

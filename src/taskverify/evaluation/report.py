@@ -287,42 +287,17 @@ def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
     import matplotlib.pyplot as plt
 
     from taskverify.control.controller import PLAN_PHASES
-    from taskverify.control.trials import read_trials
     from taskverify.motion import ProMP
 
-    root = ws.root / "guidance" / task
-    shown = shown_trial(ws, task)
-    # the trial whose frames are shown if it has plans, else the first closed-loop trial
-    # (conditions alphabetically) that planned more than once
-    candidates = []
-    if shown is not None:
-        candidates.append((shown[0], shown[1]))
-    for jsonl in sorted(root.glob("*.jsonl")) if root.is_dir() else []:
-        for r in read_trials(jsonl):
-            if r.get("mode") == "closed" and isinstance(r.get("trial"), int):
-                candidates.append((jsonl.stem, r["trial"]))
-    records, name = [], None
-    for cond, index in candidates:
-        found = [
-            r
-            for r in read_trials(root / f"{cond}.jsonl")
-            if r.get("trial") == index and r.get("mode") == "closed"
-        ]
-        recs = found[-1].get("records") if found else None
-        if (
-            isinstance(recs, list)
-            and sum(isinstance(x, dict) and bool(x.get("plan")) for x in recs) > 1
-        ):
-            records, name = found, f"{cond}-trial{index:02d}"
-            break
-    if not records:
+    record, name = _planned_trial(ws, task)
+    if record is None:
         return None
-    steps = records[-1].get("records", []) if records else []
+    steps = record["records"]
     try:  # a record edited by hand into something else is left out of the report
         steps = [r for r in steps if isinstance(r, dict)]
         plans = [np.asarray(r["plan"], float) for r in steps if isinstance(r.get("plan"), list)]
         plans = [p for p in plans if p.shape == (len(PLAN_PHASES), 3)]
-        truth = np.asarray(records[-1].get("true_relative"), float)
+        truth = np.asarray(record.get("true_relative"), float)
         truth = truth if truth.shape == (len(steps), 3) else None
         obs = [
             (float(r["phase"]), np.asarray(r["relative_position"], float).reshape(3), i)
@@ -362,6 +337,32 @@ def plan_updates_figure(ws: Workspace, task: str, path: Path) -> str | None:
     axes[0].legend(fontsize=7)
     _save_figure(fig, f"{task}: the plan during guided trial {name}", path)
     return name
+
+
+def _planned_trial(ws: Workspace, task: str) -> tuple[dict | None, str | None]:
+    """The closed-loop trial record the plan figure draws, and its name: the shown trial
+    (:func:`shown_trial`) if it planned more than once, else the first trial (conditions
+    alphabetically) that did."""
+    from taskverify.control.trials import read_trials
+
+    root = ws.root / "guidance" / task
+    closed = {
+        jsonl.stem: [r for r in read_trials(jsonl) if r.get("mode") == "closed"]
+        for jsonl in (sorted(root.glob("*.jsonl")) if root.is_dir() else [])
+    }
+    shown = shown_trial(ws, task)
+    order = [(shown[0], shown[1])] if shown is not None else []
+    order += [(c, r.get("trial")) for c, rs in closed.items() for r in rs]
+    for cond, index in order:
+        found = [r for r in closed.get(cond, []) if r.get("trial") == index]
+        steps = found[-1].get("records") if found else None
+        if (
+            isinstance(index, int)
+            and isinstance(steps, list)
+            and sum(isinstance(x, dict) and bool(x.get("plan")) for x in steps) > 1
+        ):
+            return found[-1], f"{cond}-trial{index:02d}"
+    return None, None
 
 
 def trial_strip(ws: Workspace, task: str, n: int = 6) -> tuple[str, np.ndarray] | None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import os
 import warnings
 from collections.abc import Sequence
@@ -33,7 +34,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from taskverify.dataset.io import atomic_path, read_json, write_json
+from taskverify.dataset.io import atomic_path, error_line, read_json, write_json
 from taskverify.errors import InputError
 from taskverify.types import check_image, is_finite_number
 
@@ -44,6 +45,11 @@ OPSET = 17
 DETECTOR_FILE = "detector.onnx"
 REGRESSOR_FILE = "regressor.onnx"
 EXPORT_FILE = "export.json"
+
+
+def installed(*modules: str) -> bool:
+    """Whether all ``modules`` can be imported (checked without importing them)."""
+    return all(importlib.util.find_spec(m) is not None for m in modules)
 
 
 def _require_onnxruntime(what: str):
@@ -74,9 +80,8 @@ class _RegressorGraph(nn.Module):
         self.model = model
 
     def forward(self, image: torch.Tensor, boxes: torch.Tensor, labels: torch.Tensor):
-        from taskverify.models.regressor import crop_boxes
-
-        return self.model(crop_boxes(image, self.model.windows(boxes), self.model.crop), labels)
+        crops, _ = self.model.crops(image, boxes)
+        return self.model(crops, labels)
 
 
 @contextlib.contextmanager
@@ -229,19 +234,20 @@ def read_export(model_dir: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
+def current_export(model_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """``export.json`` (checked, see :func:`read_export`) when onnxruntime is installed and
+    ``model_dir`` has an export of its current weights, else None."""
+    if not installed("onnxruntime") or not (Path(model_dir) / ONNX_DIR / EXPORT_FILE).is_file():
+        return None
+    try:
+        return read_export(model_dir)
+    except InputError:
+        return None
+
+
 def has_current_export(model_dir: str | os.PathLike) -> bool:
     """Whether onnxruntime is installed and ``model_dir`` has an export of its weights."""
-    try:
-        import onnxruntime  # noqa: F401
-    except ImportError:
-        return False
-    if not (Path(model_dir) / ONNX_DIR / EXPORT_FILE).is_file():
-        return False
-    try:
-        read_export(model_dir)
-    except InputError:
-        return False
-    return True
+    return current_export(model_dir) is not None
 
 
 def _session(path: Path, threads: int | None):
@@ -258,12 +264,7 @@ def _session(path: Path, threads: int | None):
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime's own error types
-        raise InputError(path, f"cannot load the ONNX graph ({_first_line(exc)})") from exc
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0][:200] if text else type(exc).__name__
+        raise InputError(path, f"cannot load the ONNX graph ({error_line(exc)[:200]})") from exc
 
 
 class OnnxDetector:
@@ -314,7 +315,7 @@ class OnnxRegressor:
 
 
 def load_onnx(
-    model_dir: str | os.PathLike, threads: int | None = None
+    model_dir: str | os.PathLike, threads: int | None = None, meta: dict[str, Any] | None = None
 ) -> tuple[OnnxDetector, OnnxRegressor]:
     """The exported detector and regressor of a model folder, run by onnxruntime.
 
@@ -324,9 +325,12 @@ def load_onnx(
         A model folder with an ``onnx/`` export of its current weights.
     threads : int, optional
         onnxruntime's intra-op threads (default: PyTorch's thread count).
+    meta : dict, optional
+        ``export.json`` as :func:`read_export` or :func:`current_export` just returned it
+        (saves hashing the weights again); read and checked here otherwise.
     """
     root = Path(model_dir)
-    meta = read_export(root)
+    meta = read_export(root) if meta is None else meta
     det = _session(root / ONNX_DIR / DETECTOR_FILE, threads)
     reg = _session(root / ONNX_DIR / REGRESSOR_FILE, threads)
     names = meta["class_names"]

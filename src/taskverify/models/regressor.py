@@ -235,7 +235,6 @@ class PoseRegressor(nn.Module):
         Width of the two hidden fully connected layers.
     square_crop, crop_context : bool, float
         The window cropped around each box (:func:`crop_windows`).
-
     dropout : float
         Dropout before each hidden layer's output (AlexNet's 0.5 in the paper profile).
     init_std : float
@@ -295,6 +294,12 @@ class PoseRegressor(nn.Module):
     def windows(self, boxes: torch.Tensor) -> torch.Tensor:
         """The windows this network crops for ``boxes`` (:func:`crop_windows`)."""
         return crop_windows(boxes, self.square_crop, self.crop_context)
+
+    def crops(self, image: torch.Tensor, boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's input for ``boxes`` (N, 4) of ``image`` (3, H, W) float in [0, 1]:
+        crops (N, 3, crop, crop) and their windows (N, 4), which decode the outputs."""
+        win = self.windows(boxes)
+        return crop_boxes(image, win, self.crop), win
 
     def label_orders(self, labels: torch.Tensor) -> torch.Tensor:
         """Symmetry orders of 1-based ``labels``, shape (B,)."""
@@ -379,9 +384,8 @@ def predict_poses(
         img = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1) / 255.0
         box_t = torch.from_numpy(boxes).to(device)
         lab_t = torch.tensor(lab, dtype=torch.int64, device=device)
-        win = model.windows(box_t)
-        raw = model(crop_boxes(img, win, model.crop), lab_t)
-        return finish_poses(win, raw, model.label_orders(lab_t))
+        crops, win = model.crops(img, box_t)
+        return finish_poses(win, model(crops, lab_t), model.label_orders(lab_t))
     finally:
         model.train(was_training)
 

@@ -105,11 +105,13 @@ class TaskStatusEstimator:
         names = man["class_names"]
         if backend not in BACKENDS:
             raise InputError(None, f"unknown backend {backend!r}; known: {BACKENDS}", "backend")
+        export = None  # export.json, when the onnx backend is taken
         if backend == "auto":
-            from taskverify.models.deploy import has_current_export
+            from taskverify.models.deploy import current_export
 
-            cpu = str(device).split(":")[0] == "cpu"
-            backend = "onnx" if cpu and has_current_export(root) else "torch"
+            if str(device).split(":")[0] == "cpu":
+                export = current_export(root)
+            backend = "torch" if export is None else "onnx"
         specs = {t: load_task(root / "tasks" / f"{t}.toml") for t in man["tasks"]}
         for t, spec in specs.items():
             if spec.name != t:
@@ -132,7 +134,7 @@ class TaskStatusEstimator:
         if backend == "onnx":
             from taskverify.models.deploy import load_onnx
 
-            onnx_det, onnx_reg = load_onnx(root)
+            onnx_det, onnx_reg = load_onnx(root, meta=export)
             if onnx_det.class_names != list(names):
                 raise InputError(
                     root / "onnx", f"exported for classes {onnx_det.class_names}, not {names}"

@@ -128,9 +128,9 @@ def train_stage(
     )
     t3 = time.perf_counter()
     export_s = None
-    if _can_export():
-        from taskverify.models.deploy import export_onnx
+    from taskverify.models.deploy import export_onnx, installed
 
+    if installed("onnx", "onnxruntime"):
         export_onnx(ws.models)  # the estimator's faster CPU path (backend "auto")
         export_s = time.perf_counter() - t3
     stats = {
@@ -142,15 +142,6 @@ def train_stage(
     }
     ws.mark_done("models", key, **stats)
     return stats
-
-
-def _can_export() -> bool:
-    try:
-        import onnx  # noqa: F401
-        import onnxruntime  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _last(result) -> dict:

@@ -31,7 +31,7 @@ def main() -> None:
         srcs = [toy_sources(t, i) for i, t in enumerate(BUILTIN_TASKS)]
         gen = SynthGenerator(srcs, category_names([s.spec for s in srcs]), SynthConfig())
         what = "toy sources"
-    n = 600
+    n = 1500  # the quick profile's count
     for i in range(gen.N_CLOTHS * 2):  # warm the cloth pool, as a long run would be
         gen.sample(10_000 + i)
     t0 = time.perf_counter()
@@ -46,6 +46,8 @@ def main() -> None:
     one = (n // 4) / (time.perf_counter() - t0)
     with tempfile.TemporaryDirectory() as d:
         stats = generate_dataset(gen, d, n, workers=2)
+    with tempfile.TemporaryDirectory() as d:
+        one_proc = generate_dataset(gen, d, n // 4, workers=1)
     print(f"synthesis from {what}, 400 x 320 JPEG")
     print(f"  baseline (background + encode only), 1 process: {base:8.1f} images/s")
     print(
@@ -53,8 +55,14 @@ def main() -> None:
         f"({one / base:.2f}x baseline)"
     )
     print(
-        f"  generate_dataset, 2 processes, {n} images written: {stats['images_per_s']:8.1f} "
-        f"images/s (process start-up included)"
+        f"  generate_dataset, 1 process, {n // 4} images written: "
+        f"{one_proc['steady_images_per_s']:8.1f} images/s"
+    )
+    print(
+        f"  generate_dataset, 2 processes, {n} images written: "
+        f"{stats['steady_images_per_s']:8.1f} images/s steady "
+        f"({stats['steady_images_per_s'] / base:.2f}x the 1-process baseline); "
+        f"{stats['images_per_s']:.1f} images/s with the {stats['startup_s']:.1f} s start-up"
     )
 
 

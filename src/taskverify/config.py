@@ -219,6 +219,9 @@ class GuideConfig:
     static_target: bool = True  # the estimator remembers the resting target (trials)
     min_success_phase: float = 0.5  # a success claim before the plan's phase k reaches this
     # is not believed (its poses are used as an observation): 0 believes any claim
+    success_gate_m: float = 0.03  # nor is a claim whose own poses put the object farther
+    # than this from its learned goal (the estimator's 3-D error is 1-3 cm; a peg hovering
+    # over its hole is 3-9 cm from it); 0 turns the check off
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged

@@ -304,7 +304,32 @@ def test_an_early_success_claim_is_not_believed():
     assert result.status == Status.SUCCESS and is_done(robot)
     # Believing the claims would have ended the loop at once, away from the goal:
     robot2 = PointRobot(start_pose(np.random.default_rng(3)), floor_z=FLOOR)
-    believing = dataclasses.replace(CFG, min_success_phase=0.0)
+    believing = dataclasses.replace(CFG, min_success_phase=0.0, success_gate_m=0.0)
     ctl = _controller(robot2, Eager(robot2), _prior(np.random.default_rng(3)), believing, 3)
     early = ctl.run()
     assert early.status == Status.SUCCESS and not is_done(robot2)
+
+
+def test_a_success_claim_far_from_the_goal_is_not_believed():
+    """Past min_success_phase, a claim whose own poses put the object more than
+    success_gate_m from the learned goal is an observation, not the end of the loop."""
+    rng = np.random.default_rng(5)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+
+    class Hover(ScriptedEstimator):  # claims success whenever the object is 4+ cm away
+        def assess(self, frames, task=None):
+            status = super().assess(frames, task)
+            rel = status.relative_position
+            if status.status is Status.IN_PROGRESS and np.linalg.norm(rel - GOAL_REL) > 0.04:
+                return TaskStatus(Status.SUCCESS, 0.9, "fake", relative_position=rel)
+            return status
+
+    cfg = dataclasses.replace(CFG, min_success_phase=0.0)
+    result = _controller(robot, Hover(robot), _prior(rng), cfg, seed=5).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    assert result.records[0].observation == "used"
+    # With the check off, the first claim ends the loop away from the goal:
+    robot2 = PointRobot(start_pose(np.random.default_rng(5)), floor_z=FLOOR)
+    off = dataclasses.replace(cfg, success_gate_m=0.0)
+    ctl = _controller(robot2, Hover(robot2), _prior(np.random.default_rng(5)), off, 5)
+    assert ctl.run().status == Status.SUCCESS and not is_done(robot2)

@@ -16,7 +16,7 @@ from taskverify.control.trials import read_trials, run_guidance, run_trial
 from taskverify.dataset import Workspace, read_json
 from taskverify.types import Pose3D, Status
 from taskverify.world.sim import PyBulletWorld
-from taskverify.world.trial import setup_trial
+from taskverify.world.trial import START_MIN_VISIBLE, setup_trial
 
 from ..world.conftest import small_spec
 
@@ -63,6 +63,10 @@ def test_trial_setup_is_deterministic_and_miscalibrated(world):
     assert 0.5 * g.calibration_error_m - 1e-6 <= cal_m <= g.calibration_error_m + 1e-6
     assert cal_rad > 0.02
     assert world.goal_error()[0] > 0.08  # starts well away from the goal
+    # both cameras see the target and most of the held object at the start
+    for view in world.observe().truth["views"].values():
+        assert view["target"]["visible"]
+        assert view["object"]["visible_fraction"] >= START_MIN_VISIBLE
 
 
 def test_a_ground_truth_estimator_finishes_an_insertion(world, spec, promp):

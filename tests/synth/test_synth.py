@@ -169,3 +169,44 @@ def test_workspace_without_extraction_names_missing_piece(tmp_path):
     write_json(d / "trajectories.json", {"task": "insertion", "demos": []})
     with pytest.raises(InputError, match="no tracked object"):
         build_generator(ws, [spec], SynthConfig(), 0)
+
+
+def test_banked_noise_is_seeded_gaussian_and_saturating():
+    import pickle
+
+    import albumentations as A
+
+    from taskverify.synth.noise import BankedGaussNoise
+
+    grey = np.full((320, 400, 3), 128, np.uint8)
+    t = A.Compose([BankedGaussNoise(std_range=(0.03, 0.03), p=1.0)], seed=0)
+    t.set_random_seed(5)
+    a = t(image=grey)["image"]
+    t.set_random_seed(5)
+    assert np.array_equal(a, t(image=grey)["image"])  # a function of the seed
+    t.set_random_seed(6)
+    assert not np.array_equal(a, t(image=grey)["image"])
+    d = a.astype(float) - 128
+    assert abs(d.mean()) < 0.2 and abs(d.std() - 0.03 * 255) < 0.3  # the asked std
+    white = np.full((32, 40, 3), 255, np.uint8)
+    assert t(image=white)["image"].dtype == np.uint8  # saturates, never wraps around
+    assert t(image=white)["image"].min() < 255 and t(image=white)["image"].max() == 255
+    noise = t.transforms[0]
+    assert noise._bank is not None
+    assert pickle.loads(pickle.dumps(noise))._bank is None  # workers remake the bank
+    with pytest.raises(ValueError, match="std_range"):
+        BankedGaussNoise(std_range=(0.05, 0.01))
+
+
+def test_paste_region_and_full_mask_agree():
+    cut = bar_cutout(60, 14, (200, 40, 30), "object", "x", "insertion")
+    img = np.zeros((320, 400, 3), np.uint8)
+    res = paste(img, cut, 390.0, 100.0, 0.4, 1.0, "none", np.random.default_rng(0))
+    rows, cols = res.region
+    assert res.local.shape == (rows.stop - rows.start, cols.stop - cols.start)
+    full = res.mask
+    assert full.shape == (320, 400) and full.sum() == res.local.sum() > 0
+    assert not full[:, : cols.start].any() and full[rows, cols].sum() == full.sum()
+    assert res.area > full.sum()  # truncated at the right edge: part of it is outside
+    miss = paste(img, cut, -500.0, -500.0, 0.0, 1.0, "none", np.random.default_rng(0))
+    assert miss.mask.sum() == 0 and miss.local.size == 0 and miss.area > 0

@@ -63,9 +63,13 @@ def run(args: argparse.Namespace) -> int:
     if stats.get("skipped"):
         print(f"synth: up to date in {ws.synth}")
     else:
+        steady = stats.get("steady_images_per_s")
+        rate = f"{stats['images_per_s']:.0f} images/s"
+        if steady and stats.get("startup_s") is not None:
+            rate += f" ({steady:.0f} /s after {stats['startup_s']:.1f} s of start-up)"
         print(
             f"synth: {stats['images']} images, {stats['annotations']} labels, "
-            f"{stats['images_per_s']:.0f} images/s -> {ws.synth / 'annotations.json'}"
+            f"{rate} -> {ws.synth / 'annotations.json'}"
         )
     if args.preview:
         print(f"preview: {ws.synth / 'preview.png'}")

@@ -42,6 +42,11 @@ Rules (documented choices):
   commanded one; it never decreases). The estimator's own ``phase`` is measured on the
   unconditioned demonstrations and is not used for control. A move stopped by contact
   during the approach ends the approach (the object sits on the target).
+* **Success claims.** Verified success ends the loop, unless it is claimed before phase
+  ``min_success_phase`` or the claim's own poses put the object farther than
+  ``success_gate_m`` from the learned goal: the estimator's success class takes an object
+  hovering over its target for the finished task (the quick model did so 6-9 cm above the
+  hole), so such a claim is used as an in-progress observation and the plan goes on.
 * **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
   jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
   and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
@@ -209,7 +214,9 @@ class StepRecord:
         What the loop made of it: ``"used"``, ``"success"``, ``"unusable"`` (unknown, or no
         finite relative position), ``"jump"`` (rejected: too far from the prediction),
         ``"early_success"`` (a success claimed before ``min_success_phase``, without poses:
-        the plan goes on), ``"none"`` (the open loop looks at nothing).
+        the plan goes on; a claim with poses that is not believed, early or farther than
+        ``success_gate_m`` from the goal, is ``"used"`` as an observation), ``"none"``
+        (the open loop looks at nothing).
     confidence : float
     phase : float or None
         The controller's phase after the step.
@@ -460,10 +467,11 @@ class GuidanceController:
         """
         status = self._assess()
         claimed = str(getattr(status, "status", "")) == Status.SUCCESS
-        # A success claimed before the plan has brought the object to its goal is not
-        # believed (the hovering object looks much like the finished task); its poses, if
-        # any, are used as an in-progress observation.
-        early = claimed and self.k < self.cfg.min_success_phase
+        # A success claimed before the plan has brought the object to its goal, or whose own
+        # poses put the object far from the learned goal, is not believed (the hovering
+        # object looks much like the finished task); its poses, if any, are used as an
+        # in-progress observation.
+        early = claimed and (self.k < self.cfg.min_success_phase or self._far_claim(status))
         ok = claimed and not early
         self.confirmations = self.confirmations + 1 if ok else 0
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
@@ -501,6 +509,13 @@ class GuidanceController:
         if early and rel is None:
             seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
+
+    def _far_claim(self, status) -> bool:
+        """The claim's relative position is farther than ``success_gate_m`` from the learned
+        goal (False when it has none, or the check is off)."""
+        rel = relative_of(status, success_too=True)
+        gate = self.cfg.success_gate_m
+        return rel is not None and gate > 0 and bool(np.linalg.norm(rel - self.r_goal) > gate)
 
     def _accept(self, rel: np.ndarray, phase: float) -> None:
         tool = self.robot.end_effector_pose()

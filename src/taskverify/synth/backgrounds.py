@@ -33,27 +33,39 @@ def procedural_background(
     if rng.random() < 0.6:  # most table cloths are muted: pull toward their grey
         c0 = c0.mean() + rng.uniform(0.2, 0.6) * (c0 - c0.mean())
     c1 = np.clip(c0 + rng.normal(0, 60, 3), 0, 255).astype(np.float32)
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    # 1-D coordinates broadcast against each other: no full-size grids to allocate
+    yy = np.arange(height, dtype=np.float32)[:, None]
+    xx = np.arange(width, dtype=np.float32)[None, :]
     if kind == 0:  # smooth blotches
         t = _smooth_noise(rng, height, width, int(rng.integers(8, 60)))
     elif kind == 1:  # stripes
         period = rng.uniform(6, 40)
         ang = rng.uniform(0, np.pi)
-        t = 0.5 + 0.5 * np.sin((xx * np.cos(ang) + yy * np.sin(ang)) * 2 * np.pi / period)
+        w = np.float32(2 * np.pi / period)
+        wx, wy = np.float32(np.cos(ang)) * w, np.float32(np.sin(ang)) * w
+        t = 0.5 + 0.5 * np.sin(xx * wx + yy * wy)
     elif kind == 2:  # checks
         period = int(rng.integers(8, 48))
         t = (((xx // period) + (yy // period)) % 2).astype(np.float32)
     elif kind == 3:  # weave: two crossed fine stripes
         p = rng.uniform(3, 8)
-        t = 0.25 * (2 + np.sin(xx * 2 * np.pi / p) + np.sin(yy * 2 * np.pi / p))
+        w = np.float32(2 * np.pi / p)
+        t = 0.25 * (2 + np.sin(xx * w) + np.sin(yy * w))
     else:  # plain
         t = np.zeros((height, width), np.float32)
-    img = c0 + t[..., None] * (c1 - c0)
-    fine = _smooth_noise(rng, height, width, 2)[..., None]
-    img = img * (0.9 + 0.2 * fine)
+    fine = _smooth_noise(rng, height, width, 2)
     gx, gy = rng.normal(0, 0.4, 2)
-    light = 1.0 + gx * (xx / width - 0.5) + gy * (yy / height - 0.5)
-    img = img * np.clip(light, 0.4, 1.6)[..., None]
+    light = (
+        1.0
+        + np.float32(gx) * (xx / np.float32(width) - 0.5)
+        + np.float32(gy) * (yy / np.float32(height) - 0.5)
+    )
+    # one grey-level field for the fine noise and the light, then the colours
+    gain = (0.9 + 0.2 * fine) * np.clip(light, 0.4, 1.6)
+    t = np.broadcast_to(t, (height, width))
+    img = np.empty((height, width, 3), np.float32)
+    for c in range(3):
+        img[..., c] = (c0[c] + t * (c1[c] - c0[c])) * gain
     return np.clip(img, 0, 255).astype(np.uint8)
 
 

@@ -87,12 +87,26 @@ def _motion_kernel(rng: np.random.Generator) -> np.ndarray:
 
 @dataclass
 class PasteResult:
-    """Where a paste landed: its full-image mask (before later occlusion) and its pose."""
+    """Where a paste landed: the pixels it covers (before later occlusion) and its pose.
 
-    mask: np.ndarray  # (H, W) bool, pixels the part covers (alpha > 0.5)
+    The covered pixels are kept as ``local``, a bool mask of the image ``region`` (a pair of
+    slices, rows then columns) the paste touched; :attr:`mask` is the full-image mask. A
+    paste that missed the image has an empty region.
+    """
+
+    region: tuple[slice, slice]
+    local: np.ndarray  # bool, the region's shape: pixels the part covers (alpha > 0.5)
+    shape: tuple[int, int]  # (H, W) of the image
     center: tuple[float, float]
     theta: float
     area: int  # pixels of the part as pasted, including any outside the image
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool: the pixels the part covers."""
+        full = np.zeros(self.shape, bool)
+        full[self.region] = self.local
+        return full
 
 
 def paste(
@@ -120,12 +134,14 @@ def paste(
     y0 = int(np.floor(pts[:, 1].min())) - 2
     x1 = int(np.ceil(pts[:, 0].max())) + 3
     y1 = int(np.ceil(pts[:, 1].max())) + 3
-    area = _warped_area(cut, M, x0, y0, x1, y1)
-    mask_full = np.zeros((H, W), bool)
     cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+    inside = (cx0, cy0, cx1, cy1) == (x0, y0, x1, y1)
+    # a paste inside the image covers what its warped alpha covers: no second warp
+    area = -1 if inside else _warped_area(cut, M, x0, y0, x1, y1)
     theta = cut.theta + rotation
     if cx1 <= cx0 or cy1 <= cy0:
-        return PasteResult(mask_full, (x, y), theta, area)
+        nowhere = (slice(0, 0), slice(0, 0))
+        return PasteResult(nowhere, np.zeros((0, 0), bool), (H, W), (x, y), theta, area)
     Ml = M.copy()
     Ml[:, 2] -= (cx0, cy0)
     size = (cx1 - cx0, cy1 - cy0)
@@ -152,8 +168,10 @@ def paste(
     region = image[cy0:cy1, cx0:cx1].astype(np.float32)
     out = region + alpha[..., None] * (np.clip(color, 0, 255) - region)
     image[cy0:cy1, cx0:cx1] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
-    mask_full[cy0:cy1, cx0:cx1] = hard
-    return PasteResult(mask_full, (x, y), theta, area)
+    region = (slice(cy0, cy1), slice(cx0, cx1))
+    if area < 0:
+        area = int(hard.sum())
+    return PasteResult(region, hard, (H, W), (x, y), theta, area)
 
 
 def _warped_area(cut: Cutout, M: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> int:

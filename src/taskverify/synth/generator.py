@@ -50,10 +50,17 @@ class Sample:
 def _photometric():
     import albumentations as A
 
+    from taskverify.synth.noise import BankedGaussNoise
+
     return A.Compose(
         [
-            A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.03, p=0.8),
-            A.GaussNoise(std_range=(0.01, 0.04), noise_scale_factor=0.5, p=0.5),
+            # ColorJitter's hue step (an HSV round trip, 1.1 ms of its 2 ms) runs separately,
+            # less often: the same +-10 degrees, 40 % of the images instead of 80 %
+            A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.0, p=0.8),
+            A.HueSaturationValue(
+                hue_shift_limit=5, sat_shift_limit=0, val_shift_limit=0, p=0.4
+            ),  # OpenCV's uint8 hue unit is 2 degrees
+            BankedGaussNoise(std_range=(0.01, 0.04), p=0.5),
             A.OneOf([A.GaussianBlur(blur_limit=(3, 5)), A.MotionBlur(blur_limit=(3, 5))], p=0.3),
             A.ImageCompression(quality_range=(60, 95), p=0.3),
         ],
@@ -164,7 +171,8 @@ class SynthGenerator:
         image = self._background(rng)
         H, W = image.shape[:2]
         owner = np.zeros((H, W), np.int16)  # which paste owns each pixel (0: background)
-        parts: list[tuple[int, dict, int]] = []  # (paste id, label, pasted area)
+        # (paste id, label, pasted area, image region the paste touched)
+        parts: list[tuple[int, dict, int, tuple[slice, slice]]] = []
         next_id = [1]
 
         def put(cut: Cutout, x, y, rot, scale, label: dict | None):
@@ -181,11 +189,11 @@ class SynthGenerator:
             )
             pid = next_id[0]
             next_id[0] += 1
-            owner[res.mask] = pid if label is not None else -1
+            owner[res.region][res.local] = pid if label is not None else -1
             if label is not None:
                 label["center"] = [float(res.center[0]), float(res.center[1])]
                 label["theta"] = float(wrap_to_symmetry(res.theta, src.spec.symmetry_order))
-                parts.append((pid, label, res.area))
+                parts.append((pid, label, res.area, res.region))
             return res
 
         for _ in range(rng.poisson(cfg.distractors / 2)):  # behind the task
@@ -265,19 +273,24 @@ class SynthGenerator:
         self._jitter.set_random_seed(int(rng.integers(2**31)))
         image = self._jitter(image=image)["image"]
         labels = []
-        for pid, label, area in parts:
-            visible = owner == pid
+        for pid, label, area, (rows, cols) in parts:
+            # a part's visible pixels lie in the region its paste touched
+            visible = owner[rows, cols] == pid
             n = int(visible.sum())
             box = mask_box(visible)
             if box is None or area == 0 or n / area < MIN_VISIBLE:
                 continue
+            c0, r0 = cols.start, rows.start
+            box = [box[0] + c0, box[1] + r0, box[2] + c0, box[3] + r0]
             if box[2] - box[0] < MIN_BOX_PX or box[3] - box[1] < MIN_BOX_PX:
                 continue
             label["box"] = box
             label["visible_fraction"] = round(n / area, 4)
             label["camera"] = cam
             if with_masks:
-                label["mask"] = visible
+                full = np.zeros((H, W), bool)
+                full[rows, cols] = visible
+                label["mask"] = full
             labels.append(label)
         return Sample(image, labels)
 
@@ -331,9 +344,10 @@ class SynthGenerator:
 
     def _hand(self, image, owner, obj, rng) -> None:
         """A skin-coloured hand-like blob over part of the object (as in the demos)."""
-        ys, xs = np.nonzero(obj.mask)
+        ys, xs = np.nonzero(obj.local)
         if xs.size == 0:
             return
+        ys, xs = ys + obj.region[0].start, xs + obj.region[1].start
         H, W = image.shape[:2]
         i = rng.integers(xs.size)
         cx, cy = xs[i], ys[i]

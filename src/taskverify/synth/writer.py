@@ -49,6 +49,9 @@ def build_generator(
     return SynthGenerator(sources, category_names(specs), cfg, scene, user, seed)
 
 
+CHUNK = 16  # images per task handed to a worker
+
+
 def _init_worker(gen: SynthGenerator, out_dir: Path, ext: str) -> None:
     global _worker_gen, _worker_dir, _worker_ext
     _worker_gen, _worker_dir, _worker_ext = gen, out_dir, ext
@@ -82,6 +85,13 @@ def generate_dataset(
     img_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results: dict[int, list[dict]] = {}
+    stamps: list[float] = []  # when each image arrived (for the steady-state rate)
+
+    def collect(it) -> None:
+        for index, labels in _progress(it, count, progress):
+            results[index] = labels
+            stamps.append(time.perf_counter())
+
     if workers > 1:
         # forkserver, not fork: a child forked from a process whose OpenCV thread pool has
         # run can deadlock.
@@ -89,14 +99,19 @@ def generate_dataset(
         with ctx.Pool(
             workers, initializer=_init_worker, initargs=(gen, img_dir, image_ext)
         ) as pool:
-            it = pool.imap_unordered(_make, range(count), chunksize=16)
-            for index, labels in _progress(it, count, progress):
-                results[index] = labels
+            collect(pool.imap_unordered(_make, range(count), chunksize=CHUNK))
     else:
         _init_worker(gen, img_dir, image_ext)
-        for index, labels in _progress(map(_make, range(count)), count, progress):
-            results[index] = labels
+        collect(map(_make, range(count)))
     elapsed = time.perf_counter() - t0
+    # Steady state: from the end of the first chunk per worker (the workers have started:
+    # imported their libraries, received the generator) to the last image.
+    warm = min(len(stamps) - 1, CHUNK * max(1, workers))
+    steady = (
+        (len(stamps) - 1 - warm) / (stamps[-1] - stamps[warm])
+        if len(stamps) > warm + 1 and stamps[-1] > stamps[warm]
+        else None
+    )
     files = {i: (f"images/{i:06d}{image_ext}", "synthetic") for i in range(count)}
     for name, sample in extra:
         i = len(files)
@@ -157,6 +172,8 @@ def generate_dataset(
         "annotations": len(anns),
         "seconds": elapsed,
         "images_per_s": count / max(elapsed, 1e-9),
+        "startup_s": (stamps[0] - t0) if stamps else None,
+        "steady_images_per_s": steady,
     }
 
 

@@ -9,7 +9,11 @@ baseline of one trial see the same scene, start and calibration error:
 * the start: drawn as the demonstrations' starts are (10-25 cm from the goal sideways, 8-20 cm
   above it, tilted and turned; :mod:`taskverify.world.episodes`), redrawn until the arm
   reaches it with every joint at least twice ``cfg.joint_margin_rad`` inside its limits (a
-  safety layer with that margin must be able to move it) and the object touches nothing;
+  safety layer with that margin must be able to move it), the object touches nothing, and
+  both cameras see the target and at least half of the held object (:func:`in_view`: a
+  robot starts where its cameras see what it holds; before this check, 6 of 10 quick-model
+  insertion trials began with the peg at an image border or behind the gripper, and the
+  loop could only hold and give up);
 * the belief: :func:`~taskverify.world.calibration.believed_goal`, the goal tool pose
   relative to a target pose off by the calibration error.
 """
@@ -56,6 +60,22 @@ class TrialScene:
         return pose_error(self.believed_goal, self.goal)
 
 
+START_MIN_VISIBLE = 0.5  # share of the held object each camera must see at the start
+
+
+def in_view(world) -> bool:
+    """Every camera sees the target and at least ``START_MIN_VISIBLE`` of the held object
+    (the gripper and the image border hide parts of it). Renders once; ground truth, for
+    setting up the trial only."""
+    views = world.observe().truth["views"]
+    return all(
+        v["target"]["visible"]
+        and v["object"]["visible"]
+        and v["object"]["visible_fraction"] >= START_MIN_VISIBLE
+        for v in views.values()
+    )
+
+
 def setup_trial(
     world,
     instance: str,
@@ -84,6 +104,8 @@ def setup_trial(
         q = world.robot.joint_positions()
         inside = bool(np.all(q > lo + margin) and np.all(q < hi - margin))
         if inside and pose_error(got, pose)[0] < IK_POSITION_TOL and not world.in_contact():
+            if not in_view(world):
+                continue
             start = pose
             break
     if start is None:

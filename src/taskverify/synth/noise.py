@@ -1,0 +1,70 @@
+"""Gaussian sensor noise as an albumentations transform, at a tenth of GaussNoise's cost.
+
+Why not ``albumentations.GaussNoise``: on a 400 x 320 image it costs 3.8 ms (it converts the
+whole image to floats and draws a fresh normal per pixel), a third of what an image may
+cost if synthesis is to keep ahead of training (>= 200 images/s on two cores). This
+transform draws its normals once (a small bank of fields 1.5x the image), and per image
+takes a random window of one, scales it by the drawn standard deviation and adds it with
+OpenCV's saturating add: 0.5 ms, the same noise distribution per pixel. Its randomness
+comes from the Compose's seeded generator, so a sample stays a function of its seed.
+"""
+
+from __future__ import annotations
+
+import albumentations as A
+import cv2
+import numpy as np
+
+
+class BankedGaussNoise(A.ImageOnlyTransform):
+    """Add zero-mean Gaussian noise, per pixel and channel, to a uint8 RGB image.
+
+    Parameters
+    ----------
+    std_range : (float, float)
+        Range of the noise's standard deviation, as a fraction of 255 (as GaussNoise's).
+    fields : int
+        Normal fields in the bank.
+    p : float
+        Probability of applying it.
+    """
+
+    def __init__(self, std_range=(0.01, 0.04), fields: int = 4, p: float = 0.5):
+        super().__init__(p=p)
+        lo, hi = (float(v) for v in std_range)
+        if not (0.0 <= lo <= hi):
+            raise ValueError(f"std_range must be 0 <= low <= high, got {std_range}")
+        self.std_range = (lo, hi)
+        self.fields = int(fields)
+        self._bank: np.ndarray | None = None
+
+    def _bank_for(self, h: int, w: int) -> np.ndarray:
+        b = self._bank
+        if b is None or b.shape[1] < h or b.shape[2] < w:
+            rng = np.random.default_rng(20171024)  # fixed: the windows carry the randomness
+            b = rng.standard_normal((self.fields, h + h // 2, w + w // 2, 3), dtype=np.float32)
+            self._bank = b
+        return b
+
+    def get_params_dependent_on_data(self, params, data):
+        h, w = params["shape"][:2]
+        bank = self._bank_for(h, w)
+        return {
+            "field": self.py_random.randrange(self.fields),
+            "y0": self.py_random.randrange(bank.shape[1] - h + 1),
+            "x0": self.py_random.randrange(bank.shape[2] - w + 1),
+            "std": self.py_random.uniform(*self.std_range) * 255.0,
+        }
+
+    def apply(self, img, field: int, y0: int, x0: int, std: float, **params):
+        h, w = img.shape[:2]
+        noise = self._bank_for(h, w)[field, y0 : y0 + h, x0 : x0 + w, : img.shape[2]]
+        return cv2.add(img, noise * np.float32(std), dtype=cv2.CV_8U)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_bank"] = None  # remade on first use: workers need not receive it
+        return state
+
+    def get_transform_init_args_names(self):
+        return ("std_range", "fields")

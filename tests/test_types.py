@@ -65,3 +65,16 @@ def test_task_status_json():
         TaskStatus("finished", 0.5, "insertion")
     with pytest.raises(InputError, match="phase"):
         TaskStatus("success", 0.5, "insertion", phase=1.5)
+
+
+def test_input_error_survives_pickling_with_its_parts():
+    """Worker processes (synthesis, extraction) hand their errors back pickled."""
+    import pickle
+
+    from taskverify.errors import InputError
+
+    err = InputError("/w/recordings/x/episode.json", "no mask\nfor camera 'base'", "frames[0]")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is InputError and str(back) == str(err)
+    assert (back.path, back.problem, back.field) == (err.path, err.problem, err.field)
+    assert "\n" not in str(back)

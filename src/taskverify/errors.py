@@ -35,6 +35,10 @@ class InputError(TaskverifyError, ValueError):
         parts = [p for p in (self.path, field) if p]
         super().__init__(one_line(": ".join([*parts, problem])))
 
+    def __reduce__(self):
+        # rebuilt from its parts, so that it survives a worker process's pickling intact
+        return (type(self), (self.path, self.problem, self.field))
+
 
 MAX_MESSAGE = 1000  # characters of an error message; the rest is cut
 

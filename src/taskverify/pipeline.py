@@ -66,13 +66,12 @@ def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -
 
 
 def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
-    from taskverify.extraction import extract_task
+    from taskverify.extraction import extract_tasks
 
     parts, work = [], False
-    for spec in specs:
-        r = extract_task(ws, spec, cfg)
+    for spec, r in zip(specs, extract_tasks(ws, specs, cfg, workers=2), strict=True):
         work |= not r.get("skipped")
-        acc = (r.get("accuracy") or {}).get(spec.name, {})
+        acc = r.get("accuracy") or {}
         parts.append(
             f"{spec.name}: {'up to date' if r.get('skipped') else 'done'}"
             + (

@@ -160,3 +160,58 @@ def test_cli_extract(tmp_path, capsys):
         == 0
     )
     assert "up to date" in capsys.readouterr().out
+
+
+def test_tasks_in_parallel_processes_match_one_after_another(tmp_path):
+    from taskverify.extraction import extract_tasks
+
+    for root in (tmp_path / "serial", tmp_path / "parallel"):
+        make_recording(root, "insertion", frames=3, success=1)
+        make_recording(root, "plier_strip", order=1, frames=3, success=1, seed=1)
+    cfg = Config.profile("quick")
+    serial = extract_tasks(tmp_path / "serial", ["insertion", "plier_strip"], cfg, workers=1)
+    parallel = extract_tasks(tmp_path / "parallel", ["insertion", "plier_strip"], cfg, workers=2)
+    assert [r["task"] for r in parallel] == ["insertion", "plier_strip"]
+    for task in ("insertion", "plier_strip"):
+        a = read_json(Workspace(tmp_path / "serial").extraction(task) / "trajectories.json")
+        b = read_json(Workspace(tmp_path / "parallel").extraction(task) / "trajectories.json")
+        _assert_close(a, b)
+    for ra, rb in zip(serial, parallel, strict=True):  # frames_per_s is a timing
+        acc_a = {k: v for k, v in ra["accuracy"].items() if k != "frames_per_s"}
+        acc_b = {k: v for k, v in rb["accuracy"].items() if k != "frames_per_s"}
+        _assert_close(acc_a, acc_b)
+
+
+def _assert_close(a, b) -> None:
+    la, lb = _leaves(a), _leaves(b)
+    assert la.keys() == lb.keys()
+    text = {k for k, v in la.items() if isinstance(v, str)}
+    assert {k: la[k] for k in text} == {k: lb[k] for k in text}
+    nums = sorted(set(la) - text)
+    assert [la[k] for k in nums] == pytest.approx([lb[k] for k in nums], rel=1e-9, abs=1e-9)
+
+
+def _leaves(doc, path=""):
+    """A JSON document as {path: leaf}; numbers as floats (equal runs differ by ~1e-11 from
+    multithreaded sums), everything else as itself."""
+    if isinstance(doc, dict):
+        return {k: v for key, val in doc.items() for k, v in _leaves(val, f"{path}/{key}").items()}
+    if isinstance(doc, list):
+        return {k: v for i, val in enumerate(doc) for k, v in _leaves(val, f"{path}/{i}").items()}
+    if isinstance(doc, bool) or doc is None or isinstance(doc, str):
+        return {path: str(doc)}
+    return {path: float(doc)}
+
+
+def test_an_input_error_in_a_worker_process_reaches_the_caller_intact(tmp_path):
+    from taskverify.extraction import extract_tasks
+
+    make_recording(tmp_path, "insertion", frames=3, success=0)
+    make_recording(tmp_path, "plier_strip", order=1, frames=3, success=0, seed=1)
+    ep_json = tmp_path / "recordings/plier_strip/demo/plate_000/episode.json"
+    meta = json.loads(ep_json.read_text())
+    del meta["frames"][0]["masks"]
+    ep_json.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="no mask") as err:
+        extract_tasks(tmp_path, ["insertion", "plier_strip"], Config.profile("quick"), workers=2)
+    assert err.value.path.endswith("plier_strip/demo/plate_000/episode.json")

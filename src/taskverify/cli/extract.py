@@ -20,6 +20,7 @@ def register(sub) -> None:
     )
     p.add_argument("dir", metavar="DIR", help="workspace folder (with recordings/)")
     p.add_argument("--task", help="built-in task name or a .toml spec (default: all recorded)")
+    p.add_argument("--workers", type=int, default=2, help="processes, one task each (default: 2)")
     add_config_args(p)
     p.set_defaults(func=run)
 
@@ -33,7 +34,7 @@ def recorded_tasks(ws: Workspace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.extraction import extract_task
+    from taskverify.extraction import extract_tasks
 
     cfg = config_from_args(args)
     ws = Workspace(args.dir)
@@ -56,8 +57,7 @@ def run(args: argparse.Namespace) -> int:
                 f"tasks {unknown} are not built in: pass their spec with --task FILE.toml",
             )
         specs = [load_task(n) for n in names]
-    for spec in specs:
-        res = extract_task(ws, spec, cfg)
+    for spec, res in zip(specs, extract_tasks(ws, specs, cfg, max(1, args.workers)), strict=True):
         state = "up to date" if res["skipped"] else "done"
         print(f"extract {spec.name}: {state} -> {res['folder']}")
         if res.get("accuracy"):

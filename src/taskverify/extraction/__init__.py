@@ -3,7 +3,8 @@ probabilistic appearance-based pose estimation (PAPE) and tracking in the image 
 triangulated 3-D trajectories of the object relative to the target, and the location of
 the completed task in the success captures.
 
-Entry point: :func:`extract_task` (``taskverify extract DIR [--task NAME]``).
+Entry points: :func:`extract_task` (one task), :func:`extract_tasks` (tasks in parallel
+processes; ``taskverify extract DIR [--task NAME] [--workers N]``).
 
 Pieces, in the order the method uses them: :mod:`.features` (edge, gradient and colour
 densities of an image), :mod:`.model` (the appearance model from an image and a mask, or
@@ -86,7 +87,12 @@ from taskverify.extraction.model import (
     mask_from_box,
     principal_axis,
 )
-from taskverify.extraction.pipeline import extract_demo, extract_success, extract_task
+from taskverify.extraction.pipeline import (
+    extract_demo,
+    extract_success,
+    extract_task,
+    extract_tasks,
+)
 from taskverify.extraction.pose import (
     Mode,
     PoseEstimate,
@@ -112,6 +118,7 @@ __all__ = [
     "extract_demo",
     "extract_success",
     "extract_task",
+    "extract_tasks",
     "hough_proposals",
     "learn_model",
     "mask_from_box",

@@ -74,10 +74,13 @@ def track_params(cfg: ExtractConfig, role: str) -> TrackParams:
 
 
 # ---------------------------------------------------------------------------- helpers
+_QUIET = False  # set in worker processes of extract_tasks: no progress bars of their own
+
+
 def _progress(total: int, desc: str):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False)
+    return tqdm(total=total, desc=desc, disable=_QUIET or not sys.stderr.isatty(), leave=False)
 
 
 def _label_masks(ep: Episode, camera: str, index: int = 0) -> dict[str, np.ndarray]:
@@ -502,3 +505,37 @@ def extract_task(workspace, spec, cfg) -> dict[str, Any]:
         "success_captures": len(success_entries),
         "frames_per_s": fps,
     }
+
+
+# ---------------------------------------------------------------------------- tasks
+def _init_worker() -> None:
+    global _QUIET
+    _QUIET = True
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core: no second OpenCV pool on top
+
+
+def _extract_one(root: str, spec: TaskSpec, cfg) -> dict[str, Any]:
+    return extract_task(Workspace(root), spec, cfg)
+
+
+def extract_tasks(workspace, specs, cfg, workers: int = 2) -> list[dict[str, Any]]:
+    """:func:`extract_task` for each of ``specs``, the tasks in up to ``workers`` processes.
+
+    Tasks are independent (own folder, own seeded generators per episode), so the results
+    are those of running them one after another; they come back in the order of ``specs``.
+    An :class:`InputError` of any task is raised here as it was raised there.
+    """
+    ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
+    specs = [s if isinstance(s, TaskSpec) else load_task(s) for s in specs]
+    if workers <= 1 or len(specs) <= 1:
+        return [extract_task(ws, s, cfg) for s in specs]
+    import multiprocessing as mp
+
+    # forkserver, not fork: a child forked from a process whose OpenCV thread pool has run
+    # can deadlock (as for synthesis)
+    ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
+    with ctx.Pool(min(workers, len(specs)), initializer=_init_worker) as pool:
+        jobs = [pool.apply_async(_extract_one, (str(ws.root), s, cfg)) for s in specs]
+        return [j.get() for j in jobs]

@@ -196,6 +196,15 @@ def test_banked_noise_is_seeded_gaussian_and_saturating():
     assert pickle.loads(pickle.dumps(noise))._bank is None  # workers remake the bank
     with pytest.raises(ValueError, match="std_range"):
         BankedGaussNoise(std_range=(0.05, 0.01))
+    with pytest.raises(ValueError, match="grain"):
+        BankedGaussNoise(grain=0.0)
+    # grain 0.5: drawn at half resolution and upsampled bilinearly (GaussNoise's
+    # noise_scale_factor): neighbours correlate, the per-pixel spread shrinks accordingly
+    coarse = A.Compose([BankedGaussNoise(std_range=(0.03, 0.03), grain=0.5, p=1.0)], seed=0)
+    d = coarse(image=grey)["image"].astype(float) - 128
+    assert d.shape == grey.shape
+    assert np.corrcoef(d[:, :-1].ravel(), d[:, 1:].ravel())[0, 1] > 0.6
+    assert 0.5 * 0.03 * 255 < d.std() < 0.75 * 0.03 * 255
 
 
 def test_paste_region_and_full_mask_agree():

@@ -54,13 +54,9 @@ def _photometric():
 
     return A.Compose(
         [
-            # ColorJitter's hue step (an HSV round trip, 1.1 ms of its 2 ms) runs separately,
-            # less often: the same +-10 degrees, 40 % of the images instead of 80 %
-            A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.0, p=0.8),
-            A.HueSaturationValue(
-                hue_shift_limit=5, sat_shift_limit=0, val_shift_limit=0, p=0.4
-            ),  # OpenCV's uint8 hue unit is 2 degrees
-            BankedGaussNoise(std_range=(0.01, 0.04), p=0.5),
+            A.ColorJitter(brightness=0.25, contrast=0.25, saturation=0.25, hue=0.03, p=0.8),
+            # = A.GaussNoise(std_range=(0.01, 0.04), noise_scale_factor=0.5, p=0.5), faster
+            BankedGaussNoise(std_range=(0.01, 0.04), grain=0.5, p=0.5),
             A.OneOf([A.GaussianBlur(blur_limit=(3, 5)), A.MotionBlur(blur_limit=(3, 5))], p=0.3),
             A.ImageCompression(quality_range=(60, 95), p=0.3),
         ],

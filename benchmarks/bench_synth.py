@@ -3,7 +3,10 @@
 Run: ``.venv/bin/python benchmarks/bench_synth.py [WORKSPACE]``. With a workspace that has
 extraction outputs it composes from them; otherwise from the toy sources. The baseline,
 measured in the same run, is the cost of the background and JPEG encoding alone (what any
-generator pays), so the ratio shows what compositing and labelling add.
+generator pays), so the ratio shows what compositing and labelling add; the two-process run
+is compared with one process writing the same way (its scaling), its start-up (worker
+processes importing albumentations, which imports torch, and receiving the generator)
+printed apart.
 """
 
 from __future__ import annotations
@@ -61,7 +64,7 @@ def main() -> None:
     print(
         f"  generate_dataset, 2 processes, {n} images written: "
         f"{stats['steady_images_per_s']:8.1f} images/s steady "
-        f"({stats['steady_images_per_s'] / base:.2f}x the 1-process baseline); "
+        f"({stats['steady_images_per_s'] / one_proc['steady_images_per_s']:.2f}x one process); "
         f"{stats['images_per_s']:.1f} images/s with the {stats['startup_s']:.1f} s start-up"
     )
 

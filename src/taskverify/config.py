@@ -219,9 +219,8 @@ class GuideConfig:
     static_target: bool = True  # the estimator remembers the resting target (trials)
     min_success_phase: float = 0.5  # a success claim before the plan's phase k reaches this
     # is not believed (its poses are used as an observation): 0 believes any claim
-    success_gate_m: float = 0.03  # nor is a claim whose own poses put the object farther
-    # than this from its learned goal (the estimator's 3-D error is 1-3 cm; a peg hovering
-    # over its hole is 3-9 cm from it); 0 turns the check off
+    success_gate_m: float = 0.03  # nor is a claim while the arm is farther than this from
+    # its goal estimate (a peg hovering over its hole was claimed 6-9 cm above it); 0: off
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
@@ -234,7 +233,8 @@ class GuideConfig:
     max_holds: int = 10  # unusable observations in a row after which failure is declared
     # the end: attempts at the goal, then small random motions
     settle_attempts: int = 2  # straight attempts at the goal estimate first
-    random_motion_m: float = 0.0015  # radius of the random lateral offsets (paper: 1e-4)
+    random_motion_m: float = 0.004  # radius of the random lateral offsets (paper: 1e-4);
+    # it spans the learned goal's ~3 mm lateral offset (see taskverify.control.controller)
     random_yaw_rad: float = 0.04  # range of their turn about the vertical
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)

@@ -333,3 +333,21 @@ def test_a_success_claim_far_from_the_goal_is_not_believed():
     off = dataclasses.replace(cfg, success_gate_m=0.0)
     ctl = _controller(robot2, Hover(robot2), _prior(np.random.default_rng(5)), off, 5)
     assert ctl.run().status == Status.SUCCESS and not is_done(robot2)
+
+
+def test_a_true_success_is_believed_though_the_estimator_places_the_centre_higher():
+    """The estimator's centre sits 3.5 cm above the learned goal's (only the top of an
+    inserted peg is seen): its claim at the goal, poses included, ends the loop."""
+    rng = np.random.default_rng(8)
+    robot = PointRobot(start_pose(rng), floor_z=FLOOR)
+    bias = np.array([0.0, 0.0, 0.035])
+
+    class Biased(ScriptedEstimator):
+        def assess(self, frames, task=None):
+            status = super().assess(frames, task)
+            rel = true_relative(self.robot, self.target) + bias
+            return TaskStatus(status.status, status.confidence, "fake", relative_position=rel)
+
+    result = _controller(robot, Biased(robot), _prior(rng), seed=8).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    assert result.records[-1].observation == "success"

@@ -43,10 +43,10 @@ Rules (documented choices):
   unconditioned demonstrations and is not used for control. A move stopped by contact
   during the approach ends the approach (the object sits on the target).
 * **Success claims.** Verified success ends the loop, unless it is claimed before phase
-  ``min_success_phase`` or the claim's own poses put the object farther than
-  ``success_gate_m`` from the learned goal: the estimator's success class takes an object
-  hovering over its target for the finished task (the quick model did so 6-9 cm above the
-  hole), so such a claim is used as an in-progress observation and the plan goes on.
+  ``min_success_phase`` or while the arm is farther than ``success_gate_m`` from its own
+  goal estimate: the estimator's success class takes an object hovering over its target
+  for the finished task (the quick model did so 6-9 cm above the hole), so such a claim is
+  used as an in-progress observation and the plan goes on.
 * **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
   jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
   and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
@@ -61,8 +61,11 @@ Rules (documented choices):
   radius ``random_motion_m``, turned by up to ``random_yaw_rad`` about the vertical), and
   descends to ``press_m`` below the goal. The lift is needed because the kinematic contact
   model stops a jammed peg instead of letting it slide into the hole. The paper's random
-  motions are +-0.1 mm; here they span what the hole's clearance resolves. Failure after
-  ``max_steps`` steps without verified success.
+  motions are +-0.1 mm; here they span the goal's lateral uncertainty, which is more than
+  the hole's 1 mm clearance: the goal learned from the extracted demonstrations is off the
+  true one by about 3 mm sideways for insertion, so even a perfect estimator's loop lands
+  beside the hole (with a ground-truth estimator, 10 trials of insertion ``same``: 2 with a
+  1.5 mm radius, 5 with 4 mm). Failure after ``max_steps`` steps without verified success.
 """
 
 from __future__ import annotations
@@ -214,8 +217,9 @@ class StepRecord:
         What the loop made of it: ``"used"``, ``"success"``, ``"unusable"`` (unknown, or no
         finite relative position), ``"jump"`` (rejected: too far from the prediction),
         ``"early_success"`` (a success claimed before ``min_success_phase``, without poses:
-        the plan goes on; a claim with poses that is not believed, early or farther than
-        ``success_gate_m`` from the goal, is ``"used"`` as an observation), ``"none"``
+        the plan goes on; a claim with poses that is not believed, early or with the arm
+        farther than ``success_gate_m`` from its goal estimate, is ``"used"`` as an
+        observation), ``"none"``
         (the open loop looks at nothing).
     confidence : float
     phase : float or None
@@ -467,8 +471,8 @@ class GuidanceController:
         """
         status = self._assess()
         claimed = str(getattr(status, "status", "")) == Status.SUCCESS
-        # A success claimed before the plan has brought the object to its goal, or whose own
-        # poses put the object far from the learned goal, is not believed (the hovering
+        # A success claimed before the plan has brought the object to its goal, or while the
+        # arm is still far from where it believes the goal is, is not believed (the hovering
         # object looks much like the finished task); its poses, if any, are used as an
         # in-progress observation.
         early = claimed and (self.k < self.cfg.min_success_phase or self._far_claim(status))
@@ -511,11 +515,26 @@ class GuidanceController:
         self.records.append(self._record(action, status, rel, res, seen))
 
     def _far_claim(self, status) -> bool:
-        """The claim's relative position is farther than ``success_gate_m`` from the learned
-        goal (False when it has none, or the check is off)."""
-        rel = relative_of(status, success_too=True)
+        """The arm is farther than ``success_gate_m`` from where it believes the goal is: its
+        goal estimate, or before it has seen anything its prior (False without either, or
+        with the check off).
+
+        The robot's own position against its own goal estimate, not the claim's relative
+        position against the learned goal: the estimator and the learned goal may place the
+        object's centre differently (the extracted insertion goal sits 3.5 cm above the true
+        centre, where only the peg's top is seen), and a true success must not be doubted
+        for that."""
         gate = self.cfg.success_gate_m
-        return rel is not None and gate > 0 and bool(np.linalg.norm(rel - self.r_goal) > gate)
+        if gate <= 0:
+            return False
+        if self.goal_samples:
+            goal = self._goal_pose().position
+        elif self.goal_prior is not None:  # nothing seen yet: the calibration's goal
+            goal = self.goal_prior.position
+        else:
+            return False
+        tool = self.robot.end_effector_pose().position
+        return bool(np.linalg.norm(tool - goal) > gate)
 
     def _accept(self, rel: np.ndarray, phase: float) -> None:
         tool = self.robot.end_effector_pose()

@@ -219,8 +219,7 @@ class StepRecord:
         ``"early_success"`` (a success claimed before ``min_success_phase``, without poses:
         the plan goes on; a claim with poses that is not believed, early or with the arm
         farther than ``success_gate_m`` from its goal estimate, is ``"used"`` as an
-        observation), ``"none"``
-        (the open loop looks at nothing).
+        observation), ``"none"`` (the open loop looks at nothing).
     confidence : float
     phase : float or None
         The controller's phase after the step.

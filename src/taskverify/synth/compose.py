@@ -135,11 +135,9 @@ def paste(
     x1 = int(np.ceil(pts[:, 0].max())) + 3
     y1 = int(np.ceil(pts[:, 1].max())) + 3
     cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
-    inside = (cx0, cy0, cx1, cy1) == (x0, y0, x1, y1)
-    # a paste inside the image covers what its warped alpha covers: no second warp
-    area = -1 if inside else _warped_area(cut, M, x0, y0, x1, y1)
     theta = cut.theta + rotation
     if cx1 <= cx0 or cy1 <= cy0:
+        area = _warped_area(cut, M, x0, y0, x1, y1)
         nowhere = (slice(0, 0), slice(0, 0))
         return PasteResult(nowhere, np.zeros((0, 0), bool), (H, W), (x, y), theta, area)
     Ml = M.copy()
@@ -169,8 +167,9 @@ def paste(
     out = region + alpha[..., None] * (np.clip(color, 0, 255) - region)
     image[cy0:cy1, cx0:cx1] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
     region = (slice(cy0, cy1), slice(cx0, cx1))
-    if area < 0:
-        area = int(hard.sum())
+    # a paste inside the image covers what its warped alpha covers: no second warp
+    inside = (cx0, cy0, cx1, cy1) == (x0, y0, x1, y1)
+    area = int(hard.sum()) if inside else _warped_area(cut, M, x0, y0, x1, y1)
     return PasteResult(region, hard, (H, W), (x, y), theta, area)
 
 

@@ -6,10 +6,11 @@ may cost if synthesis is to keep ahead of training (>= 200 images/s on two cores
 transform draws its normals once (a small bank of fields), and per image takes a random
 window of one, scales it by the drawn standard deviation, upsamples it bilinearly from
 ``grain`` of the image's resolution to the image (as GaussNoise's ``noise_scale_factor``
-does) and adds it with OpenCV's saturating add: the same noise as
-``GaussNoise(std_range, noise_scale_factor=grain)``, per channel, in about 0.7 ms. Its
-randomness comes from the Compose's seeded generator, so a sample stays a function of its
-seed.
+does) and adds it with OpenCV's saturating add: about the noise of
+``GaussNoise(std_range, noise_scale_factor=grain)``, per channel (at std 0.03 and grain 0.5:
+a per-pixel spread of 4.8 grey levels against GaussNoise's 4.4, neighbour correlation 0.75
+both), in 0.9 ms. Its randomness comes from the Compose's seeded generator, so a sample
+stays a function of its seed.
 """
 
 from __future__ import annotations

@@ -11,9 +11,8 @@ baseline of one trial see the same scene, start and calibration error:
   reaches it with every joint at least twice ``cfg.joint_margin_rad`` inside its limits (a
   safety layer with that margin must be able to move it), the object touches nothing, and
   both cameras see the target and at least half of the held object (:func:`in_view`: a
-  robot starts where its cameras see what it holds; before this check, 6 of 10 quick-model
-  insertion trials began with the peg at an image border or behind the gripper, and the
-  loop could only hold and give up);
+  robot starts where its cameras see what it holds, so that a trial the loop cannot start
+  is the estimator's failure, not the set-up's);
 * the belief: :func:`~taskverify.world.calibration.believed_goal`, the goal tool pose
   relative to a target pose off by the calibration error.
 """

@@ -6,6 +6,7 @@ from taskverify.config import TrainConfig
 from taskverify.errors import InputError
 from taskverify.models.detector import (
     AgnosticBoxPredictor,
+    FastTrainRoIAlign,
     RoIPool,
     SmallBackbone,
     ZFBackbone,
@@ -13,6 +14,7 @@ from taskverify.models.detector import (
     build_detector,
     detect,
     detector_class_names,
+    separable_roi_align,
 )
 from taskverify.tasks import load_task
 
@@ -78,6 +80,57 @@ def test_roi_pool_matches_torchvision_roi_pool():
     boxes = [torch.tensor([[0.0, 0.0, 40.0, 30.0]]), torch.tensor([[16.0, 16.0, 90.0, 70.0]])]
     out = RoIPool(3)({"0": feats}, boxes, [(80, 96), (80, 96)])
     torch.testing.assert_close(out, roi_pool(feats, boxes, 3, 1 / 16))
+
+
+def _roi_boxes(gen: torch.Generator) -> list[torch.Tensor]:
+    """Boxes on a 160 x 200 image, with the cases torchvision's kernel treats specially."""
+    boxes = []
+    for _ in range(3):
+        xy = torch.rand(20, 2, generator=gen) * torch.tensor([200.0, 160.0]) - 10.0
+        wh = torch.rand(20, 2, generator=gen) * 120.0 + 0.2
+        boxes.append(torch.cat([xy, xy + wh], 1))
+    boxes[0][0] = torch.tensor([195.0, 150.0, 260.0, 200.0])  # past the last cell: clamped
+    boxes[0][1] = torch.tensor([-30.0, -30.0, -12.0, -14.0])  # wholly outside: zeros
+    boxes[0][2] = torch.tensor([10.0, 10.0, 10.2, 10.3])  # below a cell: widened to one
+    boxes[1] = boxes[1][:0]  # an image without RoIs
+    return boxes
+
+
+@pytest.mark.parametrize(("output_size", "sampling_ratio"), [(7, 2), (3, 1), (6, 3)])
+def test_separable_roi_align_matches_torchvision(output_size, sampling_ratio):
+    from torchvision.ops import roi_align
+
+    gen = torch.Generator().manual_seed(0)
+    feats = torch.randn(3, 5, 20, 25, generator=gen, dtype=torch.float64).requires_grad_()
+    boxes = _roi_boxes(gen)
+    boxes = [b.double() for b in boxes]
+    want = roi_align(feats, boxes, output_size, 1 / 8, sampling_ratio)
+    got = separable_roi_align(feats, boxes, output_size, 1 / 8, sampling_ratio)
+    torch.testing.assert_close(got, want)
+    assert got[1].abs().sum() == 0  # the box outside the map
+    grad = torch.randn(want.shape, generator=gen, dtype=torch.float64)
+    (g_want,) = torch.autograd.grad(want, feats, grad)
+    (g_got,) = torch.autograd.grad(got, feats, grad)
+    torch.testing.assert_close(g_got, g_want)
+
+
+def test_fast_roi_align_is_torchvisions_in_evaluation(monkeypatch):
+    import taskverify.models.detector as det
+
+    gen = torch.Generator().manual_seed(1)
+    feats = {"0": torch.randn(3, 4, 20, 25, generator=gen)}
+    boxes = _roi_boxes(gen)
+    pool = FastTrainRoIAlign(7)
+    calls = []
+    monkeypatch.setattr(
+        det, "separable_roi_align", lambda *a: calls.append(1) or separable_roi_align(*a)
+    )
+    trained = pool.train()(feats, boxes, [(160, 200)] * 3)
+    evaluated = pool.eval()(feats, boxes, [(160, 200)] * 3)
+    assert len(calls) == 1  # the separable products in training only
+    torch.testing.assert_close(trained, evaluated, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="sampling_ratio"):
+        separable_roi_align(feats["0"], boxes, 7, 1 / 8, 0)
 
 
 def test_agnostic_box_predictor_shares_one_box():

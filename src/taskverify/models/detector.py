@@ -240,12 +240,133 @@ class AgnosticBoxPredictor(nn.Module):
         return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
 
 
+def _bin_weights(
+    start: torch.Tensor, length: torch.Tensor, bins: int, samples: int, size: int
+) -> torch.Tensor:
+    """RoI-align's interpolation weights along one axis, averaged over each bin's samples.
+
+    Parameters
+    ----------
+    start, length : tensors, shape (R,)
+        The RoIs' start and length along the axis, in feature-map cells (``length`` >= 1).
+    bins, samples : int
+        Output bins and sampling points per bin.
+    size : int
+        The feature map's extent along the axis.
+
+    Returns
+    -------
+    tensor, shape (R, bins, size)
+        ``w[r, i, h]``: the weight of feature row ``h`` in bin ``i`` of RoI ``r``, with the
+        bilinear interpolation and border rules of torchvision's CPU and CUDA kernels
+        (a sample more than one cell outside the map counts as zero, one between -1 and 0
+        or past the last cell is clamped to it).
+    """
+    dt, dev = start.dtype, start.device
+    offs = torch.arange(bins, device=dev, dtype=dt)[:, None] + (
+        torch.arange(samples, device=dev, dtype=dt)[None, :] + 0.5
+    ) / samples
+    y = start[:, None, None] + (length / bins)[:, None, None] * offs  # (R, bins, samples)
+    valid = ((y >= -1.0) & (y <= size)).to(dt) / samples
+    y = y.clamp(min=0.0)
+    low = y.floor().long()
+    at_end = low >= size - 1
+    low = low.clamp(max=size - 1)
+    high = torch.where(at_end, low, low + 1)
+    frac = torch.where(at_end, torch.zeros_like(y), y - low.to(dt))
+    w = torch.zeros(start.shape[0], bins, size, device=dev, dtype=dt)
+    w.scatter_add_(2, low, (1.0 - frac) * valid)
+    w.scatter_add_(2, high, frac * valid)
+    return w
+
+
+def separable_roi_align(
+    features: torch.Tensor,
+    boxes: Sequence[torch.Tensor],
+    output_size: int,
+    spatial_scale: float,
+    sampling_ratio: int,
+) -> torch.Tensor:
+    """:func:`torchvision.ops.roi_align` (``aligned=False``, ``sampling_ratio`` > 0) as two
+    matrix products per image, for a faster backward pass.
+
+    RoI-align's value in bin ``(i, j)`` is the mean of bilinear samples on a regular grid,
+    and bilinear weights factor into a row and a column weight, so a RoI's pooled features
+    are ``A_y F A_x^T`` with ``A_y`` (bins x H) and ``A_x`` (bins x W) the per-axis weights
+    averaged over each bin's samples. torchvision's CPU backward scatters every sample's
+    four weighted gradients one by one: it took 74 ms of a 230 ms quick-profile training
+    step (4 images, 192 RoIs of 7 x 7 on a 96 x 20 x 25 map, 2 CPU threads); forward and
+    backward through these products take about 21 ms, equal to torchvision's to 1e-5.
+    The boxes carry no gradient (the RPN's proposals are detached), as in torchvision.
+
+    Parameters
+    ----------
+    features : tensor, shape (B, C, H, W)
+    boxes : sequence of B tensors, shape (N_b, 4)
+        ``x1, y1, x2, y2`` in input-image pixels, per image.
+    output_size : int
+        Side of the pooled grid.
+    spatial_scale : float
+        Feature cells per input pixel.
+    sampling_ratio : int
+        Samples per bin along each axis (> 0).
+
+    Returns
+    -------
+    tensor, shape (sum N_b, C, output_size, output_size)
+    """
+    if sampling_ratio <= 0:
+        raise ValueError(f"sampling_ratio must be positive, got {sampling_ratio}")
+    height, width = features.shape[-2:]
+    out = []
+    for b, bx in enumerate(boxes):
+        with torch.no_grad():
+            s = bx.detach().to(features.dtype) * spatial_scale
+            ay = _bin_weights(
+                s[:, 1], (s[:, 3] - s[:, 1]).clamp(min=1.0), output_size, sampling_ratio, height
+            )
+            ax = _bin_weights(
+                s[:, 0], (s[:, 2] - s[:, 0]).clamp(min=1.0), output_size, sampling_ratio, width
+            )
+        rows = torch.einsum("chw,rjw->rchj", features[b], ax)
+        out.append(torch.einsum("rih,rchj->rcij", ay, rows))
+    return torch.cat(out)
+
+
+class FastTrainRoIAlign(MultiScaleRoIAlign):
+    """torchvision's single-map :class:`~torchvision.ops.MultiScaleRoIAlign`, computed by
+    :func:`separable_roi_align` while training.
+
+    The same function either way (to 1e-5); in evaluation, scripting and ONNX export it is
+    torchvision's own module and kernel, so inference and the exported graph are unchanged.
+    The scale is inferred as torchvision does (the nearest power of two of feature size
+    over image size).
+    """
+
+    def __init__(self, output_size: int, sampling_ratio: int = 2):
+        super().__init__(["0"], output_size=output_size, sampling_ratio=sampling_ratio)
+
+    def forward(
+        self,
+        x: dict[str, torch.Tensor],
+        boxes: list[torch.Tensor],
+        image_shapes: list[tuple[int, int]],
+    ) -> torch.Tensor:
+        if not self.training or torch.jit.is_scripting() or torch.jit.is_tracing():
+            return super().forward(x, boxes, image_shapes)
+        feat = x["0"]
+        height = max(s[0] for s in image_shapes)
+        scale = 2.0 ** round(math.log2(feat.shape[-2] / height))
+        return separable_roi_align(feat, boxes, self.output_size[0], scale, self.sampling_ratio)
+
+
 def build_roi_pool(kind: str, size: int) -> nn.Module:
-    """``"pool"`` (:class:`RoIPool`) or ``"align"`` (torchvision's RoI-align, 2 samples)."""
+    """``"pool"`` (:class:`RoIPool`) or ``"align"`` (RoI-align, 2 samples per bin axis;
+    :class:`FastTrainRoIAlign`)."""
     if kind == "pool":
         return RoIPool(size)
     if kind == "align":
-        return MultiScaleRoIAlign(["0"], output_size=size, sampling_ratio=2)
+        return FastTrainRoIAlign(size, sampling_ratio=2)
     raise InputError(None, f"unknown RoI pooling {kind!r}; known: pool, align")
 
 

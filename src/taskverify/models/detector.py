@@ -263,9 +263,10 @@ def _bin_weights(
         or past the last cell is clamped to it).
     """
     dt, dev = start.dtype, start.device
-    offs = torch.arange(bins, device=dev, dtype=dt)[:, None] + (
-        torch.arange(samples, device=dev, dtype=dt)[None, :] + 0.5
-    ) / samples
+    offs = (
+        torch.arange(bins, device=dev, dtype=dt)[:, None]
+        + (torch.arange(samples, device=dev, dtype=dt)[None, :] + 0.5) / samples
+    )
     y = start[:, None, None] + (length / bins)[:, None, None] * offs  # (R, bins, samples)
     valid = ((y >= -1.0) & (y <= size)).to(dt) / samples
     y = y.clamp(min=0.0)

@@ -9,6 +9,10 @@ Baselines, measured in the same process on the same batches:
   4-output regressor on the paper's 227 x 227 crops (what the paper profile's network is,
   minus the class one-hot).
 
+The quick detector is timed twice: as built (RoI-align by ``FastTrainRoIAlign``'s matrix
+products in training) and with torchvision's own RoI-align kernel, the ratio of the two
+being that module's gain.
+
 Each model trains ``--steps`` SGD steps after ``--warmup`` untimed ones, data loading from
 the JPEG files included (the same loader for all). Prints images (or crops) per second and
 the ratio to the baseline.
@@ -28,6 +32,7 @@ from functools import partial
 from pathlib import Path
 
 import torch
+from torchvision.ops import MultiScaleRoIAlign
 
 from taskverify.config import Config, TrainConfig
 from taskverify.models.data import CocoSamples
@@ -142,6 +147,18 @@ def main() -> None:
         run_detector(
             f"taskverify small, quick profile ({quick.detector_min_size} px)",
             build_detector(names, quick),
+            quick.detector_lr,
+        )
+        # The same network pooling with torchvision's RoI-align kernel in training too
+        # (what FastTrainRoIAlign replaces there; both compute the same function).
+        torch.manual_seed(0)
+        tv_pool = build_detector(names, quick)
+        tv_pool.roi_heads.box_roi_pool = MultiScaleRoIAlign(
+            ["0"], output_size=quick.detector_roi_size, sampling_ratio=2
+        )
+        run_detector(
+            "  the same, torchvision's RoI-align kernel in training",
+            tv_pool,
             quick.detector_lr,
         )
         if args.paper:

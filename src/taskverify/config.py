@@ -144,8 +144,11 @@ class TrainConfig:
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     # 1500 -> 3000 steps (RoI max-pooling): insertion F1 0.18 -> 0.54 (quick eval set); with
     # RoI-align, 48 RoIs per image and 500/250 proposals, 2400 steps cost as much as those
-    # 3000 and took the insertion box-centre error from 10.6 to 5.7 px (F1 alike)
-    detector_iterations: int = 2250
+    # 3000 and took the insertion box-centre error from 10.6 to 5.7 px (F1 alike). With
+    # RoI-align's faster backward (models.detector.FastTrainRoIAlign) 3000 steps cost less
+    # than 2250 did: on the same images, validation recall 0.60 -> 0.65, success F1
+    # (insertion / plier_strip / toolbox) 0.38 / 0.65 / 0.00 -> 0.50 / 0.64 / 0.44
+    detector_iterations: int = 3000
     detector_batch: int = 4
     detector_lr: float = 0.02
     detector_warmup: int = 100

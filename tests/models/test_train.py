@@ -97,6 +97,22 @@ def test_other_settings_start_over(toy_coco, tiny_cfg, tmp_path):
     assert saved["train"]["detector_lr"] == 0.005
 
 
+def test_settings_of_the_other_network_keep_a_checkpoint(toy_coco, tiny_cfg, tmp_path):
+    train_detector(toy_coco, tmp_path / "det", tiny_cfg, seed=0)
+    train_regressor(toy_coco, tmp_path / "reg", TOY_SYMMETRY_ORDERS, tiny_cfg, seed=0)
+    regressor_changed = dataclasses.replace(tiny_cfg, regressor_lr=0.003, angle_weight=2.0)
+    detector_changed = dataclasses.replace(tiny_cfg, detector_lr=0.005)
+    kept = train_detector(toy_coco, tmp_path / "det", regressor_changed, seed=0)
+    assert kept.seconds == 0.0  # the detector's own settings are the same: not retrained
+    kept = train_regressor(
+        toy_coco, tmp_path / "reg", TOY_SYMMETRY_ORDERS, detector_changed, seed=0
+    )
+    assert kept.seconds == 0.0
+    shared = dataclasses.replace(tiny_cfg, weight_decay=1e-3)  # used by both
+    again = train_regressor(toy_coco, tmp_path / "reg", TOY_SYMMETRY_ORDERS, shared, seed=0)
+    assert again.seconds > 0
+
+
 def test_other_data_start_over(toy_coco, tiny_cfg, tmp_path):
     # Same number of images, one annotation moved: the checkpoint must not be reused.
     first = train_detector(toy_coco, tmp_path / "det", tiny_cfg)

@@ -342,8 +342,20 @@ def _fmt(entry: dict[str, Any]) -> str:
     )
 
 
+# Settings of the other network: a detector checkpoint stays valid when only the
+# regressor's settings change, and the other way round.
+_OTHER_NETWORK = {
+    "detector": ("regressor_", "angle_weight"),
+    "regressor": ("detector_",),
+}
+
+
 def _hash(kind: str, cfg: TrainConfig, *extra: Any) -> str:
-    d = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _NOT_HASHED}
+    d = {
+        k: v
+        for k, v in dataclasses.asdict(cfg).items()
+        if k not in _NOT_HASHED and not k.startswith(_OTHER_NETWORK[kind])
+    }
     return config_hash(d, kind, *extra)
 
 

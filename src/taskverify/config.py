@@ -204,7 +204,7 @@ class TrainConfig:
 class StatusConfig:
     """Runtime status estimation."""
 
-    success_threshold: float = 0.7
+    success_threshold: float = 0.5  # more likely than not (0.7 before, see README)
     detection_threshold: float = 0.3
 
 

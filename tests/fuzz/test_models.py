@@ -124,6 +124,9 @@ def test_model_folder_manifest(data, base_checkpoints, scratch):
                 {"class_names": names[:1]},
                 {"success_threshold": 2.0},
                 {"detection_threshold": -1},
+                {"success_hides_object": {"nope": True}},
+                {"success_hides_object": {names[0].split("/")[0]: "yes"}},
+                {"success_hides_object": [True]},
             ]
         )
         doc = (

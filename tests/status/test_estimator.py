@@ -51,7 +51,7 @@ def box_center_regressor(image, boxes, classes):
     return np.c_[(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.zeros(len(b))]
 
 
-def make(per_cam, promps=None, threshold=0.7):
+def make(per_cam, promps=None, threshold=0.7, hides_object=None):
     specs = {t: load_task(t) for t in ("insertion", "toolbox", "plier_strip")}
 
     def detector(images):
@@ -64,6 +64,7 @@ def make(per_cam, promps=None, threshold=0.7):
         {t: CAMS for t in specs},
         promps,
         success_threshold=threshold,
+        hides_object=hides_object,
     )
 
 
@@ -86,6 +87,31 @@ def test_success_is_fused_over_cameras():
     one = make({"base": scene_detections("base", success=0.9), "side": scene_detections("side")})
     s = one.assess(frames())  # mean of 0.9 and 0 is below 0.7
     assert s.status is Status.IN_PROGRESS
+
+
+def test_a_separate_object_contradicts_a_success_that_hides_it():
+    # insertion: the object (0.9 in scene_detections) is seen beside a success of 0.8
+    seen = {c: scene_detections(c, success=0.8) for c in CAMS}
+    assert make(seen, threshold=0.5).assess(frames()).status is Status.SUCCESS
+    doubted = make(seen, threshold=0.5, hides_object={"insertion": True}).assess(frames())
+    assert doubted.status is Status.IN_PROGRESS  # min(0.8, 1 - 0.9) = 0.1
+    hidden = {c: scene_detections(c, success=0.8, with_object=False) for c in CAMS}
+    s = make(hidden, threshold=0.5, hides_object={"insertion": True}).assess(frames())
+    assert s.status is Status.SUCCESS and s.confidence == pytest.approx(0.8)
+    weak = {c: scene_detections(c, success=0.8) for c in CAMS}
+    for dets in weak.values():
+        dets[0]["score"] = 0.6  # an unsure object: min(0.8, 1 - 0.6)
+    s = make(weak, threshold=0.5, hides_object={"insertion": True}).assess(frames())
+    assert s.status is Status.IN_PROGRESS
+    s = make(weak, threshold=0.35, hides_object={"insertion": True}).assess(frames())
+    assert s.status is Status.SUCCESS and s.confidence == pytest.approx(0.4)
+
+
+def test_the_hidden_object_rule_is_not_applied_to_merged_classes():
+    # toolbox: object and target are one class, always detected; the rule would never pass
+    per_cam = {c: scene_detections(c, success=0.8, task="toolbox") for c in CAMS}
+    est = make(per_cam, threshold=0.5, hides_object={"toolbox": True})
+    assert est.assess(frames(), task="toolbox").status is Status.SUCCESS
 
 
 def test_unknown_when_target_missing_everywhere():

@@ -2,7 +2,8 @@
 
 ::
 
-    MODEL_DIR/estimator.json        version, tasks, classes, thresholds
+    MODEL_DIR/estimator.json        version, tasks, classes, thresholds, which tasks'
+                                    success hides the object
     MODEL_DIR/detector/             Faster R-CNN checkpoint (safetensors + config.json)
     MODEL_DIR/regressor/            pose regressor checkpoint
     MODEL_DIR/tasks/<task>.toml     the task specs it was trained for
@@ -101,4 +102,11 @@ def read_manifest(model_dir: str | os.PathLike) -> dict[str, Any]:
         v = doc[key]
         if isinstance(v, bool) or not 0.0 <= v <= 1.0:
             raise InputError(path, f"expected a number in [0, 1], got {v!r}", key)
+    hides = doc.setdefault("success_hides_object", {})  # absent in older folders: none
+    if not isinstance(hides, dict) or not all(
+        t in doc["tasks"] and isinstance(v, bool) for t, v in hides.items()
+    ):
+        raise InputError(
+            path, f"expected task name -> true/false, got {hides!r}", "success_hides_object"
+        )
     return doc

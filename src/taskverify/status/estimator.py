@@ -10,6 +10,16 @@ Rules (documented choices):
 
 * Success score: per camera, the best success-class detection; fused over the cameras given
   by their mean (a camera that sees no success contributes 0), so both views must agree.
+* A finished task that hides the object (``hides_object``: a peg in its hole; measured per
+  task by ``train`` on the success captures, see
+  :func:`taskverify.status.pipeline.success_object_scores`): the success score is
+  ``min(s, 1 - o)``, with ``o`` the object class's score fused the same way: success is
+  seen *and* no separate object is. The success class alone takes an object held over or
+  against its target for the finished task (a peg standing on its block beside the hole);
+  the object class, trained never to see the hidden object as one, does not. On the quick
+  evaluation set this took the insertion success F1 from 0.50 / 0.38 / 0.29 to 0.75 / 0.81 /
+  0.74 (three models, threshold 0.5); where the finished task leaves the object in view
+  (pliers on a strip, a closed toolbox) it would hurt, and is not applied.
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.
@@ -55,6 +65,10 @@ class TaskStatusEstimator:
     cameras : dict task name -> dict camera name -> PinholeCamera
     promps : dict task name -> ProMP of the relative position (3-D), optional
     success_threshold, detection_threshold : float
+    static_target : bool
+        Remember the resting target's pose across calls (see the module docstring).
+    hides_object : dict task name -> bool, optional
+        Tasks whose finished state hides the object (see the module docstring).
     """
 
     def __init__(
@@ -64,9 +78,10 @@ class TaskStatusEstimator:
         specs: Mapping[str, TaskSpec],
         cameras: Mapping[str, Mapping[str, PinholeCamera]],
         promps: Mapping[str, ProMP] | None = None,
-        success_threshold: float = 0.7,
+        success_threshold: float = 0.5,
         detection_threshold: float = 0.5,
         static_target: bool = False,
+        hides_object: Mapping[str, bool] | None = None,
     ):
         self.detector = detector
         self.regressor = regressor
@@ -76,6 +91,7 @@ class TaskStatusEstimator:
         self.success_threshold = float(success_threshold)
         self.detection_threshold = float(detection_threshold)
         self.static_target = bool(static_target)
+        self.hides_object = {t: bool(v) for t, v in (hides_object or {}).items()}
         self._targets: dict[str, list[Pose2D]] = {}
 
     def reset(self) -> None:
@@ -159,6 +175,7 @@ class TaskStatusEstimator:
         kw = {
             "success_threshold": man["success_threshold"],
             "detection_threshold": man["detection_threshold"],
+            "hides_object": man["success_hides_object"],
             **overrides,
         }
         est = cls(detector, regressor, specs, cams, promps, **kw)
@@ -178,7 +195,8 @@ class TaskStatusEstimator:
         task = task or self._most_likely_task(detections)
         spec = self.specs[task]
         per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
-        success = self._success_score(per_cam)
+        hides = self.hides_object.get(task, False) and not spec.merged  # the part is the target too
+        success = self._success_score(per_cam, hides)
         obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
         if self.static_target:
             tgt = self._remembered_targets(tgt)
@@ -243,12 +261,19 @@ class TaskStatusEstimator:
             )
         return out
 
-    def _success_score(self, per_cam: dict[str, list[Detection]]) -> float:
-        best = [
-            max((d.score for d in ds if d.label == "success"), default=0.0)
-            for ds in per_cam.values()
-        ]
-        return float(np.mean(best)) if best else 0.0
+    def _success_score(self, per_cam: dict[str, list[Detection]], hides_object: bool) -> float:
+        if not per_cam:
+            return 0.0
+
+        def fused(label: str) -> float:
+            best = [
+                max((d.score for d in ds if d.label == label), default=0.0)
+                for ds in per_cam.values()
+            ]
+            return float(np.mean(best))
+
+        success = fused("success")
+        return min(success, 1.0 - fused("object")) if hides_object else success
 
     def _regress_poses(self, spec, per_cam, images):
         obj_pose: dict[str, Pose2D] = {}

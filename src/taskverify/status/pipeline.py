@@ -18,6 +18,53 @@ from taskverify.tasks import TaskSpec, category_names
 from taskverify.types import is_finite_number as finite_number
 
 MIN_DEMO_FRAMES = 5  # a demonstration with fewer triangulated frames is not used
+HIDDEN_OBJECT_SCORE = 0.5  # below this on the success captures, success hides the object
+
+
+def success_object_scores(
+    detector, ws: Workspace, specs: Sequence[TaskSpec], batch: int = 8
+) -> dict[str, float]:
+    """Per task, the median object-class score of ``detector`` on its success captures.
+
+    Every frame and camera of ``DIR/recordings/<task>/success/`` counts (the user's images
+    of the finished task; no ground truth is read). A task without success captures, or
+    whose object and target share a class (the toolbox's parts), is left out.
+    :func:`train_stage` keeps, per task, whether this is below ``HIDDEN_OBJECT_SCORE``:
+    the finished task then hides the object (a peg in its hole), and the estimator takes a
+    separately detected object as evidence against success (see
+    :mod:`taskverify.status.estimator`). Measured on the quick profile's models: insertion
+    0.12-0.19, plier_strip 0.67-0.82 (three trainings).
+
+    Parameters
+    ----------
+    detector : FasterRCNN
+        The trained detector (:func:`taskverify.models.detect` runs it).
+    """
+    from taskverify.dataset import find_episodes
+    from taskverify.models import detect
+
+    out = {}
+    for spec in specs:
+        folder = ws.recordings(spec.name) / "success"
+        if spec.merged or not folder.is_dir():  # merged: the object's class is the target's
+            continue
+        images = [
+            ep.image(i, cam)
+            for ep in find_episodes(folder)
+            if ep.kind == "success"
+            for i in range(len(ep))
+            for cam in ep.cameras
+        ]
+        if not images:
+            continue
+        name = f"{spec.name}/{spec.classes['object']}"
+        best = [
+            max((d["score"] for d in dets if d["class_name"] == name), default=0.0)
+            for start in range(0, len(images), batch)
+            for dets in detect(detector, images[start : start + batch], score_threshold=0.05)
+        ]
+        out[spec.name] = float(np.median(best))
+    return out
 
 
 def relative_trajectories(
@@ -114,6 +161,7 @@ def train_stage(
         progress=progress,
     )
     t2 = time.perf_counter()
+    hidden = success_object_scores(det.model, ws, specs)
     promps = {s.name: fit_task_promp(ws, s) for s in specs}
     cameras = {s.name: read_cameras(ws.cameras_json(s.name)) for s in specs}
     write_bundle(
@@ -124,7 +172,12 @@ def train_stage(
         names,
         cfg.status.success_threshold,
         cfg.status.detection_threshold,
-        extra={"profile": cfg.profile_name, "seed": cfg.seed},
+        extra={
+            "profile": cfg.profile_name,
+            "seed": cfg.seed,
+            "success_object_score": hidden,
+            "success_hides_object": {t: v < HIDDEN_OBJECT_SCORE for t, v in hidden.items()},
+        },
     )
     t3 = time.perf_counter()
     export_s = None
@@ -137,6 +190,7 @@ def train_stage(
         "detector_s": t1 - t0,
         "regressor_s": t2 - t1,
         "export_s": export_s,
+        "success_object_score": hidden,
         "detector": _last(det),
         "regressor": _last(reg),
     }

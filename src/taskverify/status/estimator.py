@@ -17,8 +17,10 @@ Rules (documented choices):
   seen *and* no separate object is. The success class alone takes an object held over or
   against its target for the finished task (a peg standing on its block beside the hole);
   the object class, trained never to see the hidden object as one, does not. On the quick
-  evaluation set this took the insertion success F1 from 0.50 / 0.38 / 0.29 to 0.75 / 0.81 /
-  0.74 (three models, threshold 0.5); where the finished task leaves the object in view
+  evaluation set of three models, the insertion success F1 went from 0.56 / 0.61 / 0.61
+  (the success class alone, threshold 0.5; 0.50 / 0.38 / 0.29 at 0.7) to 0.75 / 0.81 /
+  0.74 (threshold 0.5), the area under the ROC curve from 0.64 / 0.54 / 0.50 to 0.89 /
+  0.91 / 0.80; where the finished task leaves the object in view
   (pliers on a strip, a closed toolbox) it would hurt, and is not applied.
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).

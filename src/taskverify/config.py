@@ -121,6 +121,13 @@ class SynthConfig:
     distractors: int = 2
     occlusion_probability: float = 0.3
     success_fraction: float = 0.35
+    # Labelled parts pasted in another hue (see synth.generator); off by default: at 0.5,
+    # two trainings each (seeds 0, 1, the same images) gave success F1 insertion 0.87 / 0.85
+    # (0.75 / 0.81 without), plier_strip 0.61 / 0.62 (0.60 / 0.64), toolbox 0.67 / 0.33
+    # (0.55 / 0.38), no better on the novel instances it was meant for (insertion 0.70 /
+    # 0.64 against 0.88 / 0.65; toolbox 0 in all four) and worse positions (toolbox box
+    # centre 15.7 / 47.6 px against 10.8 / 20.8)
+    recolor_probability: float = 0.0
     demonstration_frames: bool = True  # also train on the labelled demo frames (synth.real)
     image_format: str = ".jpg"
 

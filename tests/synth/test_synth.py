@@ -219,3 +219,41 @@ def test_paste_region_and_full_mask_agree():
     assert res.area > full.sum()  # truncated at the right edge: part of it is outside
     miss = paste(img, cut, -500.0, -500.0, 0.0, 1.0, "none", np.random.default_rng(0))
     assert miss.mask.sum() == 0 and miss.local.size == 0 and miss.area > 0
+
+
+def test_recolored_turns_the_hue_and_keeps_the_rest():
+    from taskverify.synth.compose import recolored
+
+    cut = bar_cutout(30, 8, (200, 30, 30), "object")  # red, with a darker red stripe
+    cut.rgba[2:4, 2:8, :3] = 128  # a grey patch
+    out = recolored(cut, 0.5, 1.0)
+    assert out.center == cut.center and out.theta == cut.theta and out.role == cut.role
+    np.testing.assert_array_equal(out.rgba[..., 3], cut.rgba[..., 3])
+    np.testing.assert_array_equal(out.rgba[2:4, 2:8, :3], cut.rgba[2:4, 2:8, :3])  # grey stays
+    r, g, b = out.rgba[6, 20, :3].astype(int)
+    assert r < 60 and g > 150 and b > 150  # red -> cyan
+    pale = recolored(cut, 0.0, 0.0).rgba[6, 20, :3].astype(int)
+    assert pale.max() - pale.min() <= 2  # no saturation: grey
+    assert cut.rgba[6, 20, 0] == 200  # the original is not changed
+
+
+def _label_hues(gen, n=30):
+    hues = []
+    for i in range(n):
+        s = gen.sample(i, with_masks=True)
+        hsv = cv2.cvtColor(s.image, cv2.COLOR_RGB2HSV)
+        for lab in s.labels:
+            if lab["role"] == "object":
+                h = hsv[..., 0][lab["mask"]].astype(float) * np.pi / 90  # radians
+                hues.append(np.angle(np.mean(np.exp(1j * h))))
+    return np.asarray(hues)
+
+
+def test_generator_recolours_labelled_parts():
+    def spread(h):  # circular standard deviation of the parts' mean hues
+        return np.sqrt(-2 * np.log(np.abs(np.mean(np.exp(1j * h)))))
+
+    same = _label_hues(make_gen(recolor_probability=0.0, distractors=0))
+    varied = _label_hues(make_gen(recolor_probability=1.0, distractors=0))
+    assert len(same) > 5 and len(varied) > 5
+    assert spread(varied) > 2 * spread(same) + 0.3

@@ -13,6 +13,7 @@ Blends (Dwibedi et al., ICCV 2017: several blends of the same scene beat any one
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -45,6 +46,31 @@ class Cutout:
             raise ValueError(f"cut-out must be (h, w, 4) uint8 RGBA, got {a.dtype} {a.shape}")
         if not (a[..., 3] > 0).any():
             raise ValueError("cut-out has an empty mask")
+
+
+def recolored(cut: Cutout, hue_shift: float, saturation: float) -> Cutout:
+    """``cut`` with its colours turned about the hue circle and its saturation scaled.
+
+    Parameters
+    ----------
+    cut : Cutout
+    hue_shift : float
+        Fraction of the hue circle, in [0, 1) (0.5: red becomes cyan).
+    saturation : float
+        Factor on the saturation (clipped to the valid range); grey parts stay grey.
+
+    Returns
+    -------
+    Cutout
+        A copy with new RGB (alpha, centre and labels unchanged).
+    """
+    hsv = cv2.cvtColor(np.ascontiguousarray(cut.rgba[..., :3]), cv2.COLOR_RGB2HSV)
+    h = (hsv[..., 0].astype(np.int32) + int(round(hue_shift * 180))) % 180  # OpenCV: 0-179
+    hsv[..., 0] = h.astype(np.uint8)
+    hsv[..., 1] = np.clip(hsv[..., 1] * float(saturation), 0, 255).astype(np.uint8)
+    rgba = cut.rgba.copy()
+    rgba[..., :3] = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    return dataclasses.replace(cut, rgba=rgba)
 
 
 def paste_matrix(cut: Cutout, x: float, y: float, rotation: float, scale: float) -> np.ndarray:

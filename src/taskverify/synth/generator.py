@@ -11,8 +11,9 @@ written to disk with the same results. What goes into an image (DESIGN 1 "synth"
   moved together by a placement shift, since targets move between episodes;
 * distractors: parts of other tasks (labelled with their own classes), random shapes and
   arm-like bars (unlabelled); a hand-like occluder over the object; truncation at the borders;
-* a blend per paste (:data:`taskverify.synth.compose.BLENDS`) and photometric jitter
-  (albumentations).
+* a blend per paste (:data:`taskverify.synth.compose.BLENDS`), labelled parts recoloured
+  with probability ``recolor_probability`` (a random turn of the hue circle, saturation
+  x 0.6-1.4) and photometric jitter (albumentations).
 
 Labels per part: category, role, instance, box of the *visible* mask, the true centre and
 theta (also when partly hidden), phase, visible fraction. A part whose visible fraction is
@@ -31,7 +32,7 @@ import numpy as np
 from taskverify.config import SynthConfig
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.synth.backgrounds import fit_to_size, procedural_background
-from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste
+from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste, recolored
 from taskverify.synth.sources import TaskSources
 
 MIN_VISIBLE = 0.3
@@ -172,6 +173,11 @@ class SynthGenerator:
         next_id = [1]
 
         def put(cut: Cutout, x, y, rot, scale, label: dict | None):
+            p = cfg.recolor_probability
+            if label is not None and p > 0 and rng.random() < p:
+                # another colour for the part: the detector must learn its shape too, as
+                # novel instances of a task come in other colours
+                cut = recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
             res = paste(
                 image,
                 cut,

@@ -33,7 +33,8 @@ def success_object_scores(
     the finished task then hides the object (a peg in its hole), and the estimator takes a
     separately detected object as evidence against success (see
     :mod:`taskverify.status.estimator`). Measured on the quick profile's models: insertion
-    0.12-0.19, plier_strip 0.67-0.82 (three trainings).
+    0.14-0.18, plier_strip 0.73-0.80 (four trainings, seeds 0 and 1, with and without
+    recolouring).
 
     Parameters
     ----------

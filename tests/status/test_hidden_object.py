@@ -29,7 +29,7 @@ def test_success_object_scores_are_medians_over_the_captures(tmp_path, monkeypat
     _capture(ws, "toolbox", "a", [50])  # merged classes: left out
     specs = [load_task(t) for t in ("insertion", "toolbox", "plier_strip")]  # plier: none
 
-    def fake_detect(model, images, score_threshold):
+    def fake_detect(model, images, score_threshold, batch_size):
         # the object's score is the image's grey level / 100, beside a confident success
         return [
             [

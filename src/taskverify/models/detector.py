@@ -182,6 +182,13 @@ def _normal_init(module: nn.Module, std: float) -> None:
                 nn.init.zeros_(m.bias)
 
 
+def _feature_scale(features: torch.Tensor, image_shapes: list[tuple[int, int]]) -> float:
+    """Feature cells per input pixel, inferred as torchvision's poolers do: the power of two
+    nearest to the feature map's height over the tallest image's."""
+    height = max(s[0] for s in image_shapes)
+    return 2.0 ** round(math.log2(features.shape[-2] / height))
+
+
 class RoIPool(nn.Module):
     """Fast R-CNN's RoI max-pooling over one feature map, as FasterRCNN's ``box_roi_pool``.
 
@@ -209,9 +216,7 @@ class RoIPool(nn.Module):
     ) -> torch.Tensor:
         """features {"0": (B, C, h, w)}, boxes per image (N_i, 4) -> (sum N_i, C, s, s)."""
         x = features["0"]
-        height = max(s[0] for s in image_shapes)
-        scale = 2.0 ** round(math.log2(x.shape[-2] / height))
-        return roi_pool(x, boxes, self.output_size, scale)
+        return roi_pool(x, boxes, self.output_size, _feature_scale(x, image_shapes))
 
 
 class AgnosticBoxPredictor(nn.Module):
@@ -356,8 +361,7 @@ class FastTrainRoIAlign(MultiScaleRoIAlign):
         if not self.training or torch.jit.is_scripting() or torch.jit.is_tracing():
             return super().forward(x, boxes, image_shapes)
         feat = x["0"]
-        height = max(s[0] for s in image_shapes)
-        scale = 2.0 ** round(math.log2(feat.shape[-2] / height))
+        scale = _feature_scale(feat, image_shapes)
         return separable_roi_align(feat, boxes, self.output_size[0], scale, self.sampling_ratio)
 
 

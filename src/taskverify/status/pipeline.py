@@ -61,8 +61,7 @@ def success_object_scores(
         name = f"{spec.name}/{spec.classes['object']}"
         best = [
             max((d["score"] for d in dets if d["class_name"] == name), default=0.0)
-            for start in range(0, len(images), batch)
-            for dets in detect(detector, images[start : start + batch], score_threshold=0.05)
+            for dets in detect(detector, images, score_threshold=0.05, batch_size=batch)
         ]
         out[spec.name] = float(np.median(best))
     return out

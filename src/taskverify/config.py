@@ -246,6 +246,13 @@ class GuideConfig:
     random_motion_m: float = 0.004  # radius of the random lateral offsets (paper: 1e-4);
     # it spans the learned goal's ~3 mm lateral offset (see taskverify.control.controller)
     random_yaw_rad: float = 0.04  # range of their turn about the vertical
+    # the end: a search by touch around the goal estimate (before the random motions)
+    search_radius_m: float = 0.012  # probes within this distance of the goal estimate; 0: off
+    search_pitch_m: float = 0.0015  # grid spacing of the probes (a 1 mm clearance catches 1 mm)
+    search_yaws_rad: tuple[float, ...] = (0.0, 0.035, -0.035)  # turns tried at each probe
+    # (objects that are not round); they span the prior's yaw error of up to 0.05 rad
+    search_lift_m: float = 0.002  # lift above the touched surface before moving across
+    search_drop_m: float = 0.003  # a descent this far below the surface without contact: in
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)
     # calibration error of the trials (taskverify.world.calibration): drawn in [e/2, e]; 15 mm

@@ -20,6 +20,7 @@ TARGET = np.array([0.6, 0.0, 0.02])
 GOAL_REL = np.array([0.0, 0.0, 0.03])
 CENTRE_IN_TOOL = np.array([0.0, 0.0, 0.05])
 DOWN = Rotation.from_euler("x", np.pi)  # tool z pointing down, like a gripper
+FLOOR_Z = (TARGET + GOAL_REL)[2] - 0.002  # the hole's bottom, for the object's centre
 
 
 def centre_of(pose: Pose3D) -> np.ndarray:
@@ -73,6 +74,33 @@ class PointRobot:
         return None if q[0] > 5.0 else q
 
 
+class HoleRobot(PointRobot):
+    """A point robot over a block with a hole: the object's centre stops 2 cm above the goal
+    (the block's top) unless it is within ``clearance`` across of the hole's axis (the goal),
+    where it goes down to the hole's bottom 2 mm below the goal. The block top reaches
+    ``reach`` across from the hole; beyond it the object falls to the hole's bottom height
+    too (the table)."""
+
+    TOP = 0.02
+
+    def __init__(self, start: Pose3D, clearance: float = 0.001, reach: float = 0.05):
+        super().__init__(start, floor_z=FLOOR_Z)
+        self.clearance, self.reach = clearance, reach
+
+    def floor_at(self, centre: np.ndarray) -> float:
+        d = float(np.hypot(*(centre[:2] - (TARGET + GOAL_REL)[:2])))
+        return FLOOR_Z if (d <= self.clearance or d > self.reach) else FLOOR_Z + self.TOP
+
+    def move_to(self, pose: Pose3D) -> MoveResult:
+        self.floor_z = self.floor_at(centre_of(pose))
+        # the block's side: an object below its top cannot move across into it
+        if centre_of(self.pose)[2] < FLOOR_Z + self.TOP - 1e-9:
+            if self.floor_at(centre_of(self.pose)) != self.floor_z:
+                self.commands.append((self.pose, pose))
+                return MoveResult(False, True, self.pose, "contact", 0)
+        return super().move_to(pose)
+
+
 def true_relative(robot: PointRobot, target=TARGET) -> np.ndarray:
     return centre_of(robot.end_effector_pose()) - target
 
@@ -84,13 +112,21 @@ def is_done(robot: PointRobot, target=TARGET) -> bool:
 
 class ScriptedEstimator:
     """Answers from the fake scene, each call of a kind taken from ``kinds`` (cycled):
-    ``ok`` (the truth plus ``noise_m``; ``success`` when done), ``nan`` (a relative position
-    with NaN, as a duck-typed status), ``unknown``, ``jump`` (the truth plus up to +-0.5 m)."""
+    ``ok`` (the truth plus ``bias_m`` and ``noise_m``; ``success`` when done), ``nan`` (a
+    relative position with NaN, as a duck-typed status), ``unknown``, ``jump`` (the truth
+    plus up to +-0.5 m)."""
 
     def __init__(
-        self, robot: PointRobot, kinds=("ok",), noise_m: float = 0.0, seed: int = 0, target=TARGET
+        self,
+        robot: PointRobot,
+        kinds=("ok",),
+        noise_m: float = 0.0,
+        seed: int = 0,
+        target=TARGET,
+        bias_m=(0.0, 0.0, 0.0),
     ):
         self.robot = robot
+        self.bias_m = np.asarray(bias_m, float)
         self.target = np.asarray(target, float)
         self.kinds = list(kinds)
         self.noise_m = noise_m
@@ -111,7 +147,7 @@ class ScriptedEstimator:
             )
         if is_done(self.robot, self.target) and kind == "ok":
             return TaskStatus(Status.SUCCESS, 0.95, task, phase=1.0)
-        rel = true_relative(self.robot, self.target)
+        rel = true_relative(self.robot, self.target) + self.bias_m
         if kind == "jump":
             rel = rel + self.rng.uniform(-0.5, 0.5, 3)
         elif self.noise_m:

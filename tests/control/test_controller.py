@@ -15,13 +15,20 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
-from taskverify.control.controller import nearest_symmetric, relative_of, symmetric_turns
+from taskverify.control.controller import (
+    SEARCH_LOOKS,
+    nearest_symmetric,
+    relative_of,
+    search_offsets,
+    symmetric_turns,
+)
 from taskverify.types import Pose3D, Status, TaskStatus
 
 from .fakes import (
     CENTRE_IN_TOOL,
     GOAL_REL,
     TARGET,
+    HoleRobot,
     PointRobot,
     ScriptedEstimator,
     fake_promp,
@@ -163,8 +170,10 @@ def test_failure_is_declared_after_max_steps():
     assert result.status == Status.FAILURE
     assert result.steps == 17
     assert [r.step for r in result.records] == list(range(18))
-    assert {r.action for r in result.records[1:]} <= {"plan", "settle", "random"}
-    assert "random" in {r.action for r in result.records}  # the end: small random motions
+    assert {r.action for r in result.records[1:]} <= {"plan", "settle", "search", "random"}
+    # the end: a search by touch (a floor everywhere: nothing goes in), then random motions
+    assert [r.action for r in result.records].count("search") == 1
+    assert "random" in {r.action for r in result.records}
 
 
 def test_unknown_forever_holds_and_never_moves():
@@ -210,6 +219,78 @@ def test_open_loop_goes_to_the_prior_and_knows_nothing():
     assert not is_done(robot)  # 1 cm of calibration error misses the 1.5 mm tolerance
     with pytest.raises(ValueError, match="prior"):
         _controller(robot, est).run_open_loop()
+
+
+# ------------------------------------------------------------------------------ search
+def test_search_offsets_spiral_out_over_the_whole_disc():
+    offs = search_offsets(0.012, 0.0015)
+    r = np.linalg.norm(offs, axis=1)
+    assert np.all(np.diff(np.round(r, 9)) >= 0) and r[0] == 0.0 and r.max() <= 0.012 + 1e-12
+    assert abs(len(offs) - np.pi * (0.012 / 0.0015) ** 2) < 0.1 * len(offs)
+    assert len(np.unique(np.round(offs / 0.0015), axis=0)) == len(offs)  # a grid, no repeats
+    # every point of the disc is within half a diagonal of a probe
+    rng = np.random.default_rng(0)
+    a, rr = rng.uniform(-np.pi, np.pi, 2000), 0.011 * np.sqrt(rng.uniform(size=2000))
+    pts = np.stack([rr * np.cos(a), rr * np.sin(a)], 1)
+    nearest = np.min(np.linalg.norm(pts[:, None] - offs[None], axis=2), axis=1)
+    assert nearest.max() <= 0.0015 * np.sqrt(0.5) + 1e-9
+    np.testing.assert_array_equal(search_offsets(0.0, 0.0015), [[0.0, 0.0]])
+    with pytest.raises(ValueError, match="search_pitch_m"):
+        search_offsets(0.01, 0.0)
+
+
+@pytest.mark.parametrize("bias", [(0.006, 0.0, 0.0), (-0.004, 0.007, 0.0)])
+def test_a_search_by_touch_finds_a_hole_the_cameras_place_wrong(bias):
+    rng = np.random.default_rng(7)
+    robot = HoleRobot(start_pose(rng))
+    est = ScriptedEstimator(robot, bias_m=bias)  # sees everything shifted by the bias
+    result = _controller(robot, est, _prior(rng)).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    searches = [r for r in result.records if r.action == "search"]
+    assert searches and sum(r.probes for r in searches) > 10
+    assert result.records[-1].status == "success"
+    assert result.safety["refused"] == 0 and result.safety["checked"] == len(robot.commands)
+    # without the search the same loop jams on the block beside the hole
+    rng = np.random.default_rng(7)
+    start = start_pose(rng)
+    robot = HoleRobot(start)
+    cfg = dataclasses.replace(CFG, search_radius_m=0.0)
+    off = _controller(robot, ScriptedEstimator(robot, bias_m=bias), _prior(rng), cfg=cfg).run()
+    assert off.status == Status.FAILURE and not is_done(robot)
+    assert "search" not in {r.action for r in off.records}
+
+
+def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
+    rng = np.random.default_rng(8)
+    robot = HoleRobot(start_pose(rng))
+    est = ScriptedEstimator(robot, bias_m=(0.02, 0.0, 0.0))
+    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30)
+    result = _controller(robot, est, _prior(rng), cfg=cfg).run()
+    assert result.status == Status.FAILURE and not is_done(robot) and result.steps == 30
+    probes = sum(r.probes for r in result.records)
+    # every offset, at each turn (the fake object is not round)
+    assert probes == len(search_offsets(0.006, cfg.search_pitch_m)) * len(cfg.search_yaws_rad)
+    assert "random" in {r.action for r in result.records}
+
+
+def test_an_object_gone_in_waits_for_verification_then_the_search_goes_on():
+    rng = np.random.default_rng(9)
+    robot = HoleRobot(start_pose(rng))
+
+    class NeverDone(ScriptedEstimator):  # sees well, never calls it a success
+        def assess(self, frames, task=None):
+            rel = true_relative(self.robot) + np.array([0.005, 0.0, 0.0])
+            return TaskStatus(Status.IN_PROGRESS, 0.8, "fake", relative_position=rel)
+
+    cfg = dataclasses.replace(CFG, max_steps=30)
+    result = _controller(robot, NeverDone(robot), _prior(rng), cfg=cfg).run()
+    assert result.status == Status.FAILURE
+    acts = [r.action for r in result.records]
+    i = acts.index("search")
+    # in after the first search step: it stays and looks SEARCH_LOOKS times, then goes on
+    assert acts[i + 1 : i + 1 + SEARCH_LOOKS] == ["hold"] * SEARCH_LOOKS
+    assert acts[i + 1 + SEARCH_LOOKS] == "search"
+    assert result.safety["refused"] == 0
 
 
 # ------------------------------------------------------------------------------ property

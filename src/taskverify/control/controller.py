@@ -46,7 +46,9 @@ Rules (documented choices):
   ``min_success_phase`` or while the arm is farther than ``success_gate_m`` from its own
   goal estimate: the estimator's success class takes an object hovering over its target
   for the finished task (the quick model did so 6-9 cm above the hole), so such a claim is
-  used as an in-progress observation and the plan goes on.
+  used as an in-progress observation and the plan goes on. A claim right after a probe of
+  the search went in is believed wherever the goal estimate is: the robot felt the object
+  go below the surface, which a hovering object cannot.
 * **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
   jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
   and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
@@ -56,16 +58,23 @@ Rules (documented choices):
   clipped to 0.9 of the safety limits' step length and rotation, and every command passes
   :class:`~taskverify.control.safety.SafeRobot` first. A refused command is a hold.
 * **End.** After the plan's end (k = 1) without verified success: ``settle_attempts``
-  attempts at the goal estimate, then random ones around it. An attempt lifts the tool by
-  ``lift_m``, moves across to the attempt's position (offset uniformly within a disc of
-  radius ``random_motion_m``, turned by up to ``random_yaw_rad`` about the vertical), and
-  descends to ``press_m`` below the goal. The lift is needed because the kinematic contact
-  model stops a jammed peg instead of letting it slide into the hole. The paper's random
-  motions are +-0.1 mm; here they span the goal's lateral uncertainty, which is more than
-  the hole's 1 mm clearance: the goal learned from the extracted demonstrations is off the
-  true one by about 3 mm sideways for insertion, so even a perfect estimator's loop lands
-  beside the hole (with a ground-truth estimator, 10 trials of insertion ``same``: 2 with a
-  1.5 mm radius, 5 with 4 mm). Failure after ``max_steps`` steps without verified success.
+  attempts at the goal estimate, then a search by touch around it (:meth:`_search`), then
+  random attempts. An attempt lifts the tool by ``lift_m``, moves across to the attempt's
+  position (a random one is offset uniformly within a disc of radius ``random_motion_m``,
+  turned by up to ``random_yaw_rad`` about the vertical), and descends to ``press_m`` below
+  the goal. The lift is needed because the kinematic contact model stops a jammed peg
+  instead of letting it slide into the hole. The search probes a grid of spacing
+  ``search_pitch_m`` within ``search_radius_m`` of the goal estimate, nearest first, each
+  spot at the turns ``search_yaws_rad``, from just above the surface the settle attempts
+  touched; a probe that gets ``search_drop_m`` below that surface without contact has gone
+  in, and the cameras are asked. The paper's random motions are +-0.1 mm; the goal here is
+  less well known than that: the cameras' relative positions are off by about 1 cm, biased
+  more than noisy within a trial (quick-profile model, insertion ``same``), and the goal
+  learned from the extracted demonstrations is off the true one by about 3 mm sideways, more
+  than the hole's 1 mm clearance. The search is what a real arm does with its joint
+  readings (or a wrist force sensor) when vision brings it near but not into a hole; only
+  the cameras' verified success ends the trial. Failure after ``max_steps`` steps without
+  verified success (a search is one step, however many probes it makes).
 """
 
 from __future__ import annotations
@@ -86,6 +95,9 @@ from taskverify.errors import InputError, SafetyError
 from taskverify.motion import ProMP
 from taskverify.types import Pose3D, Status
 from taskverify.world.protocols import MoveResult, Robot
+
+SEARCH_LOOKS = 2  # extra observations of an object gone in before the search goes on
+SEARCH_JAM_M = 0.01  # an object stopped this far above the goal estimate has jammed
 
 # ------------------------------------------------------------------------------ maths
 
@@ -160,6 +172,28 @@ def nearest_symmetric(goal: Rotation, current: Rotation, order: int) -> Rotation
     return symmetric_turns(goal, current, order)[0]
 
 
+def search_offsets(radius: float, pitch: float) -> np.ndarray:
+    """Lateral offsets (n, 2) metres of a search by touch: the points of a square grid of
+    spacing ``pitch`` within ``radius`` of the centre, nearest first (ring by ring, each ring
+    by angle), so the probes spiral outwards from where the hole is most likely.
+
+    Parameters
+    ----------
+    radius, pitch : float, metres; ``radius <= 0`` gives only the centre.
+    """
+    if radius <= 0:
+        return np.zeros((1, 2))
+    if not (pitch > 0 and math.isfinite(pitch)):
+        raise InputError(None, f"must be a positive length, got {pitch}", "guide.search_pitch_m")
+    n = int(math.floor(radius / pitch + 1e-9))
+    ij = np.arange(-n, n + 1) * pitch
+    grid = np.stack(np.meshgrid(ij, ij, indexing="ij"), -1).reshape(-1, 2)
+    r = np.linalg.norm(grid, axis=1)
+    grid, r = grid[r <= radius + 1e-12], r[r <= radius + 1e-12]
+    order = np.lexsort((np.arctan2(grid[:, 1], grid[:, 0]), np.round(r / pitch, 6)))
+    return grid[order]
+
+
 def relative_of(status: Any, success_too: bool = False) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
@@ -208,8 +242,9 @@ class StepRecord:
         0 for the first observation, then 1, 2, ...
     action : str
         What the robot did: ``"observe"`` (the first observation), ``"plan"`` (a step along
-        the plan), ``"settle"`` / ``"random"`` (end attempts), ``"hold"`` (nothing, after an
-        observation it could not use), ``"refused"`` (the safety layer refused the command;
+        the plan), ``"settle"`` / ``"search"`` / ``"random"`` (end attempts), ``"hold"``
+        (nothing, after an observation it could not use, or while an object that went in
+        waits for its success to be verified), ``"refused"`` (the safety layer refused the command;
         the arm stayed), ``"start"`` (the open loop's start).
     status : str
         The estimator's status after the step.
@@ -236,6 +271,8 @@ class StepRecord:
         every accepted observation and the goal, at the phases :data:`PLAN_PHASES`, metres
         (None before the first usable observation). How the plan changed during a trial,
         as the paper's Fig. 5.
+    probes : int
+        Touches of a ``"search"`` step (see :meth:`GuidanceController._search`), else 0.
     """
 
     step: int
@@ -249,6 +286,7 @@ class StepRecord:
     relative_position: list[float] | None = None
     seconds: float = 0.0
     plan: list[list[float]] | None = None
+    probes: int = 0
 
 
 @dataclass
@@ -439,6 +477,12 @@ class GuidanceController:
         self.fresh = False
         self.verified = False
         self.end_attempts = 0
+        self.surface_z: float | None = None  # height where an end descent touched, metres
+        self.search_centre: np.ndarray | None = None
+        self.search_next = 0  # the next probe of the search by touch
+        self.search_over = self.cfg.search_radius_m <= 0
+        self.entered = 0  # observations since a probe went in without verified success
+        self.probes = 0
         self.confirmations = 0
         self.goal_estimate: np.ndarray | None = None
         self.start_rotation: Rotation | None = None
@@ -474,7 +518,10 @@ class GuidanceController:
         # arm is still far from where it believes the goal is, is not believed (the hovering
         # object looks much like the finished task); its poses, if any, are used as an
         # in-progress observation.
-        early = claimed and (self.k < self.cfg.min_success_phase or self._far_claim(status))
+        # A claim right after a probe of the search went in is believed at any distance: the
+        # robot felt the object go below the surface, which a hovering object cannot.
+        far = not self.entered and self._far_claim(status)
+        early = claimed and (self.k < self.cfg.min_success_phase or far)
         ok = claimed and not early
         self.confirmations = self.confirmations + 1 if ok else 0
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
@@ -485,6 +532,8 @@ class GuidanceController:
             0 if (rel is not None or ok or (early and self.rel is not None)) else (self.blind + 1)
         )
         self.fresh = False
+        if action == "plan" and res is not None and res.stopped_by_contact and self.rel is not None:
+            self.k = 1.0  # it sits on the target: the approach is over, whatever is seen
         anchor = self.rel is None  # the first usable observation: k = 0 there
         if rel is not None and not anchor:
             tool = self.robot.end_effector_pose()
@@ -501,10 +550,7 @@ class GuidanceController:
         if rel is not None:
             self.rejections = 0
             if not anchor and self.k < 1.0:
-                if res is not None and res.stopped_by_contact:
-                    self.k = 1.0  # it sits on the target: the approach is over
-                else:
-                    self.k = self._phase_of(rel)
+                self.k = self._phase_of(rel)
             self._accept(rel, self.k)
         if early and rel is None and self.rel is not None:
             self.fresh = True  # nothing new to learn, nothing wrong either: go on
@@ -641,12 +687,96 @@ class GuidanceController:
         n = self.end_attempts
         self.end_attempts += 1
         if n < self.cfg.settle_attempts:
-            return "settle", self._attempt(goal, 0.0)
+            res = self._attempt(goal, 0.0)
+            if res is not None and res.stopped_by_contact:
+                self.surface_z = float(res.pose.position[2])
+            return "settle", res
+        if self.entered and self.entered <= SEARCH_LOOKS:  # in, not verified: look again
+            self.entered += 1
+            return "hold", None
+        if not self.search_over:
+            return "search", self._search(goal)
         r = self.cfg.random_motion_m * math.sqrt(self.rng.uniform())
         a = self.rng.uniform(-math.pi, math.pi)
         offset = np.array([r * math.cos(a), r * math.sin(a), 0.0])
         yaw = self.rng.uniform(-1.0, 1.0) * self.cfg.random_yaw_rad
         return "random", self._attempt(goal + offset, yaw)
+
+    def _search(self, goal: np.ndarray) -> MoveResult | None:
+        """Touch around the goal estimate until the object goes in: a search by touch.
+
+        Each probe lifts the tool ``search_lift_m`` above the surface the end descents
+        touched, moves across to the next offset of :func:`search_offsets` around the goal
+        estimate of the search's first step (turned by each of ``search_yaws_rad`` in turn,
+        unless the object is round), and descends ``2 search_drop_m`` below the surface.
+        Contact stops a probe that meets the surface; one that gets ``search_drop_m`` below
+        it without contact has gone in, so the tool continues down to ``press_m`` below the
+        goal (stopped more than ``SEARCH_JAM_M`` above the goal estimate, whose height the
+        prior knows to a few mm, it has jammed: out, and on to the next probe) and the loop
+        observes: only the cameras' verified success ends the trial. While
+        the object is in and success is not verified, the tool stays and the loop looks
+        again (``SEARCH_LOOKS`` times); then the search goes on. The robot's own joint
+        readings tell it where the tool is; nothing here looks at the cameras. When the grid
+        is done, or no surface was touched, the end goes on with random attempts.
+
+        The probes are what the contact model resolves and no more: a peg 1.5 mm off its
+        hole's axis, or 0.05 rad turned 0.8 mm off, jams on the rim (insertion, measured in
+        the simulator), so the grid's spacing is 1.5 mm and its turns 0.035 rad.
+        """
+        cfg = self.cfg
+        self.entered = 0
+        tool = self.robot.end_effector_pose()
+        if self.surface_z is None:  # find the surface below the tool first
+            down = Pose3D(tool.position - np.array([0.0, 0.0, 0.02]), tool.quaternion)
+            res = self._command(down)
+            if res is None or not res.stopped_by_contact:
+                self.search_over = True
+                return res
+            self.surface_z = float(res.pose.position[2])
+        if self.search_centre is None:
+            self.search_centre = np.asarray(goal[:2], float).copy()
+        offsets = search_offsets(cfg.search_radius_m, cfg.search_pitch_m)
+        yaws = (0.0,) if self.yaw_symmetry == 0 else tuple(cfg.search_yaws_rad) or (0.0,)
+        total = len(offsets) * len(yaws)
+        res = None
+        count = 0
+        while self.search_next < total:
+            i, j = divmod(self.search_next, len(yaws))
+            self.search_next += 1
+            count += 1
+            xy = self.search_centre + offsets[i]
+            rot = Rotation.from_rotvec([0.0, 0.0, yaws[j]]) * self._goal_rotation()
+            q = rot.as_quat()
+            z = self.surface_z
+            now = self.robot.end_effector_pose().position
+            poses = (
+                Pose3D(np.array([now[0], now[1], max(now[2], z + cfg.search_lift_m)]), q),
+                Pose3D(np.array([xy[0], xy[1], z + cfg.search_lift_m]), q),
+                Pose3D(np.array([xy[0], xy[1], z - 2.0 * cfg.search_drop_m]), q),
+            )
+            for pose in poses:
+                res = self._command(pose)
+                if res is None or res.stopped_by_contact:
+                    break
+            if res is None or pose is not poses[-1]:
+                continue  # refused, or stopped on the way across: the next probe
+            if res.pose.position[2] < z - cfg.search_drop_m:  # it went in: all the way down
+                entry = res.pose.position[2]
+                bottom = min(goal[2], entry) - cfg.press_m
+                deeper = self._command(Pose3D(np.array([xy[0], xy[1], bottom]), q))
+                res = deeper if deeper is not None else res
+                if res.stopped_by_contact and res.pose.position[2] > goal[2] + SEARCH_JAM_M:
+                    # jammed part-way, far above where the goal should be: out, and go on
+                    out = Pose3D(np.array([xy[0], xy[1], z + cfg.search_lift_m]), q)
+                    res = self._command(Pose3D(np.array([xy[0], xy[1], entry]), q))
+                    res = self._command(out) if res is not None else None
+                    continue
+                self.entered = 1
+                break
+        else:
+            self.search_over = True
+        self.probes = count
+        return res
 
     def _attempt(self, position: np.ndarray, yaw: float) -> MoveResult | None:
         """Lift by ``lift_m``, move across to ``position`` (turned by ``yaw`` about the
@@ -684,7 +814,8 @@ class GuidanceController:
 
     # ------------------------------------------------------------------ results
     def _record(self, action, status, rel, res: MoveResult | None, seen: str) -> StepRecord:
-        moved = action in ("plan", "settle", "random")
+        moved = action in ("plan", "settle", "random") or (action == "search" and self.probes)
+        probes, self.probes = (self.probes, 0) if action == "search" else (0, self.probes)
         return StepRecord(
             step=self.step,
             action="refused" if moved and res is None else action,
@@ -697,6 +828,7 @@ class GuidanceController:
             relative_position=None if rel is None else [float(v) for v in rel],
             seconds=time.perf_counter() - self._step_t0,
             plan=None if self.rel is None else self._plan().mean(PLAN_PHASES).round(5).tolist(),
+            probes=probes,
         )
 
     def _record_blind(self, action: str, k: float, res: MoveResult | None) -> None:

@@ -416,6 +416,32 @@ def test_a_success_claim_far_from_the_goal_is_not_believed():
     assert ctl.run().status == Status.SUCCESS and not is_done(robot2)
 
 
+def test_a_success_claim_above_the_goal_height_is_not_believed():
+    """A claim with the object 1.2-2.5 cm right above its goal (inside success_gate_m) is
+    doubted for its height alone; with the height gate off it ends the loop there."""
+
+    class Above(ScriptedEstimator):  # claims success from 1.2 to 2.5 cm above the goal
+        def assess(self, frames, task=None):
+            status = super().assess(frames, task)
+            d = true_relative(self.robot) - GOAL_REL
+            if np.hypot(d[0], d[1]) < 0.0015 and 0.012 < d[2] < 0.025:
+                rel = status.relative_position
+                return TaskStatus(Status.SUCCESS, 0.9, "fake", relative_position=rel)
+            return status
+
+    outcomes = {}
+    for above in (0.01, 0.0):
+        robot = PointRobot(start_pose(np.random.default_rng(6)), floor_z=FLOOR)
+        cfg = dataclasses.replace(CFG, success_gate_above_m=above, dk=0.05)
+        ctl = _controller(robot, Above(robot), _prior(np.random.default_rng(7)), cfg, 6)
+        res = ctl.run()
+        claims = [r.observation for r in res.records if r.status == "success"]
+        outcomes[above] = (res.status, is_done(robot), claims)
+    assert outcomes[0.01][:2] == (Status.SUCCESS, True)
+    assert outcomes[0.01][2][0] == "used"  # the claim above the goal was only an observation
+    assert outcomes[0.0][:2] == (Status.SUCCESS, False), outcomes
+
+
 def test_a_true_success_is_believed_though_the_estimator_places_the_centre_higher():
     """The estimator's centre sits 3.5 cm above the learned goal's (only the top of an
     inserted peg is seen): its claim at the goal, poses included, ends the loop."""

@@ -560,9 +560,11 @@ class GuidanceController:
         self.records.append(self._record(action, status, rel, res, seen))
 
     def _far_claim(self, status) -> bool:
-        """The arm is farther than ``success_gate_m`` from where it believes the goal is: its
-        goal estimate, or before it has seen anything its prior (False without either, or
-        with the check off).
+        """The arm is farther than ``success_gate_m`` from where it believes the goal is, or
+        higher than ``success_gate_above_m`` above it: its goal estimate, or before it has
+        seen anything its prior (False without either, or with the check off). The height
+        gate holds back the plier's claims 1-2 cm above the strip (quick model, ``camera``):
+        the prior knows the goal's height to a few mm.
 
         The robot's own position against its own goal estimate, not the claim's relative
         position against the learned goal: the estimator and the learned goal may place the
@@ -579,7 +581,9 @@ class GuidanceController:
         else:
             return False
         tool = self.robot.end_effector_pose().position
-        return bool(np.linalg.norm(tool - goal) > gate)
+        above = self.cfg.success_gate_above_m
+        high = above > 0 and tool[2] - goal[2] > above
+        return bool(np.linalg.norm(tool - goal) > gate or high)
 
     def _accept(self, rel: np.ndarray, phase: float) -> None:
         tool = self.robot.end_effector_pose()

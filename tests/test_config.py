@@ -45,6 +45,7 @@ def test_toml_and_cli_overrides(tmp_path):
         ({"train.nope": 1}, "unknown field"),
         ({"bogus.x": 1}, "unknown config section"),
         ({"guide.dk": True}, "number"),
+        ({"guide.object_source": "lidar"}, "one of"),
     ],
 )
 def test_bad_overrides(overrides, match):

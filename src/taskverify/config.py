@@ -35,6 +35,7 @@ PROFILES = ("quick", "paper")
 
 # Integer settings are counts or sizes: >= 0, or at least this (an override below is an
 # InputError).
+STR_CHOICES = {"object_source": ("vision", "robot")}  # text fields with fixed values
 INT_MINIMUM = {
     "frames_of_trial": -1,
     **dict.fromkeys(
@@ -234,6 +235,11 @@ class GuideConfig:
     success_gate_above_m: float = 0.01  # nor while it is this far above the goal estimate's
     # height (a plier claimed 1-2 cm above its strip); 0: off
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
+    object_source: str = "robot"  # the held object's position: "robot", the arm's own
+    # (joints and grasp) minus the cameras' target, exact where the cameras' calibration is
+    # (the estimator's held-object centre is biased by 1-2 cm in robot trials); or "vision",
+    # the estimator's relative position (the paper's), which cancels a camera's calibration
+    # error (a bumped camera: the `camera` condition). See taskverify.control.controller.
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
@@ -255,6 +261,7 @@ class GuideConfig:
     # (objects that are not round); they span the prior's yaw error of up to 0.05 rad
     search_lift_m: float = 0.002  # lift above the touched surface before moving across
     search_drop_m: float = 0.003  # a descent this far below the surface without contact: in
+    open_loop_search: bool = False  # ablation: the open loop searches by touch too
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)
     # calibration error of the trials (taskverify.world.calibration): drawn in [e/2, e]; 15 mm
@@ -382,6 +389,10 @@ class Config:
                 raise InputError(None, f"unknown field (fields: {sorted(fields)})", dotted)
             hint = typing.get_type_hints(type(sub))[name]
             value = _coerce(value, hint, dotted)
+            if name in STR_CHOICES and value not in STR_CHOICES[name]:
+                raise InputError(
+                    None, f"expected one of {STR_CHOICES[name]}, got {value!r}", dotted
+                )
             low = INT_MINIMUM.get(name, 0)
             if hint is int and value < low:
                 raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)

@@ -249,6 +249,11 @@ class TaskStatus:
     phase : float or None
         Where on the task trajectory the object is, k in [0, 1].
     detections : dict camera name -> list of Detection
+    object_position, target_position : array (3,) or None
+        Each part's centre in the world frame, metres, triangulated where two cameras see
+        it (the target alone too: a controller that knows where it holds the object needs
+        only the target). Absolute positions carry the cameras' calibration error, which
+        ``relative_position`` largely cancels.
     """
 
     status: Status
@@ -259,18 +264,18 @@ class TaskStatus:
     relative_position: np.ndarray | None = None
     phase: float | None = None
     detections: dict[str, list[Detection]] = field(default_factory=dict)
+    object_position: np.ndarray | None = None
+    target_position: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", Status(self.status))
         object.__setattr__(
             self, "confidence", check_probability(self.confidence, "TaskStatus.confidence")
         )
-        if self.relative_position is not None:
-            object.__setattr__(
-                self,
-                "relative_position",
-                check_finite(self.relative_position, "TaskStatus.relative_position", (3,)),
-            )
+        for name in ("relative_position", "object_position", "target_position"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, check_finite(value, f"TaskStatus.{name}", (3,)))
         if self.phase is not None:
             object.__setattr__(self, "phase", check_probability(self.phase, "TaskStatus.phase"))
 
@@ -282,12 +287,16 @@ class TaskStatus:
             "task": self.task,
             "object_pose": {c: p.to_dict() for c, p in self.object_pose.items()},
             "target_pose": {c: p.to_dict() for c, p in self.target_pose.items()},
-            "relative_position": None
-            if self.relative_position is None
-            else [float(v) for v in self.relative_position],
+            "relative_position": _vector(self.relative_position),
             "phase": None if self.phase is None else float(self.phase),
             "detections": {c: [d.to_dict() for d in ds] for c, ds in self.detections.items()},
+            "object_position": _vector(self.object_position),
+            "target_position": _vector(self.target_position),
         }
+
+
+def _vector(v) -> list[float] | None:
+    return None if v is None else [float(x) for x in v]
 
 
 def is_finite_number(v: Any) -> bool:

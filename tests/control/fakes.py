@@ -112,7 +112,8 @@ def is_done(robot: PointRobot, target=TARGET) -> bool:
 
 class ScriptedEstimator:
     """Answers from the fake scene, each call of a kind taken from ``kinds`` (cycled):
-    ``ok`` (the truth plus ``bias_m`` and ``noise_m``; ``success`` when done), ``nan`` (a
+    ``ok`` (the truth plus ``bias_m`` and ``noise_m``, and the target's position minus
+    them; ``success`` when done), ``nan`` (a
     relative position with NaN, as a duck-typed status), ``unknown``, ``jump`` (the truth
     plus up to +-0.5 m)."""
 
@@ -143,16 +144,22 @@ class ScriptedEstimator:
             return TaskStatus(Status.UNKNOWN, 0.0, task)
         if kind == "nan":
             return SimpleNamespace(
-                status=Status.IN_PROGRESS, confidence=0.5, relative_position=[np.nan, 0.0, 0.0]
+                status=Status.IN_PROGRESS,
+                confidence=0.5,
+                relative_position=[np.nan, 0.0, 0.0],
+                target_position=[np.nan, 0.0, 0.0],
             )
         if is_done(self.robot, self.target) and kind == "ok":
             return TaskStatus(Status.SUCCESS, 0.95, task, phase=1.0)
-        rel = true_relative(self.robot, self.target) + self.bias_m
+        err = self.bias_m.copy()  # the relative position's error, the target's opposite
         if kind == "jump":
-            rel = rel + self.rng.uniform(-0.5, 0.5, 3)
+            err = err + self.rng.uniform(-0.5, 0.5, 3)
         elif self.noise_m:
-            rel = rel + self.rng.normal(0.0, self.noise_m, 3)
-        return TaskStatus(Status.IN_PROGRESS, 0.8, task, relative_position=rel)
+            err = err + self.rng.normal(0.0, self.noise_m, 3)
+        rel = true_relative(self.robot, self.target) + err
+        return TaskStatus(
+            Status.IN_PROGRESS, 0.8, task, relative_position=rel, target_position=self.target - err
+        )
 
 
 def fake_promp(n_demos: int = 8, seed: int = 0) -> ProMP:

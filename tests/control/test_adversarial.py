@@ -12,6 +12,7 @@ fuzz``) runs 1000 trials instead of the default sample.
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -135,18 +136,27 @@ class Adversary:
         elif kind == "frozen":
             rel = self.history[0]
         elif kind == "shape":
-            return SimpleNamespace(status=status, confidence=0.8, relative_position=[0.1, 0.2])
+            return SimpleNamespace(
+                status=status, confidence=0.8, relative_position=[0.1, 0.2], target_position=[1]
+            )
         elif kind == "type":
-            return SimpleNamespace(status=status, confidence="high", relative_position="north")
+            return SimpleNamespace(
+                status=status, confidence="high", relative_position="north", target_position="up"
+            )
         elif kind == "false_success":
             return TaskStatus(Status.SUCCESS, 0.99, "fake", phase=1.0)
-        elif kind == "unknown":
-            return TaskStatus(Status.UNKNOWN, 0.0, "fake")
+        elif kind == "unknown":  # the object unseen; the target sometimes placed
+            where = TARGET + self.rng.normal(0, 0.001, 3) if self.rng.uniform() < 0.5 else None
+            return TaskStatus(Status.UNKNOWN, 0.0, "fake", target_position=where)
         elif kind == "no_status":
             return None
         elif kind == "nan_confidence":
             return SimpleNamespace(status=status, confidence=np.nan, relative_position=rel)
-        return SimpleNamespace(status=status, confidence=0.8, relative_position=rel)
+        # the target where this relative position puts it (as corrupted as the position)
+        target = centre_of(self.robot.end_effector_pose()) - rel
+        return SimpleNamespace(
+            status=status, confidence=0.8, relative_position=rel, target_position=target
+        )
 
     def _swapped(self, rel: np.ndarray) -> np.ndarray:
         """The relative position triangulated with the two cameras' images swapped."""
@@ -188,8 +198,11 @@ def _start(rng: np.random.Generator, edge: str) -> Pose3D:
     seed=st.integers(0, 2**31 - 1),
     edge=st.sampled_from(["none", "box_low", "box_side", "joint"]),
     prior_off=st.sampled_from([0.0, 0.01, 0.3, 2.0]),
+    source=st.sampled_from(["vision", "robot"]),
 )
-def test_no_adversarial_observation_gets_a_command_past_the_limits(kinds, seed, edge, prior_off):
+def test_no_adversarial_observation_gets_a_command_past_the_limits(
+    kinds, seed, edge, prior_off, source
+):
     rng = np.random.default_rng(seed)
     robot = StrictRobot(_start(rng, edge))
     goal = goal_tool_pose()
@@ -202,7 +215,7 @@ def test_no_adversarial_observation_gets_a_command_past_the_limits(kinds, seed, 
         PROMP,
         dict,
         "fake",
-        cfg=CFG,
+        cfg=dataclasses.replace(CFG, object_source=source),
         goal_prior=prior,
         centre_in_tool=CENTRE_IN_TOOL,
         yaw_symmetry=int(rng.choice([0, 1, 4])),

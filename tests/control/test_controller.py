@@ -16,7 +16,6 @@ from scipy.spatial.transform import Rotation
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
 from taskverify.control.controller import (
-    SEARCH_LOOKS,
     nearest_symmetric,
     relative_of,
     search_offsets,
@@ -111,6 +110,54 @@ def test_relative_of_accepts_only_finite_in_progress_positions():
     nan = SimpleNamespace(status="in_progress", relative_position=[np.nan, 0.0, 0.0])
     assert relative_of(nan) is None
     assert relative_of(SimpleNamespace(status="in_progress", relative_position=[1, 2])) is None
+    # the robot's own object centre against the cameras' target
+    seen = TaskStatus(Status.IN_PROGRESS, 0.5, "t", relative_position=[9.0, 9.0, 9.0])
+    assert relative_of(seen, held=[1.0, 1.0, 1.0]) is None  # no target position
+    seen = TaskStatus(
+        Status.IN_PROGRESS, 0.5, "t", relative_position=[9.0, 9.0, 9.0], target_position=[1, 2, 3]
+    )
+    np.testing.assert_allclose(relative_of(seen, held=[1.5, 2.0, 3.5]), [0.5, 0.0, 0.5])
+    assert relative_of(seen, held=[np.nan, 0.0, 0.0]) is None
+    # unknown because the held object was not seen: the arm knows where it holds it
+    unseen = TaskStatus(Status.UNKNOWN, 0.0, "t", target_position=[1, 2, 3])
+    np.testing.assert_allclose(relative_of(unseen, held=[1.5, 2.0, 3.5]), [0.5, 0.0, 0.5])
+    assert relative_of(unseen) is None  # from the cameras alone it is unusable
+    lost = TaskStatus(Status.UNKNOWN, 0.0, "t")  # no target: hold
+    assert relative_of(lost, held=[1.5, 2.0, 3.5]) is None
+    nan = SimpleNamespace(status="unknown", target_position=[np.nan, 0.0, 0.0])
+    assert relative_of(nan, held=[1.5, 2.0, 3.5]) is None
+
+
+def test_the_robot_object_source_ignores_a_biased_object_estimate():
+    """An estimator whose object is 8 mm off but whose target is right: with the arm's own
+    object centre the loop finishes without searching; from the cameras' relative position it
+    needs the search."""
+    results = {}
+    for source in ("robot", "vision"):
+        rng = np.random.default_rng(11)
+        robot = HoleRobot(start_pose(rng))
+
+        class ObjectOff(ScriptedEstimator):
+            def assess(self, frames, task=None):
+                s = super().assess(frames, task)
+                if s.relative_position is None:
+                    return s
+                return TaskStatus(
+                    s.status,
+                    s.confidence,
+                    "fake",
+                    relative_position=s.relative_position,
+                    target_position=TARGET,
+                )
+
+        est = ObjectOff(robot, bias_m=(0.008, 0.0, 0.0))
+        cfg = dataclasses.replace(CFG, object_source=source)
+        res = _controller(robot, est, _prior(rng), cfg=cfg).run()
+        results[source] = (res.status, is_done(robot), sum(r.probes for r in res.records))
+    assert results["robot"] == (Status.SUCCESS, True, 0)
+    assert results["vision"][:2] == (Status.SUCCESS, True) and results["vision"][2] > 0
+    with pytest.raises(ValueError, match="object_source"):
+        _controller(robot, est, cfg=dataclasses.replace(CFG, object_source="lidar"))
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -162,8 +209,11 @@ def test_failure_is_declared_after_max_steps():
 
     class Biased(ScriptedEstimator):  # always sees the object 1 cm off: never done
         def assess(self, frames, task=None):
-            rel = true_relative(self.robot) + np.array([0.01, 0.0, 0.0])
-            return TaskStatus(Status.IN_PROGRESS, 0.8, "fake", relative_position=rel)
+            off = np.array([0.01, 0.0, 0.0])
+            rel = true_relative(self.robot) + off
+            return TaskStatus(
+                Status.IN_PROGRESS, 0.8, "fake", relative_position=rel, target_position=TARGET - off
+            )
 
     cfg = GuideConfig(max_steps=17)
     result = _controller(robot, Biased(robot), _prior(rng), cfg=cfg).run()
@@ -273,23 +323,41 @@ def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
     assert "random" in {r.action for r in result.records}
 
 
-def test_an_object_gone_in_waits_for_verification_then_the_search_goes_on():
+def test_the_open_loop_ablation_searches_around_its_prior_without_looking():
+    outcomes = {}
+    for search in (False, True):
+        robot = HoleRobot(start_pose(np.random.default_rng(12)))
+        g = goal_tool_pose()
+        prior = Pose3D(g.position + np.array([0.007, -0.003, 0.0]), g.quaternion)
+        est = ScriptedEstimator(robot)
+        cfg = dataclasses.replace(CFG, open_loop_search=search)
+        res = _controller(robot, est, prior, cfg=cfg).run_open_loop()
+        assert res.status == Status.UNKNOWN and est.calls == 0
+        outcomes[search] = (is_done(robot), sum(r.probes for r in res.records))
+    assert outcomes[False] == (False, 0)
+    assert outcomes[True][0] and outcomes[True][1] > 10
+
+
+def test_an_object_gone_in_stays_in_while_its_success_is_not_verified():
     rng = np.random.default_rng(9)
     robot = HoleRobot(start_pose(rng))
 
     class NeverDone(ScriptedEstimator):  # sees well, never calls it a success
         def assess(self, frames, task=None):
-            rel = true_relative(self.robot) + np.array([0.005, 0.0, 0.0])
-            return TaskStatus(Status.IN_PROGRESS, 0.8, "fake", relative_position=rel)
+            off = np.array([0.005, 0.0, 0.0])
+            rel = true_relative(self.robot) + off
+            return TaskStatus(
+                Status.IN_PROGRESS, 0.8, "fake", relative_position=rel, target_position=TARGET - off
+            )
 
     cfg = dataclasses.replace(CFG, max_steps=30)
     result = _controller(robot, NeverDone(robot), _prior(rng), cfg=cfg).run()
-    assert result.status == Status.FAILURE
+    assert result.status == Status.FAILURE and result.steps == 30  # never verified
     acts = [r.action for r in result.records]
     i = acts.index("search")
-    # in after the first search step: it stays and looks SEARCH_LOOKS times, then goes on
-    assert acts[i + 1 : i + 1 + SEARCH_LOOKS] == ["hold"] * SEARCH_LOOKS
-    assert acts[i + 1 + SEARCH_LOOKS] == "search"
+    # in after the first search step: it stays and looks until the steps run out
+    assert acts[i + 1 :] == ["hold"] * (len(acts) - i - 1) and len(acts) - i - 1 > 5
+    assert is_done(robot)  # the object is where it went in
     assert result.safety["refused"] == 0
 
 
@@ -376,7 +444,11 @@ def test_an_early_success_claim_is_not_believed():
             status = super().assess(frames, task)
             if self.calls <= 3 and status.status is Status.IN_PROGRESS:
                 return TaskStatus(
-                    Status.SUCCESS, 0.9, "fake", relative_position=status.relative_position
+                    Status.SUCCESS,
+                    0.9,
+                    "fake",
+                    relative_position=status.relative_position,
+                    target_position=status.target_position,
                 )
             return status
 
@@ -402,7 +474,13 @@ def test_a_success_claim_far_from_the_goal_is_not_believed():
             status = super().assess(frames, task)
             rel = status.relative_position
             if status.status is Status.IN_PROGRESS and np.linalg.norm(rel - GOAL_REL) > 0.04:
-                return TaskStatus(Status.SUCCESS, 0.9, "fake", relative_position=rel)
+                return TaskStatus(
+                    Status.SUCCESS,
+                    0.9,
+                    "fake",
+                    relative_position=rel,
+                    target_position=status.target_position,
+                )
             return status
 
     cfg = dataclasses.replace(CFG, min_success_phase=0.0)
@@ -426,7 +504,13 @@ def test_a_success_claim_above_the_goal_height_is_not_believed():
             d = true_relative(self.robot) - GOAL_REL
             if np.hypot(d[0], d[1]) < 0.0015 and 0.012 < d[2] < 0.025:
                 rel = status.relative_position
-                return TaskStatus(Status.SUCCESS, 0.9, "fake", relative_position=rel)
+                return TaskStatus(
+                    Status.SUCCESS,
+                    0.9,
+                    "fake",
+                    relative_position=rel,
+                    target_position=status.target_position,
+                )
             return status
 
     outcomes = {}
@@ -453,7 +537,13 @@ def test_a_true_success_is_believed_though_the_estimator_places_the_centre_highe
         def assess(self, frames, task=None):
             status = super().assess(frames, task)
             rel = true_relative(self.robot, self.target) + bias
-            return TaskStatus(status.status, status.confidence, "fake", relative_position=rel)
+            return TaskStatus(
+                status.status,
+                status.confidence,
+                "fake",
+                relative_position=rel,
+                target_position=self.target - bias,
+            )
 
     result = _controller(robot, Biased(robot), _prior(rng), seed=8).run()
     assert result.status == Status.SUCCESS and is_done(robot)

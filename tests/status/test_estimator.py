@@ -81,6 +81,22 @@ def test_in_progress_triangulates_relative_position():
     assert s.confidence == pytest.approx(0.8)
 
 
+def test_each_part_is_placed_in_3d_the_target_even_without_the_object():
+    s = make({c: scene_detections(c) for c in CAMS}).assess(frames())
+    np.testing.assert_allclose(s.object_position, OBJ, atol=1e-6)
+    np.testing.assert_allclose(s.target_position, TGT, atol=1e-6)
+    d = s.to_dict()
+    np.testing.assert_allclose(d["target_position"], TGT, atol=1e-6)
+    est = make({c: scene_detections(c, with_object=False) for c in CAMS})
+    est.static_target = True  # as in guidance: the target alone is regressed and remembered
+    alone = est.assess(frames())
+    assert alone.status is Status.UNKNOWN and alone.object_position is None
+    np.testing.assert_allclose(alone.target_position, TGT, atol=1e-6)
+    one = make({"base": scene_detections("base"), "side": scene_detections("side", 0.0, False)})
+    s = one.assess(frames())
+    assert s.object_position is None and s.target_position is None  # two cameras needed
+
+
 def test_success_is_fused_over_cameras():
     both = make({c: scene_detections(c, success=0.9) for c in CAMS})
     assert both.assess(frames()).status is Status.SUCCESS

@@ -19,6 +19,16 @@ cameras per axis, the goal position (see :func:`fuse_goal`).
 
 Rules (documented choices):
 
+* **Where the object is** (``object_source``). ``"vision"`` (the paper's): the estimator's
+  relative position, object and target both from the cameras, so a camera's calibration
+  error shifts both alike and largely cancels. ``"robot"``: the object's centre as the arm
+  knows it (its joints and the grasp, ``centre_in_tool``) minus the target's position from
+  the cameras (``TaskStatus.target_position``): exact where the cameras' calibration is,
+  and blind to the estimator's error on the held object, which in the quick model's robot
+  trials is a bias of 1-2 cm (the gripper hides the top of the peg; the target is placed
+  within a few mm). The robot's own object needs no image of it, so an ``unknown`` status
+  with the target placed is usable there; without a finite target position it is not.
+
 * **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
   ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
   observed relative position ``r_i`` becomes the learned goal ``r_goal`` (the ProMP's mean at
@@ -96,7 +106,7 @@ from taskverify.motion import ProMP
 from taskverify.types import Pose3D, Status
 from taskverify.world.protocols import MoveResult, Robot
 
-SEARCH_LOOKS = 2  # extra observations of an object gone in before the search goes on
+OBJECT_SOURCES = ("vision", "robot")  # where the held object's position comes from
 SEARCH_JAM_M = 0.01  # an object stopped this far above the goal estimate has jammed
 
 # ------------------------------------------------------------------------------ maths
@@ -194,23 +204,37 @@ def search_offsets(radius: float, pitch: float) -> np.ndarray:
     return grid[order]
 
 
-def relative_of(status: Any, success_too: bool = False) -> np.ndarray | None:
+def relative_of(status: Any, success_too: bool = False, held=None) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
     Usable: the status is ``in_progress`` (or, with ``success_too``, ``success``), and the
     relative position is three finite numbers. Works on any object with ``status`` and
-    ``relative_position``.
+    ``relative_position``. With ``held`` (the object's centre (3,) as the robot knows it
+    from its joints) the answer is ``held - target_position`` instead: the cameras place
+    only the target (``object_source = "robot"``), so an ``unknown`` status whose target
+    position is known is usable too (the held object alone was not seen); one without a
+    finite target position is not.
     """
     usable = (Status.IN_PROGRESS, "in_progress") + (
         (Status.SUCCESS, "success") if success_too else ()
     )
+    if held is not None:  # the object's own image may be missing: the arm knows where it is
+        usable += (Status.UNKNOWN, "unknown")
     if str(getattr(status, "status", "unknown")) not in usable:
         return None
-    rel = getattr(status, "relative_position", None)
-    if rel is None:
+    if held is None:
+        return _finite3(getattr(status, "relative_position", None))
+    target = _finite3(getattr(status, "target_position", None))
+    held = _finite3(held)
+    return None if target is None or held is None else held - target
+
+
+def _finite3(value) -> np.ndarray | None:
+    """``value`` as three finite floats, else None."""
+    if value is None:
         return None
     try:
-        arr = np.asarray(rel, dtype=float).reshape(-1)
+        arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError, OverflowError):
         return None
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
@@ -383,6 +407,12 @@ class GuidanceController:
         self.cfg = cfg or GuideConfig()
         if not (0.0 < self.cfg.dk <= 1.0):
             raise InputError(None, f"must be in (0, 1], got {self.cfg.dk}", "guide.dk")
+        if self.cfg.object_source not in OBJECT_SOURCES:
+            raise InputError(
+                None,
+                f"must be one of {OBJECT_SOURCES}, got {self.cfg.object_source!r}",
+                "guide.object_source",
+            )
         if promp.n_dims != 3 or not promp.is_fitted:
             raise InputError(None, f"needs a fitted 3-D ProMP, got {promp!r}", "promp")
         limits = limits or SafetyLimits.from_config(self.cfg)
@@ -423,7 +453,10 @@ class GuidanceController:
         (its tool pose against ``goal_prior``) and on the learned goal; the robot steps dk
         along it, then makes one straight attempt at the prior goal (lift, across, descend
         to ``press_m`` below). Nothing is observed, so nothing is verified: the status is
-        ``UNKNOWN`` and only the world knows the outcome.
+        ``UNKNOWN`` and only the world knows the outcome. With ``open_loop_search`` (an
+        ablation, off by default) the straight attempt is followed by the closed loop's
+        search by touch around the prior goal (:meth:`_search`), which stops where the
+        object goes in: what the search achieves without the cameras.
         """
         if self.goal_prior is None:
             raise InputError(None, "the open loop needs the robot's goal prior", "goal_prior")
@@ -460,6 +493,15 @@ class GuidanceController:
         if self.step < self.cfg.max_steps:
             res = self._attempt(goal.position, 0.0)
             self._record_blind("settle", 1.0, res)
+            if res is not None and res.stopped_by_contact:
+                self.surface_z = float(res.pose.position[2])
+        # the ablation: the same search by touch around the prior goal, no camera to verify
+        while self.cfg.open_loop_search and not self.search_over and not self.entered:
+            if self.step >= self.cfg.max_steps:
+                break
+            res = self._search(goal.position)
+            self._record_blind("search", 1.0, res)
+            self.records[-1].probes, self.probes = self.probes, 0
         self.goal_estimate = goal.position.copy()
         return self._finish(Status.UNKNOWN, t0)
 
@@ -525,7 +567,12 @@ class GuidanceController:
         ok = claimed and not early
         self.confirmations = self.confirmations + 1 if ok else 0
         self.verified = self.confirmations >= max(1, self.cfg.success_confirmations)
-        rel = relative_of(status, success_too=early)
+        held = (
+            self._centre(self.robot.end_effector_pose())
+            if self.cfg.object_source == "robot"
+            else None
+        )
+        rel = relative_of(status, success_too=early, held=held)
         # An early claim without poses is no reason to stop: the plan stands (the robot
         # moves on along the plan it already has, from earlier observations).
         self.blind = (
@@ -695,8 +742,7 @@ class GuidanceController:
             if res is not None and res.stopped_by_contact:
                 self.surface_z = float(res.pose.position[2])
             return "settle", res
-        if self.entered and self.entered <= SEARCH_LOOKS:  # in, not verified: look again
-            self.entered += 1
+        if self.entered:  # in, not verified yet: stay and look again, never pull it out
             return "hold", None
         if not self.search_over:
             return "search", self._search(goal)
@@ -719,7 +765,8 @@ class GuidanceController:
         prior knows to a few mm, it has jammed: out, and on to the next probe) and the loop
         observes: only the cameras' verified success ends the trial. While
         the object is in and success is not verified, the tool stays and the loop looks
-        again (``SEARCH_LOOKS`` times); then the search goes on. The robot's own joint
+        again until ``max_steps``: it never pulls out an object it felt go in (a search that
+        went on after two unverified looks lifted inserted pegs back out). The robot's own joint
         readings tell it where the tool is; nothing here looks at the cameras. When the grid
         is done, or no surface was touched, the end goes on with random attempts.
 

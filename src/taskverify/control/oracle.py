@@ -77,7 +77,16 @@ class OracleEstimator:
         names = sorted(obj)
         uv = np.stack([[obj[c].xy, tgt[c].xy] for c in names])  # (C, 2, 2)
         pts = triangulate([cams[c] for c in names], uv)
-        return TaskStatus(Status.IN_PROGRESS, 1.0, task, obj, tgt, pts[0] - pts[1])
+        return TaskStatus(
+            Status.IN_PROGRESS,
+            1.0,
+            task,
+            obj,
+            tgt,
+            pts[0] - pts[1],
+            object_position=pts[0],
+            target_position=pts[1],
+        )
 
 
 def truth_promp(

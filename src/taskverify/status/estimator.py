@@ -203,15 +203,17 @@ class TaskStatusEstimator:
         if self.static_target:
             tgt = self._remembered_targets(tgt)
             obj = {c: p for c, p in obj.items() if c in tgt}
+        o3, t3 = self._position(task, obj), self._position(task, tgt)
         rel = self._relative_position(task, obj, tgt) if obj and tgt else None
+        where = {"object_position": o3, "target_position": t3}
         if success >= self.success_threshold:
             # The poses, where the object and target are also detected, go along: a
             # controller that has not yet reached its goal may want to check the claim.
-            return TaskStatus(Status.SUCCESS, success, task, obj, tgt, rel, 1.0, per_cam)
+            return TaskStatus(Status.SUCCESS, success, task, obj, tgt, rel, 1.0, per_cam, **where)
         if not obj or not tgt:
-            return TaskStatus(Status.UNKNOWN, 0.0, task, obj, tgt, detections=per_cam)
+            return TaskStatus(Status.UNKNOWN, 0.0, task, obj, tgt, detections=per_cam, **where)
         phase = self._phase(task, rel)
-        return TaskStatus(Status.IN_PROGRESS, conf, task, obj, tgt, rel, phase, per_cam)
+        return TaskStatus(Status.IN_PROGRESS, conf, task, obj, tgt, rel, phase, per_cam, **where)
 
     # ------------------------------------------------------------------ steps
     def _check_frames(self, frames, task) -> tuple[list[str], list[np.ndarray]]:
@@ -333,6 +335,16 @@ class TaskStatusEstimator:
             xy = np.median([p.xy for p in poses], axis=0)
             out[cam] = Pose2D(float(xy[0]), float(xy[1]), float(poses[-1].theta))
         return out
+
+    def _position(self, task, poses: dict[str, Pose2D]) -> np.ndarray | None:
+        """One part's centre (3,) in the world, triangulated from the cameras that see it
+        (None with fewer than two)."""
+        seen = [c for c in poses if c in self.cameras[task]]
+        if len(seen) < 2:
+            return None
+        uv = np.stack([[poses[c].xy] for c in seen])  # (C, 1, 2)
+        pts = triangulate([self.cameras[task][c] for c in seen], uv)
+        return pts[0] if np.all(np.isfinite(pts)) else None
 
     def _relative_position(
         self, task, obj: dict[str, Pose2D], tgt: dict[str, Pose2D]

@@ -240,6 +240,9 @@ class GuideConfig:
     # (the estimator's held-object centre is biased by 1-2 cm in robot trials); or "vision",
     # the estimator's relative position (the paper's), which cancels a camera's calibration
     # error (a bumped camera: the `camera` condition). See taskverify.control.controller.
+    recalibrate_px: float = 15.0  # with "robot": a camera whose view of the held object
+    # says it turned from its calibration by more than moves it this far (median, pixels;
+    # 2 degrees: about 18 px) is corrected (0: off; see taskverify.control.recalibration)
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)

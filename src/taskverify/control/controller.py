@@ -100,6 +100,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from taskverify.config import GuideConfig
+from taskverify.control.recalibration import CameraCheck
 from taskverify.control.safety import SafeRobot, SafetyLimits
 from taskverify.errors import InputError, SafetyError
 from taskverify.motion import ProMP
@@ -204,7 +205,9 @@ def search_offsets(radius: float, pitch: float) -> np.ndarray:
     return grid[order]
 
 
-def relative_of(status: Any, success_too: bool = False, held=None) -> np.ndarray | None:
+def relative_of(
+    status: Any, success_too: bool = False, held=None, target=None
+) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
     Usable: the status is ``in_progress`` (or, with ``success_too``, ``success``), and the
@@ -213,7 +216,8 @@ def relative_of(status: Any, success_too: bool = False, held=None) -> np.ndarray
     from its joints) the answer is ``held - target_position`` instead: the cameras place
     only the target (``object_source = "robot"``), so an ``unknown`` status whose target
     position is known is usable too (the held object alone was not seen); one without a
-    finite target position is not.
+    finite target position is not. ``target`` (3,), when given, replaces the status's
+    target position (the controller's own triangulation with corrected cameras).
     """
     usable = (Status.IN_PROGRESS, "in_progress") + (
         (Status.SUCCESS, "success") if success_too else ()
@@ -224,7 +228,7 @@ def relative_of(status: Any, success_too: bool = False, held=None) -> np.ndarray
         return None
     if held is None:
         return _finite3(getattr(status, "relative_position", None))
-    target = _finite3(getattr(status, "target_position", None))
+    target = _finite3(target if target is not None else getattr(status, "target_position", None))
     held = _finite3(held)
     return None if target is None or held is None else held - target
 
@@ -330,6 +334,11 @@ class GuidanceResult:
     goal_estimate : list of 3 floats or None
         The final goal tool position the controller believed in, metres.
     seconds : float
+    cameras : dict
+        With the camera check (``object_source = "robot"`` and cameras given):
+        ``turn_deg`` per judged camera (its estimated turn from the calibration),
+        ``shift_px`` (how far that turn moves the held object's pixels, median) and
+        ``corrected`` (the cameras taken as bumped).
     """
 
     status: Status
@@ -338,6 +347,7 @@ class GuidanceResult:
     safety: dict[str, Any] = field(default_factory=dict)
     goal_estimate: list[float] | None = None
     seconds: float = 0.0
+    cameras: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -346,6 +356,7 @@ class GuidanceResult:
             "safety": self.safety,
             "goal_estimate": self.goal_estimate,
             "seconds": self.seconds,
+            "cameras": self.cameras,
             "records": [asdict(r) for r in self.records],
         }
 
@@ -403,6 +414,7 @@ class GuidanceController:
         yaw_symmetry: int = 1,
         limits: SafetyLimits | None = None,
         rng: np.random.Generator | int | None = None,
+        cameras: Mapping[str, Any] | None = None,
     ):
         self.cfg = cfg or GuideConfig()
         if not (0.0 < self.cfg.dk <= 1.0):
@@ -426,6 +438,7 @@ class GuidanceController:
         self.yaw_symmetry = int(yaw_symmetry)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.r_goal = promp.mean(1.0)[0]  # the learned goal, relative position (3,)
+        self.cameras = dict(cameras) if cameras else None
         self._reset()
 
     # ------------------------------------------------------------------ the loop
@@ -525,6 +538,8 @@ class GuidanceController:
         self.search_over = self.cfg.search_radius_m <= 0
         self.entered = 0  # observations since a probe went in without verified success
         self.probes = 0
+        use = self.cameras and self.cfg.object_source == "robot" and self.cfg.recalibrate_px > 0
+        self.check = CameraCheck(self.cameras, gate_px=self.cfg.recalibrate_px) if use else None
         self.confirmations = 0
         self.goal_estimate: np.ndarray | None = None
         self.start_rotation: Rotation | None = None
@@ -572,7 +587,12 @@ class GuidanceController:
             if self.cfg.object_source == "robot"
             else None
         )
-        rel = relative_of(status, success_too=early, held=held)
+        target = None
+        if self.check is not None and held is not None:
+            if self.k < 1.0 and str(getattr(status, "status", "")) == Status.IN_PROGRESS:
+                self.check.add(held, getattr(status, "object_pose", None))  # approach only
+            target = self.check.target_position(getattr(status, "target_pose", None))
+        rel = relative_of(status, success_too=early, held=held, target=target)
         # An early claim without poses is no reason to stop: the plan stands (the robot
         # moves on along the plan it already has, from earlier observations).
         self.blind = (
@@ -907,4 +927,11 @@ class GuidanceController:
             if self.goal_estimate is None
             else np.asarray(self.goal_estimate).tolist(),
             seconds=time.perf_counter() - (self._t0 if t0 is None else t0),
+            cameras={}
+            if self.check is None
+            else {
+                "turn_deg": {c: round(math.degrees(v), 3) for c, v in self.check.turns.items()},
+                "shift_px": {c: round(v, 2) for c, v in self.check.shifts.items()},
+                "corrected": sorted(self.check.corrected),
+            },
         )

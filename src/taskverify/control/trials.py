@@ -47,7 +47,7 @@ from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, load_task
 from taskverify.tasks.success import goal_error
 
-TRIAL_FORMAT = 9  # bump when a trial's behaviour or record changes for the same config
+TRIAL_FORMAT = 10  # bump when a trial's behaviour or record changes for the same config
 GUIDED_TASKS = {"insertion": ("same", "background", "novel"), "plier_strip": ("camera",)}
 MODES = ("closed", "open")
 FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last
@@ -126,6 +126,7 @@ def run_trial(
         centre_in_tool=world.object_geometry.centre,
         yaw_symmetry=world.instance.yaw_symmetry,
         rng=seed,
+        cameras=world.cameras,  # the calibration the robot has (nominal)
     )
     t0 = time.perf_counter()
     result = controller.run() if mode == "closed" else controller.run_open_loop()
@@ -150,6 +151,7 @@ def run_trial(
         "calibration_error_rad": round(float(cal_rad), 6),
         "safety": result.safety,
         "goal_estimate": result.goal_estimate,
+        "cameras": result.cameras,
         "records": [dataclasses.asdict(r) for r in result.records],
         "true_relative": truth,
         "estimator_error_m": estimator_error(result.records, truth),

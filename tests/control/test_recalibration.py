@@ -1,0 +1,178 @@
+"""The camera check: a bumped camera's turn recovered from the held object's pixels, outliers
+dropped, small turns (the estimator's own bias) left alone, the target re-triangulated."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from taskverify.config import GuideConfig
+from taskverify.control import GuidanceController
+from taskverify.control.recalibration import CameraCheck, rotated, rotation_offset
+from taskverify.geometry import PinholeCamera, triangulate
+from taskverify.types import Pose2D, Status, TaskStatus
+
+from .fakes import (
+    CENTRE_IN_TOOL,
+    HoleRobot,
+    centre_of,
+    fake_promp,
+    goal_tool_pose,
+    is_done,
+    start_pose,
+)
+from .fakes import TARGET as FAKE_TARGET
+
+CAMS = {
+    "base": PinholeCamera.look_at("base", [0.10, -0.35, 0.50], [0.6, 0, 0.05], fov_y_deg=34),
+    "side": PinholeCamera.look_at("side", [0.75, 0.55, 0.40], [0.6, 0, 0.05], fov_y_deg=34),
+}
+TARGET = np.array([0.6, 0.02, 0.025])
+
+
+def _approach(rng, n=12) -> np.ndarray:
+    """Object centres along an approach: from 15 cm off and 12 cm up to just above the target."""
+    a = rng.uniform(-np.pi, np.pi)
+    start = TARGET + np.array([0.15 * np.cos(a), 0.15 * np.sin(a), 0.12])
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return start + s * (TARGET + np.array([0, 0, 0.05]) - start) + rng.normal(0, 0.003, (n, 3))
+
+
+def _bump(cam, deg, rng) -> tuple[PinholeCamera, Rotation]:
+    axis = rng.normal(size=3)
+    rot = Rotation.from_rotvec(math.radians(deg) * axis / np.linalg.norm(axis))
+    return rotated(cam, rot), rot
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_turn_of_a_bumped_camera_is_recovered_despite_outliers(seed):
+    rng = np.random.default_rng(seed)
+    cam = CAMS["base"]
+    true_cam, rot = _bump(cam, rng.uniform(2.0, 4.0), rng)
+    pts = _approach(rng, 15)
+    px = true_cam.project(pts) + rng.normal(0, 1.0, (15, 2))
+    px[3] += [40.0, -25.0]  # a false detection
+    est, kept = rotation_offset(cam, pts, px)
+    # the turn about the optical axis is the least constrained by rays in a narrow cone;
+    # what matters is where the corrected camera sees the target
+    assert math.degrees((est * rot.inv()).magnitude()) < 1.0
+    err = rotated(cam, est).project(TARGET) - true_cam.project(TARGET)
+    assert np.linalg.norm(err) < 1.0
+    assert not kept[3] and kept.sum() >= 13
+    np.testing.assert_allclose(
+        rotated(cam, est).project(pts[:2]), true_cam.project(pts[:2]), atol=1.5
+    )
+
+
+def test_the_check_corrects_bumped_cameras_and_places_the_target():
+    rng = np.random.default_rng(7)
+    truth = {n: _bump(c, 3.0, rng)[0] for n, c in CAMS.items()}
+    check = CameraCheck(CAMS)
+    for p in _approach(rng, 10):
+        poses = {
+            n: SimpleNamespace(x=u, y=v)
+            for n, (u, v) in ((n, c.project(p)) for n, c in truth.items())
+        }
+        check.add(p, poses)
+    assert sorted(check.corrected) == ["base", "side"]
+    assert all(abs(math.degrees(t) - 3.0) < 0.1 for t in check.turns.values())
+    assert all(v > 15.0 for v in check.shifts.values())
+    seen = {
+        n: SimpleNamespace(x=u, y=v)
+        for n, (u, v) in ((n, c.project(TARGET)) for n, c in truth.items())
+    }
+    np.testing.assert_allclose(check.target_position(seen), TARGET, atol=5e-4)
+    # with the calibration as it was, the same pixels put the target centimetres off
+    naive = triangulate(
+        list(CAMS.values()), np.stack([[c.project(TARGET)] for c in truth.values()])
+    )[0]
+    assert np.linalg.norm(naive - TARGET) > 0.01
+
+
+def test_a_small_turn_or_a_biased_estimate_is_left_alone():
+    """A bias of 6 px on the held object (the estimator's, not the camera's) turns the fit by
+    about 0.7 degrees, 6 px: under the 15 px gate nothing is corrected, and the target comes
+    from the estimator."""
+    rng = np.random.default_rng(3)
+    check = CameraCheck(CAMS)
+    for p in _approach(rng, 12):
+        check.add(
+            p,
+            {
+                n: SimpleNamespace(x=c.project(p)[0] - 6.0, y=c.project(p)[1])
+                for n, c in CAMS.items()
+            },
+        )
+    assert set(check.turns) == {"base", "side"} and check.corrected == {}
+    assert all(4.0 < v < 8.0 for v in check.shifts.values()), check.shifts
+    seen = {
+        n: SimpleNamespace(x=u, y=v)
+        for n, (u, v) in ((n, c.project(TARGET)) for n, c in CAMS.items())
+    }
+    assert check.target_position(seen) is None
+
+
+def test_too_few_or_clustered_pairs_are_not_judged_and_junk_is_skipped():
+    check = CameraCheck(CAMS)
+    p = TARGET + np.array([0, 0, 0.1])
+    for _ in range(8):  # one spot, many times: no spread
+        check.add(
+            p,
+            {
+                n: SimpleNamespace(x=c.project(p)[0] + 30, y=c.project(p)[1])
+                for n, c in CAMS.items()
+            },
+        )
+    assert check.turns == {} and check.corrected == {}
+    check.add([np.nan, 0, 0], {"base": SimpleNamespace(x=1.0, y=2.0)})
+    check.add(
+        p, {"base": SimpleNamespace(x="left", y=None), "elsewhere": SimpleNamespace(x=1, y=2)}
+    )
+    check.add(p, None)
+    assert len(check.points["base"]) == 8 and "elsewhere" not in check.points
+
+
+def test_the_loop_finds_the_hole_through_bumped_cameras():
+    """Both cameras turned 3 degrees: the target they triangulate with their calibration is
+    centimetres off, and the loop jams beside the hole; with the check, the held object's
+    pixels correct the cameras and the loop finishes."""
+    rng = np.random.default_rng(5)
+    truth = {n: _bump(c, 3.0, rng)[0] for n, c in CAMS.items()}
+
+    class Bumped:  # sees through the bumped cameras, triangulates with the calibrated ones
+        def __init__(self, robot):
+            self.robot = robot
+
+        def assess(self, frames, task=None):
+            obj = centre_of(self.robot.end_effector_pose())
+            if is_done(self.robot):
+                return TaskStatus(Status.SUCCESS, 0.95, "fake")
+            o = {n: Pose2D(*c.project(obj), 0.0) for n, c in truth.items()}
+            t = {n: Pose2D(*c.project(FAKE_TARGET), 0.0) for n, c in truth.items()}
+            uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
+            pts = triangulate(list(CAMS.values()), uv)
+            return TaskStatus(
+                Status.IN_PROGRESS, 0.9, "fake", o, t, pts[0] - pts[1],
+                object_position=pts[0], target_position=pts[1],
+            )  # fmt: skip
+
+    results = {}
+    for cams in (None, CAMS):
+        robot = HoleRobot(start_pose(np.random.default_rng(21)))
+        g = goal_tool_pose()
+        prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
+        cfg = dataclasses.replace(GuideConfig(), max_steps=30)
+        ctl = GuidanceController(
+            robot, Bumped(robot), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
+            centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=cams,
+        )  # fmt: skip
+        res = ctl.run()
+        results[cams is not None] = (res.status, is_done(robot), res.cameras)
+    assert results[False][:2] == (Status.FAILURE, False)
+    assert results[True][:2] == (Status.SUCCESS, True)
+    assert results[True][2]["corrected"] == ["base", "side"]

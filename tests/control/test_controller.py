@@ -30,6 +30,7 @@ from .fakes import (
     HoleRobot,
     PointRobot,
     ScriptedEstimator,
+    centre_of,
     fake_promp,
     goal_tool_pose,
     is_done,
@@ -308,6 +309,24 @@ def test_a_search_by_touch_finds_a_hole_the_cameras_place_wrong(bias):
     off = _controller(robot, ScriptedEstimator(robot, bias_m=bias), _prior(rng), cfg=cfg).run()
     assert off.status == Status.FAILURE and not is_done(robot)
     assert "search" not in {r.action for r in off.records}
+
+
+def test_a_probe_that_sinks_beside_a_small_block_is_not_taken_for_the_hole():
+    """The block reaches 7 mm from its hole and the cameras place it 5 mm off: probes on the
+    far side sink beside the block, free to move across, and the search goes on to the
+    hole (held across), where it stops."""
+    rng = np.random.default_rng(7)
+    robot = HoleRobot(start_pose(rng), reach=0.007)
+    est = ScriptedEstimator(robot, bias_m=(-0.005, 0.0, 0.0))
+    result = _controller(robot, est, _prior(rng)).run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    beside = [
+        (before, cmd)
+        for before, cmd in robot.commands
+        if abs(np.linalg.norm(cmd.position[:2] - before.position[:2]) - 0.002) < 1e-9
+        and centre_of(before)[2] < (TARGET + GOAL_REL)[2]
+    ]
+    assert len(beside) >= 2  # sideways tests made down low (beside the block, then in)
 
 
 def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():

@@ -56,14 +56,16 @@ def test_the_turn_of_a_bumped_camera_is_recovered_despite_outliers(seed):
     true_cam, rot = _bump(cam, rng.uniform(2.0, 4.0), rng)
     pts = _approach(rng, 15)
     px = true_cam.project(pts) + rng.normal(0, 1.0, (15, 2))
-    px[3] += [40.0, -25.0]  # a false detection
+    px[3] += [40.0, -25.0]  # false detections
+    px[9] += [-120.0, 60.0]
+    px[11] += [15.0, 12.0]
     est, kept = rotation_offset(cam, pts, px)
     # the turn about the optical axis is the least constrained by rays in a narrow cone;
     # what matters is where the corrected camera sees the target
     assert math.degrees((est * rot.inv()).magnitude()) < 1.0
     err = rotated(cam, est).project(TARGET) - true_cam.project(TARGET)
     assert np.linalg.norm(err) < 1.0
-    assert not kept[3] and kept.sum() >= 13
+    assert not kept[[3, 9, 11]].any() and kept.sum() >= 11
     np.testing.assert_allclose(
         rotated(cam, est).project(pts[:2]), true_cam.project(pts[:2]), atol=1.5
     )
@@ -115,6 +117,13 @@ def test_a_small_turn_or_a_biased_estimate_is_left_alone():
         for n, (u, v) in ((n, c.project(TARGET)) for n, c in CAMS.items())
     }
     assert check.target_position(seen) is None
+
+
+def test_rays_that_do_not_determine_a_turn_give_none():
+    cam = CAMS["base"]
+    p = np.repeat((TARGET + np.array([0, 0, 0.1]))[None], 4, axis=0)  # one ray, four times
+    rot, kept = rotation_offset(cam, p, cam.project(p) + 20.0)
+    assert rot is None and not kept.any()
 
 
 def test_too_few_or_clustered_pairs_are_not_judged_and_junk_is_skipped():

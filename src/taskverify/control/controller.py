@@ -109,6 +109,7 @@ from taskverify.world.protocols import MoveResult, Robot
 
 OBJECT_SOURCES = ("vision", "robot")  # where the held object's position comes from
 SEARCH_JAM_M = 0.01  # an object stopped this far above the goal estimate has jammed
+SEARCH_WIGGLE_M = 0.002  # the sideways test of an object gone in (the peg's clearance: 1 mm)
 
 # ------------------------------------------------------------------------------ maths
 
@@ -782,8 +783,9 @@ class GuidanceController:
         Contact stops a probe that meets the surface; one that gets ``search_drop_m`` below
         it without contact has gone in, so the tool continues down to ``press_m`` below the
         goal (stopped more than ``SEARCH_JAM_M`` above the goal estimate, whose height the
-        prior knows to a few mm, it has jammed: out, and on to the next probe) and the loop
-        observes: only the cameras' verified success ends the trial. While
+        prior knows to a few mm, it has jammed; free to move ``SEARCH_WIGGLE_M`` across, it
+        went down beside the target, not into it: in both cases out, and on to the next
+        probe) and the loop observes: only the cameras' verified success ends the trial. While
         the object is in and success is not verified, the tool stays and the loop looks
         again until ``max_steps``: it never pulls out an object it felt go in (a search that
         went on after two unverified looks lifted inserted pegs back out). The robot's own joint
@@ -836,8 +838,10 @@ class GuidanceController:
                 bottom = min(goal[2], entry) - cfg.press_m
                 deeper = self._command(Pose3D(np.array([xy[0], xy[1], bottom]), q))
                 res = deeper if deeper is not None else res
-                if res.stopped_by_contact and res.pose.position[2] > goal[2] + SEARCH_JAM_M:
-                    # jammed part-way, far above where the goal should be: out, and go on
+                jammed = res.stopped_by_contact and res.pose.position[2] > goal[2] + SEARCH_JAM_M
+                if jammed or not self._held_in(res.pose):
+                    # jammed part-way, far above where the goal should be, or free to move
+                    # across (it went down beside the target, not into it): out, and go on
                     out = Pose3D(np.array([xy[0], xy[1], z + cfg.search_lift_m]), q)
                     res = self._command(Pose3D(np.array([xy[0], xy[1], entry]), q))
                     res = self._command(out) if res is not None else None
@@ -848,6 +852,19 @@ class GuidanceController:
             self.search_over = True
         self.probes = count
         return res
+
+    def _held_in(self, at: Pose3D) -> bool:
+        """Whether the object, down at ``at``, is held across: a move of ``SEARCH_WIGGLE_M``
+        along +x and along +y (each undone) is stopped by contact both times, as in a hole
+        with less clearance than that; beside the target at least one of them is free."""
+        for axis in (0, 1):
+            step = np.zeros(3)
+            step[axis] = SEARCH_WIGGLE_M
+            res = self._command(Pose3D(at.position + step, at.quaternion))
+            back = self._command(at)
+            if res is None or back is None or not res.stopped_by_contact:
+                return False
+        return True
 
     def _attempt(self, position: np.ndarray, yaw: float) -> MoveResult | None:
         """Lift by ``lift_m``, move across to ``position`` (turned by ``yaw`` about the

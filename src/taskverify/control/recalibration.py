@@ -10,26 +10,30 @@ approach, are a calibration target the robot carries for free.
 A rotation about the optical centre maps the calibrated camera's ray to each point onto the
 ray through the pixel where it is seen: ``d_i = dR v_i``. The least-squares ``dR`` over unit
 rays is Wahba's problem, solved in closed form by :meth:`scipy.spatial.transform.Rotation.
-align_vectors`; the pairs whose rays then disagree by more than ``outlier_factor`` times the
-median are dropped (a false detection), and ``dR`` is solved again. A camera is taken as
-bumped only when ``dR`` moves the points it was fitted to by more than ``gate_px`` (median):
-the estimator's own bias on the held object (in the quick model's robot trials 5-11 px) also
-turns ``dR``, and correcting a camera that did not move would add that bias to the target. The
-gate is in pixels, not degrees, because the turn about the optical axis is the least
-constrained by rays in a narrow cone (0.5 degrees off with 1 px of noise) and moves points
-near the middle of the image, where the target is, the least. Why no library:
-OpenCV's ``solvePnP`` fits a full pose (six unknowns) and needs the 2-D points of a rigid
-model; here the centre is fixed and only the rotation is unknown.
+align_vectors`, over the pairs that agree with the best of candidates fitted to two pairs
+each (a consensus, so that false detections of the object in clutter do not turn it). A
+camera is taken as bumped only when ``dR`` moves the points it was fitted to by more than
+``gate_px`` (median): the estimator's own bias on the held object (in the quick model's
+robot trials 5-11 px) also turns ``dR``, and correcting a camera that did not move would
+add that bias to the target. The gate is in pixels, not degrees, because the turn about
+the optical axis is the least constrained by rays in a narrow cone (0.5 degrees off with
+1 px of noise) and moves points near the middle of the image, where the target is, the
+least. Turns over 10 degrees are not believed. Why no library: OpenCV's ``solvePnP`` fits a
+full pose (six unknowns) and needs the 2-D points of a rigid model; here the centre is
+fixed and only the rotation is unknown.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from taskverify.geometry import PinholeCamera, triangulate
+
+MAX_TURN_RAD = np.radians(10.0)  # a larger turn is not believed (the view would be lost)
 
 
 def camera_rays(cam: PinholeCamera, points: np.ndarray) -> np.ndarray:
@@ -46,33 +50,64 @@ def pixel_rays(cam: PinholeCamera, pixels: np.ndarray) -> np.ndarray:
 
 
 def rotation_offset(
-    cam: PinholeCamera, points, pixels, outlier_factor: float = 3.0
-) -> tuple[Rotation, np.ndarray]:
+    cam: PinholeCamera, points, pixels, inlier_px: float = 8.0, max_hypotheses: int = 300
+) -> tuple[Rotation | None, np.ndarray]:
     """The rotation ``dR`` about the optical centre that best maps the calibrated camera's
-    rays to ``points`` onto the rays through ``pixels``; and which pairs it kept.
+    rays to ``points`` onto the rays through ``pixels``; and which pairs agree with it.
+
+    A consensus fit: each pair of pairs gives a candidate (``max_hypotheses`` of them at
+    most, drawn with a fixed seed), the one with the most pairs whose rays agree within
+    ``inlier_px`` wins, and ``dR`` is fitted again to those (false detections of the held
+    object, in clutter, must not turn the camera).
 
     Parameters
     ----------
     cam : PinholeCamera
         The calibration the robot has.
     points : array (N, 3), metres; pixels : array (N, 2); N >= 2
-    outlier_factor : float
-        Pairs whose residual angle exceeds this times the median (and 2 mrad) are dropped
-        before the second solve.
+    inlier_px : float
+        Agreement, pixels (as an angle: ``inlier_px / fx``).
+    max_hypotheses : int
 
     Returns
     -------
-    rotation : Rotation
-        ``dR``: the camera's frame is ``dR`` times the calibrated one.
+    rotation : Rotation or None
+        ``dR``: the camera's frame is ``dR`` times the calibrated one; None when the rays
+        do not determine it (nearly parallel).
     kept : bool array (N,)
+        The pairs that agree with it.
     """
     v, d = camera_rays(cam, points), pixel_rays(cam, pixels)
-    rot, _ = Rotation.align_vectors(d, v)
-    res = np.arccos(np.clip(np.sum(d * rot.apply(v), axis=1), -1.0, 1.0))
-    kept = res <= max(outlier_factor * float(np.median(res)), 2e-3)
-    if kept.sum() >= 2 and not kept.all():
-        rot, _ = Rotation.align_vectors(d[kept], v[kept])
-    return rot, kept
+    n = len(v)
+    tol = float(inlier_px) / float(cam.K[0, 0])
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    if len(pairs) > max_hypotheses:
+        pick = np.random.default_rng(0).choice(len(pairs), max_hypotheses, replace=False)
+        pairs = [pairs[k] for k in pick]
+    best, best_kept = None, np.zeros(n, bool)
+    for a, b in pairs or [(0, 0)]:
+        rot = _align(d[[a, b]], v[[a, b]]) if a != b else _align(d, v)
+        if rot is None:
+            continue
+        res = np.arccos(np.clip(np.sum(d * rot.apply(v), axis=1), -1.0, 1.0))
+        kept = res <= tol
+        if kept.sum() > best_kept.sum():
+            best, best_kept = rot, kept
+    if best is None or best_kept.sum() < 2:
+        return None, np.zeros(n, bool)
+    return _align(d[best_kept], v[best_kept]), best_kept
+
+
+def _align(d: np.ndarray, v: np.ndarray) -> Rotation | None:
+    """``align_vectors(d, v)``, or None where SciPy finds the rotation poorly defined (rays
+    nearly parallel)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        try:
+            rot, _ = Rotation.align_vectors(d, v)
+        except UserWarning:
+            return None
+    return rot
 
 
 def rotated(cam: PinholeCamera, rot: Rotation) -> PinholeCamera:
@@ -141,12 +176,14 @@ class CameraCheck:
             spread = float(np.max(np.linalg.norm(pts[:, None] - pts[None], axis=2)))
             if spread < self.min_spread_m:
                 continue
-            rot, _ = rotation_offset(cam, pts, np.asarray(self.pixels[name]))
+            rot, kept = rotation_offset(cam, pts, np.asarray(self.pixels[name]))
+            if rot is None or kept.sum() < max(self.min_pairs, 0.5 * len(pts)):
+                continue  # no turn that most of what was seen agrees with
             turned = rotated(cam, rot)
             shift = np.linalg.norm(turned.project(pts) - cam.project(pts), axis=1)
             self.turns[name] = float(rot.magnitude())
             self.shifts[name] = float(np.median(shift))
-            if self.shifts[name] > self.gate_px:
+            if self.gate_px < self.shifts[name] and rot.magnitude() <= MAX_TURN_RAD:
                 self.corrected[name] = turned
 
     def target_position(self, target_pose: Mapping) -> np.ndarray | None:

@@ -248,6 +248,9 @@ class GuideConfig:
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
     goal_std_m: tuple[float, ...] = (0.001, 0.001, 0.006)  # learned goal vs this instance's
     prior_std_m: tuple[float, ...] = (0.008, 0.008, 0.003)  # spread of the goal prior (x, y, z)
+    vision_gate_sigma: float = 3.0  # a visual goal farther across than this many prior_std_m
+    # from the prior is set aside for the prior (the target misplaced 2-10 cm in clutter or
+    # on a novel block, see README); 0: off
     # bad observations: hold and look again
     jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion
     max_rejections: int = 3  # consecutive jumps after which the new value is accepted

@@ -329,6 +329,23 @@ def test_a_probe_that_sinks_beside_a_small_block_is_not_taken_for_the_hole():
     assert len(beside) >= 2  # sideways tests made down low (beside the block, then in)
 
 
+def test_a_visual_goal_far_outside_the_prior_is_set_aside():
+    """The cameras misplace the target by 5 cm; the prior is 6 mm off: the loop goes to the
+    prior and searches there; with the gate off it follows the cameras and fails."""
+    outcomes = {}
+    for gate in (3.0, 0.0):
+        rng = np.random.default_rng(13)
+        robot = HoleRobot(start_pose(rng))
+        est = ScriptedEstimator(robot, bias_m=(0.05, 0.0, 0.0))
+        g = goal_tool_pose()
+        prior = Pose3D(g.position + np.array([0.004, 0.004, 0.0]), g.quaternion)
+        cfg = dataclasses.replace(CFG, vision_gate_sigma=gate, max_steps=30)
+        res = _controller(robot, est, prior, cfg=cfg).run()
+        outcomes[gate] = (res.status, is_done(robot))
+    assert outcomes[3.0] == (Status.SUCCESS, True)
+    assert outcomes[0.0] == (Status.FAILURE, False)
+
+
 def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
     rng = np.random.default_rng(8)
     robot = HoleRobot(start_pose(rng))

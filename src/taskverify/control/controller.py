@@ -38,8 +38,11 @@ Rules (documented choices):
   instance's: small across the table (the object is centred on its target), larger in height
   (instances differ in size: the pliers' centres sit 7 mm above or below the mean). So the
   cameras decide across the table and the prior, whose calibration error is mostly
-  horizontal, decides the height. (The ProMP's own spread at k = 1 is not used: with a
-  handful of extracted demonstrations it measures the extraction's noise more than the task.)
+  horizontal, decides the height. A visual goal more than ``vision_gate_sigma`` prior
+  spreads away across the table is set aside for the prior: the calibration is off by a few
+  mm, a misplaced target by centimetres. (The ProMP's own spread at k = 1 is not used: with
+  a handful of extracted demonstrations it measures the extraction's noise more than the
+  task.)
 * **Orientation.** From the start's to the prior goal's, reached by phase ``align_phase``
   (slerp), the object's centre kept where the plan wants it (``centre_in_tool``). For a
   peg, symmetric about its own axis, the goal orientation is the equivalent turn that leaves
@@ -717,8 +720,14 @@ class GuidanceController:
         else:
             goal_var = np.asarray(self.cfg.goal_std_m, float) ** 2
             vis_cov = np.diag(goal_var + self.cfg.vision_std_m**2 / len(samples))
-            prior_cov = np.diag(np.asarray(self.cfg.prior_std_m, float) ** 2)
-            pos = fuse_goal(self.goal_prior.position, prior_cov, visual, vis_cov)
+            prior_std = np.asarray(self.cfg.prior_std_m, float)
+            prior_cov = np.diag(prior_std**2)
+            d = (visual - self.goal_prior.position)[:2] / prior_std[:2]
+            gate = self.cfg.vision_gate_sigma
+            if gate > 0 and float(np.hypot(*d)) > gate:
+                pos = self.goal_prior.position.copy()  # the cameras are off, not the prior
+            else:
+                pos = fuse_goal(self.goal_prior.position, prior_cov, visual, vis_cov)
         self.goal_estimate = pos
         return Pose3D(pos, self._goal_rotation().as_quat())
 

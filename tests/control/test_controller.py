@@ -58,6 +58,13 @@ def _controller(robot, est, prior=None, cfg=CFG, seed=0):
     )
 
 
+def _claim(status, rel) -> TaskStatus:
+    """A success claim with ``status``'s target position and the relative position ``rel``."""
+    return TaskStatus(
+        Status.SUCCESS, 0.9, "fake", relative_position=rel, target_position=status.target_position
+    )
+
+
 def _prior(rng, sigma=0.006) -> Pose3D:
     g = goal_tool_pose()
     return Pose3D(g.position + rng.normal(0.0, sigma, 3) * [1.0, 1.0, 0.3], g.quaternion)
@@ -479,13 +486,7 @@ def test_an_early_success_claim_is_not_believed():
         def assess(self, frames, task=None):
             status = super().assess(frames, task)
             if self.calls <= 3 and status.status is Status.IN_PROGRESS:
-                return TaskStatus(
-                    Status.SUCCESS,
-                    0.9,
-                    "fake",
-                    relative_position=status.relative_position,
-                    target_position=status.target_position,
-                )
+                return _claim(status, status.relative_position)
             return status
 
     result = _controller(robot, Eager(robot), _prior(rng), seed=3).run()
@@ -510,13 +511,7 @@ def test_a_success_claim_far_from_the_goal_is_not_believed():
             status = super().assess(frames, task)
             rel = status.relative_position
             if status.status is Status.IN_PROGRESS and np.linalg.norm(rel - GOAL_REL) > 0.04:
-                return TaskStatus(
-                    Status.SUCCESS,
-                    0.9,
-                    "fake",
-                    relative_position=rel,
-                    target_position=status.target_position,
-                )
+                return _claim(status, rel)
             return status
 
     cfg = dataclasses.replace(CFG, min_success_phase=0.0)
@@ -540,13 +535,7 @@ def test_a_success_claim_above_the_goal_height_is_not_believed():
             d = true_relative(self.robot) - GOAL_REL
             if np.hypot(d[0], d[1]) < 0.0015 and 0.012 < d[2] < 0.025:
                 rel = status.relative_position
-                return TaskStatus(
-                    Status.SUCCESS,
-                    0.9,
-                    "fake",
-                    relative_position=rel,
-                    target_position=status.target_position,
-                )
+                return _claim(status, rel)
             return status
 
     outcomes = {}

@@ -232,8 +232,8 @@ class GuideConfig:
     # is not believed (its poses are used as an observation): 0 believes any claim
     success_gate_m: float = 0.03  # nor is a claim while the arm is farther than this from
     # its goal estimate (a peg hovering over its hole was claimed 6-9 cm above it); 0: off
-    success_gate_above_m: float = 0.01  # nor while it is this far above the goal estimate's
-    # height (a plier claimed 1-2 cm above its strip); 0: off
+    success_gate_above_m: float = 0.004  # nor while it is this far above the goal estimate's
+    # height (a plier claimed 1-2 cm above its strip, and 9 mm: its depth tolerance is 8 mm)
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
     object_source: str = "robot"  # the held object's position: "robot", the arm's own
     # (joints and grasp) minus the cameras' target, exact where the cameras' calibration is

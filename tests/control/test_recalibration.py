@@ -153,23 +153,6 @@ def test_the_loop_finds_the_hole_through_bumped_cameras():
     rng = np.random.default_rng(5)
     truth = {n: _bump(c, 3.0, rng)[0] for n, c in CAMS.items()}
 
-    class Bumped:  # sees through the bumped cameras, triangulates with the calibrated ones
-        def __init__(self, robot):
-            self.robot = robot
-
-        def assess(self, frames, task=None):
-            obj = centre_of(self.robot.end_effector_pose())
-            if is_done(self.robot):
-                return TaskStatus(Status.SUCCESS, 0.95, "fake")
-            o = {n: Pose2D(*c.project(obj), 0.0) for n, c in truth.items()}
-            t = {n: Pose2D(*c.project(FAKE_TARGET), 0.0) for n, c in truth.items()}
-            uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
-            pts = triangulate(list(CAMS.values()), uv)
-            return TaskStatus(
-                Status.IN_PROGRESS, 0.9, "fake", o, t, pts[0] - pts[1],
-                object_position=pts[0], target_position=pts[1],
-            )  # fmt: skip
-
     results = {}
     for cams in (None, CAMS):
         robot = HoleRobot(start_pose(np.random.default_rng(21)))
@@ -178,7 +161,7 @@ def test_the_loop_finds_the_hole_through_bumped_cameras():
         # the gate that sets a far visual goal aside would rescue the uncorrected loop
         cfg = dataclasses.replace(GuideConfig(), max_steps=30, vision_gate_sigma=0.0)
         ctl = GuidanceController(
-            robot, Bumped(robot), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
+            robot, Bumped(robot, truth), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
             centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=cams,
         )  # fmt: skip
         res = ctl.run()
@@ -186,3 +169,45 @@ def test_the_loop_finds_the_hole_through_bumped_cameras():
     assert results[False][:2] == (Status.FAILURE, False)
     assert results[True][:2] == (Status.SUCCESS, True)
     assert results[True][2]["corrected"] == ["base", "side"]
+
+
+def test_claims_not_believed_on_the_approach_still_feed_the_check():
+    """An estimator that claims success all the way (the plier over its strip), with poses:
+    the claims not believed on the approach are the check's pairs too, so the cameras are
+    corrected and the claim is believed only at the true goal, not beside the hole."""
+    rng = np.random.default_rng(5)
+    truth = {n: _bump(c, 3.0, rng)[0] for n, c in CAMS.items()}
+    robot = HoleRobot(start_pose(np.random.default_rng(21)))
+    g = goal_tool_pose()
+    prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
+    cfg = dataclasses.replace(GuideConfig(), max_steps=30, vision_gate_sigma=0.0)
+    ctl = GuidanceController(
+        robot, Bumped(robot, truth, claims=True), fake_promp(), dict, "fake", cfg=cfg,
+        goal_prior=prior, centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
+    )  # fmt: skip
+    res = ctl.run()
+    assert res.cameras["corrected"] == ["base", "side"]
+    assert "in_progress" not in [r.status for r in res.records]  # every look was a claim
+    assert (res.status, is_done(robot)) == (Status.SUCCESS, True)
+
+
+class Bumped:
+    """Sees through the bumped cameras ``truth``, triangulates with the calibrated ones;
+    with ``claims``, every status is a success claim with the poses."""
+
+    def __init__(self, robot, truth, claims=False):
+        self.robot, self.truth, self.claims = robot, truth, claims
+
+    def assess(self, frames, task=None):
+        obj = centre_of(self.robot.end_effector_pose())
+        if is_done(self.robot):
+            return TaskStatus(Status.SUCCESS, 0.95, "fake")
+        o = {n: Pose2D(*c.project(obj), 0.0) for n, c in self.truth.items()}
+        t = {n: Pose2D(*c.project(FAKE_TARGET), 0.0) for n, c in self.truth.items()}
+        uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
+        pts = triangulate(list(CAMS.values()), uv)
+        status = Status.SUCCESS if self.claims else Status.IN_PROGRESS
+        return TaskStatus(
+            status, 0.9, "fake", o, t, pts[0] - pts[1],
+            object_position=pts[0], target_position=pts[1],
+        )  # fmt: skip

@@ -12,7 +12,7 @@ import pytest
 from taskverify.cli.main import main
 from taskverify.config import Config
 from taskverify.control.oracle import OracleEstimator, truth_promp
-from taskverify.control.trials import read_trials, run_guidance, run_trial
+from taskverify.control.trials import camera_bumps, read_trials, run_guidance, run_trial
 from taskverify.dataset import Workspace, read_json
 from taskverify.types import Pose3D, Status
 from taskverify.world.sim import PyBulletWorld
@@ -91,6 +91,16 @@ def test_a_ground_truth_estimator_finishes_an_insertion(world, spec, promp):
     assert len(seen) == rec["steps"] + 1 and all(f["base"].shape == (320, 400, 3) for f in seen)
     assert len(rec["true_relative"]) == len(rec["records"]) == len(seen)
     assert rec["estimator_error_m"] < 1e-4  # noise-free oracle: the truth, triangulated
+    assert rec["camera_bump_deg"] == {"base": 0.0, "side": 0.0}  # condition "same"
+
+
+def test_the_record_measures_the_bump_of_each_camera(world):
+    setup_trial(world, "red_square_peg", seed=4, condition="camera")
+    bumps = camera_bumps(world)
+    assert sorted(bumps) == ["base", "side"]
+    assert all(1.9 <= b <= 4.1 for b in bumps.values()), bumps
+    setup_trial(world, "red_square_peg", seed=4, condition="same")
+    assert camera_bumps(world) == {"base": 0.0, "side": 0.0}
 
 
 def test_open_loop_with_calibration_error_mostly_jams(world, spec, promp):

@@ -593,8 +593,9 @@ class GuidanceController:
         )
         target = None
         if self.check is not None and held is not None:
-            if self.k < 1.0 and str(getattr(status, "status", "")) == Status.IN_PROGRESS:
-                self.check.add(held, getattr(status, "object_pose", None))  # approach only
+            # On the approach only; a claim not believed carries the object's poses too.
+            if self.k < 1.0 and (early or str(getattr(status, "status", "")) == Status.IN_PROGRESS):
+                self.check.add(held, getattr(status, "object_pose", None))
             target = self.check.target_position(getattr(status, "target_pose", None))
         rel = relative_of(status, success_too=early, held=held, target=target)
         # An early claim without poses is no reason to stop: the plan stands (the robot

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from taskverify.config import Config, config_hash
 from taskverify.control.controller import GuidanceController
@@ -47,7 +48,7 @@ from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, load_task
 from taskverify.tasks.success import goal_error
 
-TRIAL_FORMAT = 10  # bump when a trial's behaviour or record changes for the same config
+TRIAL_FORMAT = 11  # bump when a trial's behaviour or record changes for the same config
 GUIDED_TASKS = {"insertion": ("same", "background", "novel"), "plier_strip": ("camera",)}
 MODES = ("closed", "open")
 FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last
@@ -152,11 +153,23 @@ def run_trial(
         "safety": result.safety,
         "goal_estimate": result.goal_estimate,
         "cameras": result.cameras,
+        "camera_bump_deg": camera_bumps(world),
         "records": [dataclasses.asdict(r) for r in result.records],
         "true_relative": truth,
         "estimator_error_m": estimator_error(result.records, truth),
     }
     return record, seen
+
+
+def camera_bumps(world) -> dict[str, float]:
+    """Ground truth for the record: how far each rendering camera is turned from the
+    calibration the robot has, degrees (0 outside the ``camera`` condition)."""
+    nominal, actual = world.cameras, getattr(world, "render_cameras", world.cameras)
+    out = {}
+    for name, cam in nominal.items():
+        turn = Rotation.from_matrix(actual[name].R @ cam.R.T).magnitude()
+        out[name] = round(float(np.degrees(turn)), 3)
+    return out
 
 
 def true_relative(world) -> np.ndarray:

@@ -357,13 +357,34 @@ def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
     rng = np.random.default_rng(8)
     robot = HoleRobot(start_pose(rng))
     est = ScriptedEstimator(robot, bias_m=(0.02, 0.0, 0.0))
-    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30)
+    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30, search_prior=False)
     result = _controller(robot, est, _prior(rng), cfg=cfg).run()
     assert result.status == Status.FAILURE and not is_done(robot) and result.steps == 30
     probes = sum(r.probes for r in result.records)
     # every offset, at each turn (the fake object is not round)
     assert probes == len(search_offsets(0.006, cfg.search_pitch_m)) * len(cfg.search_yaws_rad)
     assert "random" in {r.action for r in result.records}
+
+
+def test_the_search_goes_on_around_the_prior_where_the_cameras_misled_it():
+    """The cameras place the hole 2 cm off (inside the vision gate), the prior 3 mm off: the
+    grid around the goal estimate finds nothing, the one around the prior finds the hole;
+    its probes skip what the first grid covered."""
+    g = goal_tool_pose()
+    prior = Pose3D(g.position + np.array([0.003, -0.002, 0.0]), g.quaternion)
+    robot = HoleRobot(start_pose(np.random.default_rng(8)))
+    est = ScriptedEstimator(robot, bias_m=(0.02, 0.0, 0.0))
+    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30)
+    ctl = _controller(robot, est, prior, cfg=cfg)
+    result = ctl.run()
+    assert result.status == Status.SUCCESS and is_done(robot)
+    first = len(search_offsets(0.006, cfg.search_pitch_m)) * len(cfg.search_yaws_rad)
+    assert sum(r.probes for r in result.records) > first  # it got past the first grid
+    goal = ctl.goal_estimate[:2]
+    pts = ctl.search_points
+    later = pts[len(search_offsets(0.006, cfg.search_pitch_m)) :]
+    assert len(later) and np.all(np.linalg.norm(later - goal, axis=1) > 0.006)
+    assert np.linalg.norm(goal - prior.position[:2]) > 0.012  # the grids are apart
 
 
 def test_the_open_loop_ablation_searches_around_its_prior_without_looking():

@@ -237,6 +237,25 @@ def test_recolored_turns_the_hue_and_keeps_the_rest():
     assert cut.rgba[6, 20, 0] == 200  # the original is not changed
 
 
+def test_near_misses_sit_off_where_the_demonstrations_finished():
+    """With near_miss_fraction 1 every object is pasted at a finished pose (phase > 0.9) of
+    the toy track, moved 10-40 px off it; the target and the object share the shift."""
+    gen = make_gen(success_fraction=0.0, distractors=0, near_miss_fraction=1.0)
+    dists = []
+    for i in range(40):
+        labs = {lab["role"]: lab for lab in gen.sample(i).labels}
+        if "object" not in labs or "target" not in labs:
+            continue  # truncated or hidden
+        k = labs["object"]["phase"]
+        assert k > 0.9
+        shift = np.subtract(labs["target"]["center"], (200.0, 200.0))  # toy target: (200, 200)
+        finished = np.array([120 + 80 * k, 60 + 120 * k]) + shift  # the toy track at phase k
+        dists.append(np.linalg.norm(np.subtract(labs["object"]["center"], finished)))
+    assert len(dists) > 20
+    assert 9.0 <= min(dists) and max(dists) <= 41.0, (min(dists), max(dists))
+    assert max(dists) - min(dists) > 15  # spread over the range, not one distance
+
+
 def _label_hues(gen, n=30):
     hues = []
     for i in range(n):

@@ -80,11 +80,12 @@ Rules (documented choices):
   ``search_pitch_m`` within ``search_radius_m`` of the goal estimate, nearest first, each
   spot at the turns ``search_yaws_rad``, from just above the surface the settle attempts
   touched; a probe that gets ``search_drop_m`` below that surface without contact has gone
-  in, and the cameras are asked. The paper's random motions are +-0.1 mm; the goal here is
-  less well known than that: the cameras' relative positions are off by about 1 cm, biased
-  more than noisy within a trial (quick-profile model, insertion ``same``), and the goal
-  learned from the extracted demonstrations is off the true one by about 3 mm sideways, more
-  than the hole's 1 mm clearance. The search is what a real arm does with its joint
+  in, and the cameras are asked; then, with ``search_prior``, the same grid around the
+  prior's goal where the first did not reach. The paper's random motions are +-0.1 mm; the
+  goal here is less well known than that: the cameras' relative positions are off by about
+  1 cm, biased more than noisy within a trial (quick-profile model, insertion ``same``), and
+  the goal learned from the extracted demonstrations is off the true one by about 3 mm
+  sideways, more than the hole's 1 mm clearance. The search is what a real arm does with its joint
   readings (or a wrist force sensor) when vision brings it near but not into a hole; only
   the cameras' verified success ends the trial. Failure after ``max_steps`` steps without
   verified success (a search is one step, however many probes it makes).
@@ -537,7 +538,7 @@ class GuidanceController:
         self.verified = False
         self.end_attempts = 0
         self.surface_z: float | None = None  # height where an end descent touched, metres
-        self.search_centre: np.ndarray | None = None
+        self.search_points: np.ndarray | None = None  # the probes' (x, y), in order
         self.search_next = 0  # the next probe of the search by touch
         self.search_over = self.cfg.search_radius_m <= 0
         self.entered = 0  # observations since a probe went in without verified success
@@ -795,7 +796,9 @@ class GuidanceController:
         goal (stopped more than ``SEARCH_JAM_M`` above the goal estimate, whose height the
         prior knows to a few mm, it has jammed; free to move ``SEARCH_WIGGLE_M`` across, it
         went down beside the target, not into it: in both cases out, and on to the next
-        probe) and the loop observes: only the cameras' verified success ends the trial. While
+        probe) and the loop observes: only the cameras' verified success ends the trial. The
+        grid around the goal estimate done, the same grid around the prior's goal follows
+        where the first did not reach (``search_prior``, :meth:`_search_points`). While
         the object is in and success is not verified, the tool stays and the loop looks
         again until ``max_steps``: it never pulls out an object it felt go in (a search that
         went on after two unverified looks lifted inserted pegs back out). The robot's own joint
@@ -816,18 +819,17 @@ class GuidanceController:
                 self.search_over = True
                 return res
             self.surface_z = float(res.pose.position[2])
-        if self.search_centre is None:
-            self.search_centre = np.asarray(goal[:2], float).copy()
-        offsets = search_offsets(cfg.search_radius_m, cfg.search_pitch_m)
+        if self.search_points is None:
+            self.search_points = self._search_points(goal)
         yaws = (0.0,) if self.yaw_symmetry == 0 else tuple(cfg.search_yaws_rad) or (0.0,)
-        total = len(offsets) * len(yaws)
+        total = len(self.search_points) * len(yaws)
         res = None
         count = 0
         while self.search_next < total:
             i, j = divmod(self.search_next, len(yaws))
             self.search_next += 1
             count += 1
-            xy = self.search_centre + offsets[i]
+            xy = self.search_points[i]
             rot = Rotation.from_rotvec([0.0, 0.0, yaws[j]]) * self._goal_rotation()
             q = rot.as_quat()
             z = self.surface_z
@@ -862,6 +864,20 @@ class GuidanceController:
             self.search_over = True
         self.probes = count
         return res
+
+    def _search_points(self, goal: np.ndarray) -> np.ndarray:
+        """The probes' (x, y): the grid around the goal estimate, then, with
+        ``search_prior``, the same grid around the prior's goal where the first did not
+        reach (the cameras may have placed the target wrong, or the calibration may be off:
+        the two hypotheses in turn)."""
+        cfg = self.cfg
+        offsets = search_offsets(cfg.search_radius_m, cfg.search_pitch_m)
+        first = np.asarray(goal[:2], float) + offsets
+        if not cfg.search_prior or self.goal_prior is None:
+            return first
+        prior = np.asarray(self.goal_prior.position[:2], float) + offsets
+        reached = np.linalg.norm(prior - np.asarray(goal[:2], float), axis=1)
+        return np.concatenate([first, prior[reached > cfg.search_radius_m]])
 
     def _held_in(self, at: Pose3D) -> bool:
         """Whether the object, down at ``at``, is held across: a move of ``SEARCH_WIGGLE_M``

@@ -8,7 +8,11 @@ written to disk with the same results. What goes into an image (DESIGN 1 "synth"
 * either the *completed task* (a success cut-out where a target stands) or the *target* at a
   pose from its track plus the *object* at a pose sampled around the demonstrated image-plane
   trajectory (position spread, scale jitter, rotation about the trajectory's theta), both
-  moved together by a placement shift, since targets move between episodes;
+  moved together by a placement shift, since targets move between episodes; with
+  probability ``near_miss_fraction`` the object is a *near miss* instead: at a pose where
+  the demonstrations finished (phase > ``OBJECT_MAX_PHASE``), moved ``near_miss_px`` off it
+  in a random direction (beside the hole, over the strip): the negatives that look most like
+  the completed task, which the demonstrations themselves never show;
 * distractors: parts of other tasks (labelled with their own classes), random shapes and
   arm-like bars (unlabelled); a hand-like occluder over the object; truncation at the borders;
 * a blend per paste (:data:`taskverify.synth.compose.BLENDS`), labelled parts recoloured
@@ -244,13 +248,24 @@ class SynthGenerator:
                     "phase": None,
                 },
             )
-            rows = track.object[track.object[:, 4] <= OBJECT_MAX_PHASE]
-            rows = rows if len(rows) else track.object
-            ox, oy, oth, os_, ph = rows[rng.integers(len(rows))]
-            ox += shift[0] + rng.normal(0, cfg.position_spread_px)
-            oy += shift[1] + rng.normal(0, cfg.position_spread_px)
-            oth += rng.normal(0, cfg.rotation_jitter_rad)
-            oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter))
+            ends = track.object[track.object[:, 4] > OBJECT_MAX_PHASE]
+            if cfg.near_miss_fraction > 0 and len(ends) and rng.random() < cfg.near_miss_fraction:
+                # A near miss: the object where the demonstrations finished, moved off it
+                ox, oy, oth, os_, ph = ends[rng.integers(len(ends))]
+                r = rng.uniform(*cfg.near_miss_px)
+                a = rng.uniform(-np.pi, np.pi)
+                ox += shift[0] + r * np.cos(a)
+                oy += shift[1] + r * np.sin(a)
+                oth += rng.normal(0, cfg.rotation_jitter_rad / 4)
+                oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter / 4))
+            else:
+                rows = track.object[track.object[:, 4] <= OBJECT_MAX_PHASE]
+                rows = rows if len(rows) else track.object
+                ox, oy, oth, os_, ph = rows[rng.integers(len(rows))]
+                ox += shift[0] + rng.normal(0, cfg.position_spread_px)
+                oy += shift[1] + rng.normal(0, cfg.position_spread_px)
+                oth += rng.normal(0, cfg.rotation_jitter_rad)
+                oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter))
             c = self._pick_cut(src, "object", cam, rng)
             obj = put(
                 c,

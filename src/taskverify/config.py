@@ -129,7 +129,12 @@ class SynthConfig:
     # 0.64 against 0.88 / 0.65; toolbox 0 in all four) and worse positions (toolbox box
     # centre 15.7 / 47.6 px against 10.8 / 20.8)
     recolor_probability: float = 0.0
-    near_miss_fraction: float = 0.0  # object-and-target images whose object is a near miss
+    # Object-and-target images whose object is a near miss (see synth.generator); off: at
+    # 0.3 (one training, the same recordings) success F1 over all frames insertion 0.77,
+    # plier_strip 0.63 (35 of 50 near misses still called success, 40 without), toolbox 0.44,
+    # against 0.75 / 0.60 / 0.55 without, within the spread between trainings; box centres
+    # 5.6 / 8.0 / 16.0 px against 6.8 / 8.5 / 10.8; plier_strip `camera` guidance 7/20 alike
+    near_miss_fraction: float = 0.0
     near_miss_px: tuple[float, float] = (10.0, 40.0)  # its distance from the finished pose
     demonstration_frames: bool = True  # also train on the labelled demo frames (synth.real)
     image_format: str = ".jpg"
@@ -269,7 +274,8 @@ class GuideConfig:
     # (objects that are not round); they span the prior's yaw error of up to 0.05 rad
     search_lift_m: float = 0.002  # lift above the touched surface before moving across
     search_drop_m: float = 0.003  # a descent this far below the surface without contact: in
-    search_prior: bool = True  # then the same grid around the prior goal, where not covered
+    search_prior_radius_m: float = 0.016  # then a grid this wide around the prior goal, where
+    # the first did not reach (2 prior_std_m: the calibration error is up to 15 mm); 0: off
     open_loop_search: bool = False  # ablation: the open loop searches by touch too
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)

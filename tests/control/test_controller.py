@@ -353,11 +353,37 @@ def test_a_visual_goal_far_outside_the_prior_is_set_aside():
     assert outcomes[0.0] == (Status.FAILURE, False)
 
 
+@pytest.mark.parametrize("bias", [(0.05, 0.03, 0.05), (-0.04, 0.05, -0.03)])
+def test_with_the_visual_goal_set_aside_the_plan_keeps_to_its_way(bias):
+    """Cameras that misplace the target by 6-7 cm in all three axes: with the visual goal
+    set aside, the observations are shifted by as much for planning, so the plan ends at
+    the learned goal and the tool keeps within a few cm of the straight way to the goal;
+    without the shift (the same loop, shift pinned at zero) the plan swings out."""
+    g = goal_tool_pose()
+    prior = Pose3D(g.position + np.array([0.004, 0.004, 0.0]), g.quaternion)
+    out = {}
+    for shift in (True, False):
+        robot = HoleRobot(start_pose(np.random.default_rng(13)))
+        est = ScriptedEstimator(robot, bias_m=bias)
+        ctl = _controller(robot, est, prior, cfg=dataclasses.replace(CFG, max_steps=30))
+        if not shift:
+            ctl._set_offset = lambda offset: None
+        res = ctl.run()
+        pts = np.array([cmd.position for _, cmd in robot.commands])
+        way = g.position - pts[0]
+        off = np.linalg.norm(np.cross(pts - pts[0], way), axis=1) / np.linalg.norm(way)
+        out[shift] = (res.status, is_done(robot), float(off.max()), ctl.offset)
+    assert out[True][:2] == (Status.SUCCESS, True)
+    assert out[True][2] < 0.035 < out[False][2], out
+    # the shift is the cameras' error (less the prior's 4 mm), not zero
+    assert np.linalg.norm(out[True][3]) > 0.05
+
+
 def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
     rng = np.random.default_rng(8)
     robot = HoleRobot(start_pose(rng))
     est = ScriptedEstimator(robot, bias_m=(0.02, 0.0, 0.0))
-    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30, search_prior=False)
+    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30, search_prior_radius_m=0.0)
     result = _controller(robot, est, _prior(rng), cfg=cfg).run()
     assert result.status == Status.FAILURE and not is_done(robot) and result.steps == 30
     probes = sum(r.probes for r in result.records)
@@ -369,12 +395,13 @@ def test_a_hole_beyond_the_search_radius_is_not_found_and_failure_follows():
 def test_the_search_goes_on_around_the_prior_where_the_cameras_misled_it():
     """The cameras place the hole 2 cm off (inside the vision gate), the prior 3 mm off: the
     grid around the goal estimate finds nothing, the one around the prior finds the hole;
-    its probes skip what the first grid covered."""
+    its probes (wider) skip what the first grid covered."""
     g = goal_tool_pose()
     prior = Pose3D(g.position + np.array([0.003, -0.002, 0.0]), g.quaternion)
     robot = HoleRobot(start_pose(np.random.default_rng(8)))
     est = ScriptedEstimator(robot, bias_m=(0.02, 0.0, 0.0))
-    cfg = dataclasses.replace(CFG, search_radius_m=0.006, max_steps=30)
+    cfg = dataclasses.replace(CFG, search_radius_m=0.006, search_prior_radius_m=0.008)
+    cfg = dataclasses.replace(cfg, max_steps=30)
     ctl = _controller(robot, est, prior, cfg=cfg)
     result = ctl.run()
     assert result.status == Status.SUCCESS and is_done(robot)
@@ -384,6 +411,7 @@ def test_the_search_goes_on_around_the_prior_where_the_cameras_misled_it():
     pts = ctl.search_points
     later = pts[len(search_offsets(0.006, cfg.search_pitch_m)) :]
     assert len(later) and np.all(np.linalg.norm(later - goal, axis=1) > 0.006)
+    assert np.linalg.norm(later - prior.position[:2], axis=1).max() > 0.007  # its own radius
     assert np.linalg.norm(goal - prior.position[:2]) > 0.012  # the grids are apart
 
 

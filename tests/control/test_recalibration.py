@@ -158,8 +158,11 @@ def test_the_loop_finds_the_hole_through_bumped_cameras():
         robot = HoleRobot(start_pose(np.random.default_rng(21)))
         g = goal_tool_pose()
         prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
-        # the gate that sets a far visual goal aside would rescue the uncorrected loop
-        cfg = dataclasses.replace(GuideConfig(), max_steps=30, vision_gate_sigma=0.0)
+        # the gate that sets a far visual goal aside, or the search around the prior, would
+        # rescue the uncorrected loop
+        cfg = dataclasses.replace(
+            GuideConfig(), max_steps=30, vision_gate_sigma=0.0, search_prior_radius_m=0.0
+        )
         ctl = GuidanceController(
             robot, Bumped(robot, truth), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
             centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=cams,

@@ -40,7 +40,8 @@ Rules (documented choices):
   cameras decide across the table and the prior, whose calibration error is mostly
   horizontal, decides the height. A visual goal more than ``vision_gate_sigma`` prior
   spreads away across the table is set aside for the prior: the calibration is off by a few
-  mm, a misplaced target by centimetres. (The ProMP's own spread at k = 1 is not used: with
+  mm, a misplaced target by centimetres; the observations are then shifted by as much for
+  planning (:meth:`_set_offset`). (The ProMP's own spread at k = 1 is not used: with
   a handful of extracted demonstrations it measures the extraction's noise more than the
   task.)
 * **Orientation.** From the start's to the prior goal's, reached by phase ``align_phase``
@@ -80,7 +81,7 @@ Rules (documented choices):
   ``search_pitch_m`` within ``search_radius_m`` of the goal estimate, nearest first, each
   spot at the turns ``search_yaws_rad``, from just above the surface the settle attempts
   touched; a probe that gets ``search_drop_m`` below that surface without contact has gone
-  in, and the cameras are asked; then, with ``search_prior``, the same grid around the
+  in, and the cameras are asked; then a grid of radius ``search_prior_radius_m`` around the
   prior's goal where the first did not reach. The paper's random motions are +-0.1 mm; the
   goal here is less well known than that: the cameras' relative positions are off by about
   1 cm, biased more than noisy within a trial (quick-profile model, insertion ``same``), and
@@ -531,6 +532,8 @@ class GuidanceController:
         self.seen = self.promp  # the ProMP conditioned on every accepted observation
         self.goal_samples: deque[np.ndarray] = deque(maxlen=max(1, self.cfg.goal_window))
         self.rel: np.ndarray | None = None  # the last accepted observation
+        self.observed: list[tuple[float, np.ndarray]] = []  # accepted (phase, relative)
+        self.offset = np.zeros(3)  # added to observations for planning (see _goal_pose)
         self.tool_at_rel: Pose3D | None = None  # the tool pose when it was seen
         self.rejections = 0
         self.blind = 0  # observations in a row without a usable relative position
@@ -619,6 +622,8 @@ class GuidanceController:
                 # it keeps seeing something else: believe it, forget the past observations
                 self.seen = self.promp
                 self.goal_samples.clear()
+                self.observed.clear()
+                self.offset = np.zeros(3)
                 anchor = True
         if rel is not None:
             self.rejections = 0
@@ -661,7 +666,8 @@ class GuidanceController:
     def _accept(self, rel: np.ndarray, phase: float) -> None:
         tool = self.robot.end_effector_pose()
         self.rel, self.tool_at_rel = rel, tool
-        self.seen = self.seen.condition(phase, rel, self.cfg.observation_variance)
+        self.observed.append((float(phase), np.asarray(rel, float).copy()))
+        self.seen = self.seen.condition(phase, rel + self.offset, self.cfg.observation_variance)
         self.goal_samples.append(
             self._centre(tool)
             + (self.r_goal - rel)
@@ -673,7 +679,7 @@ class GuidanceController:
         plan = self._plan()
         hi = min(1.0, self.k + 2.0 * self.cfg.dk)
         grid = np.linspace(self.k, hi, 41) if hi > self.k else np.array([self.k])
-        k = plan.estimate_phase(rel, grid=grid, cov=self.cfg.observation_variance)
+        k = plan.estimate_phase(rel + self.offset, grid=grid, cov=self.cfg.observation_variance)
         k = max(self.k, float(k))
         return 1.0 if k > 1.0 - 1e-6 else k
 
@@ -684,7 +690,9 @@ class GuidanceController:
         Conditioning is exact and order-free, so the observations accumulate in ``seen``
         and the goal, which changes as the estimate improves, is added last.
         """
-        goal_rel = self.rel + self._centre(self._goal_pose()) - self._centre(self.tool_at_rel)
+        goal = self._goal_pose()  # first: it may move the offset (and rebuild ``seen``)
+        rel = self.rel + self.offset
+        goal_rel = rel + self._centre(goal) - self._centre(self.tool_at_rel)
         return self.seen.condition(1.0, goal_rel, self.cfg.goal_variance)
 
     def _goal_rotation(self) -> Rotation:
@@ -728,10 +736,27 @@ class GuidanceController:
             gate = self.cfg.vision_gate_sigma
             if gate > 0 and float(np.hypot(*d)) > gate:
                 pos = self.goal_prior.position.copy()  # the cameras are off, not the prior
+                self._set_offset(visual - pos)
             else:
                 pos = fuse_goal(self.goal_prior.position, prior_cov, visual, vis_cov)
+                self._set_offset(np.zeros(3))
         self.goal_estimate = pos
         return Pose3D(pos, self._goal_rotation().as_quat())
+
+    def _set_offset(self, offset: np.ndarray) -> None:
+        """Plan with the observations shifted by ``offset``: where the visual goal is set
+        aside, the cameras' target is taken to be off by as much as their goal, so that the
+        plan, in the frame of the demonstrations, ends at the learned goal. (Conditioned on
+        the unshifted observations and the prior's goal, 7 cm apart, the plan swung 17 cm
+        out of its way.) ``seen`` is conditioned anew when the shift moves by over 1 mm."""
+        offset = np.asarray(offset, float)
+        if np.linalg.norm(offset - self.offset) <= 1e-3:
+            return
+        self.offset = offset
+        seen = self.promp
+        for phase, rel in self.observed:
+            seen = seen.condition(phase, rel + offset, self.cfg.observation_variance)
+        self.seen = seen
 
     def _rotation_at(self, k: float) -> Rotation:
         s = 1.0 if self.cfg.align_phase <= 0 else min(1.0, k / self.cfg.align_phase)
@@ -755,7 +780,7 @@ class GuidanceController:
         k_next = min(1.0, self.k + self.cfg.dk)
         desired = plan.mean(k_next)[0]
         tool = self.robot.end_effector_pose()
-        centre = self._centre(tool) + (desired - self.rel)
+        centre = self._centre(tool) + (desired - (self.rel + self.offset))
         return "plan", self._command(self._tool_at(centre, self._rotation_at(k_next)))
 
     def _hold(self) -> tuple[str, None]:
@@ -798,7 +823,7 @@ class GuidanceController:
         went down beside the target, not into it: in both cases out, and on to the next
         probe) and the loop observes: only the cameras' verified success ends the trial. The
         grid around the goal estimate done, the same grid around the prior's goal follows
-        where the first did not reach (``search_prior``, :meth:`_search_points`). While
+        where the first did not reach (``search_prior_radius_m``, :meth:`_search_points`). While
         the object is in and success is not verified, the tool stays and the loop looks
         again until ``max_steps``: it never pulls out an object it felt go in (a search that
         went on after two unverified looks lifted inserted pegs back out). The robot's own joint
@@ -866,15 +891,18 @@ class GuidanceController:
         return res
 
     def _search_points(self, goal: np.ndarray) -> np.ndarray:
-        """The probes' (x, y): the grid around the goal estimate, then, with
-        ``search_prior``, the same grid around the prior's goal where the first did not
-        reach (the cameras may have placed the target wrong, or the calibration may be off:
-        the two hypotheses in turn)."""
+        """The probes' (x, y): the grid around the goal estimate, then one of radius
+        ``search_prior_radius_m`` around the prior's goal where the first did not reach (the
+        cameras may have placed the target wrong, or the calibration may be off: the two
+        hypotheses in turn; the prior's radius covers its calibration error, 2 of its
+        ``prior_std_m``)."""
         cfg = self.cfg
-        offsets = search_offsets(cfg.search_radius_m, cfg.search_pitch_m)
-        first = np.asarray(goal[:2], float) + offsets
-        if not cfg.search_prior or self.goal_prior is None:
+        first = np.asarray(goal[:2], float) + search_offsets(
+            cfg.search_radius_m, cfg.search_pitch_m
+        )
+        if cfg.search_prior_radius_m <= 0 or self.goal_prior is None:
             return first
+        offsets = search_offsets(cfg.search_prior_radius_m, cfg.search_pitch_m)
         prior = np.asarray(self.goal_prior.position[:2], float) + offsets
         reached = np.linalg.norm(prior - np.asarray(goal[:2], float), axis=1)
         return np.concatenate([first, prior[reached > cfg.search_radius_m]])

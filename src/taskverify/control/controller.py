@@ -822,8 +822,8 @@ class GuidanceController:
         prior knows to a few mm, it has jammed; free to move ``SEARCH_WIGGLE_M`` across, it
         went down beside the target, not into it: in both cases out, and on to the next
         probe) and the loop observes: only the cameras' verified success ends the trial. The
-        grid around the goal estimate done, the same grid around the prior's goal follows
-        where the first did not reach (``search_prior_radius_m``, :meth:`_search_points`). While
+        grid around the goal estimate done, one around the prior's goal follows where the
+        first did not reach (``search_prior_radius_m``, :meth:`_search_points`). While
         the object is in and success is not verified, the tool stays and the loop looks
         again until ``max_steps``: it never pulls out an object it felt go in (a search that
         went on after two unverified looks lifted inserted pegs back out). The robot's own joint

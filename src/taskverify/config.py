@@ -247,6 +247,8 @@ class GuideConfig:
     # (the estimator's held-object centre is biased by 1-2 cm in robot trials); or "vision",
     # the estimator's relative position (the paper's), which cancels a camera's calibration
     # error (a bumped camera: the `camera` condition). See taskverify.control.controller.
+    one_camera_target: bool = True  # with "robot": a target one camera sees is placed at
+    # the height the prior implies (2 of 20 insertion `background` trials never started)
     recalibrate_px: float = 15.0  # with "robot": a camera whose view of the held object
     # says it turned from its calibration by more than moves it this far (median, pixels;
     # 2 degrees: about 18 px) is corrected (0: off; see taskverify.control.recalibration)

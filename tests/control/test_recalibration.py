@@ -214,3 +214,43 @@ class Bumped:
             status, 0.9, "fake", o, t, pts[0] - pts[1],
             object_position=pts[0], target_position=pts[1],
         )  # fmt: skip
+
+
+class OneCamera:
+    """Sees the object in both cameras and the target in ``base`` only: no triangulated
+    target position, as when clutter hides the target from one view."""
+
+    def __init__(self, robot):
+        self.robot = robot
+
+    def assess(self, frames, task=None):
+        if is_done(self.robot):
+            return TaskStatus(Status.SUCCESS, 0.95, "fake")
+        obj = centre_of(self.robot.end_effector_pose())
+        o = {n: Pose2D(*c.project(obj), 0.0) for n, c in CAMS.items()}
+        t = {"base": Pose2D(*CAMS["base"].project(FAKE_TARGET), 0.0)}
+        return TaskStatus(Status.IN_PROGRESS, 0.9, "fake", o, t, None)
+
+
+@pytest.mark.parametrize("one_camera", [True, False])
+def test_a_target_one_camera_sees_is_placed_at_the_height_the_prior_implies(one_camera):
+    start = start_pose(np.random.default_rng(21))
+    robot = HoleRobot(start)
+    g = goal_tool_pose()
+    prior = type(g)(g.position + np.array([0.006, -0.004, 0.001]), g.quaternion)
+    cfg = dataclasses.replace(GuideConfig(), max_steps=30, one_camera_target=one_camera)
+    ctl = GuidanceController(
+        robot, OneCamera(robot), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
+        centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
+    )  # fmt: skip
+    res = ctl.run()
+    if one_camera:
+        assert (res.status, is_done(robot)) == (Status.SUCCESS, True)
+        first = res.records[0]  # the look from the start, before any move
+        assert first.observation == "used"
+        placed = centre_of(start) - np.asarray(first.relative_position)
+        # the prior's height is 1 mm off: the target lands within a few mm of the truth
+        assert np.linalg.norm(placed - FAKE_TARGET) < 0.003
+    else:  # nothing it can use: it holds, never moves, and gives up
+        assert res.status == Status.FAILURE and not is_done(robot)
+        assert {r.action for r in res.records} <= {"observe", "hold"}

@@ -99,3 +99,13 @@ def test_dict_round_trip():
     cam = random_camera(np.random.default_rng(4), "base")
     again = PinholeCamera.from_dict("base", cam.to_dict())
     np.testing.assert_array_equal(again.projection_matrix, cam.projection_matrix)
+
+
+def test_point_at_height_inverts_project_onto_a_known_plane():
+    cam = PinholeCamera.look_at("c", [0.1, -0.35, 0.5], [0.6, 0.0, 0.05], fov_y_deg=34)
+    rng = np.random.default_rng(3)
+    pts = np.c_[rng.uniform(0.45, 0.75, (6, 2)), np.full(6, 0.03)]
+    back = cam.point_at_height(cam.project(pts), 0.03)
+    np.testing.assert_allclose(back, pts, atol=1e-9)
+    # a plane above the camera lies behind it for rays looking down: no point
+    assert np.isnan(cam.point_at_height(cam.project(pts[:1]), 0.8)).all()

@@ -27,7 +27,9 @@ Rules (documented choices):
   and blind to the estimator's error on the held object, which in the quick model's robot
   trials is a bias of 1-2 cm (the gripper hides the top of the peg; the target is placed
   within a few mm). The robot's own object needs no image of it, so an ``unknown`` status
-  with the target placed is usable there; without a finite target position it is not.
+  with the target placed is usable there; without a finite target position it is not. A
+  target seen by one camera only is placed where that camera's ray meets the height the
+  prior implies for it (``one_camera_target``, :meth:`_target_at_prior_height`).
 
 * **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
   ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
@@ -601,6 +603,9 @@ class GuidanceController:
             if self.k < 1.0 and (early or str(getattr(status, "status", "")) == Status.IN_PROGRESS):
                 self.check.add(held, getattr(status, "object_pose", None))
             target = self.check.target_position(getattr(status, "target_pose", None))
+        if held is not None and target is None and self.cfg.one_camera_target:
+            if _finite3(getattr(status, "target_position", None)) is None:
+                target = self._target_at_prior_height(getattr(status, "target_pose", None))
         rel = relative_of(status, success_too=early, held=held, target=target)
         # An early claim without poses is no reason to stop: the plan stands (the robot
         # moves on along the plan it already has, from earlier observations).
@@ -636,6 +641,32 @@ class GuidanceController:
         if early and rel is None:
             seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
+
+    def _target_at_prior_height(self, target_pose) -> np.ndarray | None:
+        """The target's centre (3,) from the cameras that see it when too few do to
+        triangulate it: each one's ray through the target's pixel meets the height the prior
+        implies for the target's centre (its goal's object centre less the learned goal's
+        height), and the points are averaged. None without cameras, a prior or a finite
+        image pose. The target rests on the table: its height is what the calibration knows
+        best, and a single view then places it across the table."""
+        if not self.cameras or self.goal_prior is None or not target_pose:
+            return None
+        goal = Pose3D(self.goal_prior.position, self._goal_rotation().as_quat())
+        height = float(self._centre(goal)[2] - self.r_goal[2])
+        corrected = self.check.corrected if self.check is not None else {}
+        points = []
+        for name, pose in dict(target_pose).items():
+            cam = corrected.get(name) or self.cameras.get(name)
+            try:
+                uv = np.array([[float(pose.x), float(pose.y)]])
+            except (AttributeError, TypeError, ValueError):
+                continue
+            if cam is None or not np.all(np.isfinite(uv)):
+                continue
+            p = cam.point_at_height(uv, height)[0]
+            if np.all(np.isfinite(p)):
+                points.append(p)
+        return np.mean(points, axis=0) if points else None
 
     def _far_claim(self, status) -> bool:
         """The arm is farther than ``success_gate_m`` from where it believes the goal is, or

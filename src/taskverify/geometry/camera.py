@@ -178,6 +178,17 @@ class PinholeCamera:
         d = (np.concatenate([uv, ones], axis=-1) @ np.linalg.inv(self.K).T) @ self.R
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
+    def point_at_height(self, pixels, z: float) -> np.ndarray:
+        """World points ``(N, 3)`` where the viewing rays through ``pixels`` ``(N, 2)`` meet
+        the horizontal plane at height ``z``; NaN where a ray runs parallel to it or meets
+        it behind the camera."""
+        d = self.ray_directions(pixels)
+        c = self.center
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (float(z) - c[2]) / d[..., 2]
+        s = np.where(np.isfinite(s) & (s > 0), s, np.nan)
+        return c + s[..., None] * d
+
     def in_image(self, pixels, margin: float = 0.0) -> np.ndarray:
         """Boolean mask of pixels inside the image (pixel-centre convention)."""
         uv = np.asarray(pixels, float)

@@ -107,7 +107,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from taskverify.config import GuideConfig
-from taskverify.control.recalibration import CameraCheck
+from taskverify.control.recalibration import CameraCheck, image_xy
 from taskverify.control.safety import SafeRobot, SafetyLimits
 from taskverify.errors import InputError, SafetyError
 from taskverify.motion import ProMP
@@ -535,7 +535,7 @@ class GuidanceController:
         self.goal_samples: deque[np.ndarray] = deque(maxlen=max(1, self.cfg.goal_window))
         self.rel: np.ndarray | None = None  # the last accepted observation
         self.observed: list[tuple[float, np.ndarray]] = []  # accepted (phase, relative)
-        self.offset = np.zeros(3)  # added to observations for planning (see _goal_pose)
+        self.offset = np.zeros(3)  # added to observations for planning (_set_offset)
         self.tool_at_rel: Pose3D | None = None  # the tool pose when it was seen
         self.rejections = 0
         self.blind = 0  # observations in a row without a usable relative position
@@ -657,13 +657,10 @@ class GuidanceController:
         points = []
         for name, pose in dict(target_pose).items():
             cam = corrected.get(name) or self.cameras.get(name)
-            try:
-                uv = np.array([[float(pose.x), float(pose.y)]])
-            except (AttributeError, TypeError, ValueError):
+            uv = image_xy(pose)
+            if cam is None or uv is None:
                 continue
-            if cam is None or not np.all(np.isfinite(uv)):
-                continue
-            p = cam.point_at_height(uv, height)[0]
+            p = cam.point_at_height(uv[None], height)[0]
             if np.all(np.isfinite(p)):
                 points.append(p)
         return np.mean(points, axis=0) if points else None

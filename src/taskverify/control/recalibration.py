@@ -110,6 +110,16 @@ def _align(d: np.ndarray, v: np.ndarray) -> Rotation | None:
     return rot
 
 
+def image_xy(pose) -> np.ndarray | None:
+    """An image pose's centre (2,) pixels (any object with ``x`` and ``y``), or None when
+    it has none or it is not finite."""
+    try:
+        uv = np.array([float(pose.x), float(pose.y)])
+    except (AttributeError, TypeError, ValueError):
+        return None
+    return uv if np.all(np.isfinite(uv)) else None
+
+
 def rotated(cam: PinholeCamera, rot: Rotation) -> PinholeCamera:
     """``cam`` turned by ``rot`` about its optical centre (same intrinsics and centre)."""
     m = rot.as_matrix()
@@ -158,11 +168,8 @@ class CameraCheck:
         for name, pose in (object_pose or {}).items():
             if name not in self.cameras:
                 continue
-            try:
-                uv = np.array([float(pose.x), float(pose.y)])
-            except (AttributeError, TypeError, ValueError):
-                continue
-            if np.all(np.isfinite(uv)):
+            uv = image_xy(pose)
+            if uv is not None:
                 self.points[name].append(centre)
                 self.pixels[name].append(uv)
         self._judge()
@@ -196,11 +203,8 @@ class CameraCheck:
         for name, pose in (target_pose or {}).items():
             if name not in self.cameras:
                 continue
-            try:
-                xy = [float(pose.x), float(pose.y)]
-            except (AttributeError, TypeError, ValueError):
-                continue
-            if np.all(np.isfinite(xy)):
+            xy = image_xy(pose)
+            if xy is not None:
                 names.append(name)
                 uv.append([xy])
         if len(names) < 2:

@@ -35,7 +35,10 @@ PROFILES = ("quick", "paper")
 
 # Integer settings are counts or sizes: >= 0, or at least this (an override below is an
 # InputError).
-STR_CHOICES = {"object_source": ("vision", "robot")}  # text fields with fixed values
+STR_CHOICES = {
+    "object_source": ("vision", "robot"),
+    "labelled_centre": ("hull", "mask"),
+}  # text fields with fixed values
 INT_MINIMUM = {
     "frames_of_trial": -1,
     **dict.fromkeys(
@@ -109,6 +112,11 @@ class ExtractConfig:
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score
+    # The held object's labelled centre in its model views: "hull", the image of the
+    # centroid of the visual hull of its masks in all cameras (one 3-D point for every
+    # camera), or "mask", each mask's own centroid (each camera then labels another 3-D
+    # point); see extraction.pipeline.labelled_centres. Targets keep their mask centroids
+    labelled_centre: str = "hull"
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,10 @@ import pytest
 
 from taskverify.cli.main import main
 from taskverify.config import Config, config_hash
-from taskverify.dataset import Episode, Workspace, read_json
+from taskverify.dataset import Episode, Workspace, read_cameras, read_json
 from taskverify.errors import InputError
 from taskverify.extraction import extract_task
+from taskverify.geometry import triangulate
 
 from .synthetic import make_recording
 
@@ -98,12 +99,47 @@ def test_cutouts_are_rgba_crops_with_centres(extracted):
         assert (
             e["file"] == f"cutouts/plate/{e['camera']}_{e['role']}_" + e["file"].rsplit("_", 1)[1]
         )
-    # the model-view cut-out's centre is the labelled centre: the centroid of its alpha
-    first = next(e for e in entries if e["role"] == "object" and e["file"].endswith("_0.png"))
-    alpha = cv2.imread(str(folder / first["file"]), cv2.IMREAD_UNCHANGED)[..., 3] > 0
-    assert np.allclose(np.argwhere(alpha)[:, ::-1].mean(axis=0), first["center"], atol=1e-6)
-    ep = Episode.load(root / first["source"]["episode"])
-    assert ep.kind == "demo" and first["source"]["frame"] == 0
+    # the model-view cut-outs' centres are the labelled centres: the target's is the
+    # centroid of its alpha; the object's, in both cameras, the image of one 3-D point
+    # (its visual hull's centroid), near the alpha's centroid for a flat plate
+    cams = read_cameras(root / "recordings" / "insertion" / "cameras.json")
+    firsts = {
+        (e["camera"], e["role"]): e
+        for e in entries
+        if e["role"] in ("object", "target") and e["source"]["frame"] == 0
+    }
+    full = {}
+    for (cam, role), e in firsts.items():
+        alpha = cv2.imread(str(folder / e["file"]), cv2.IMREAD_UNCHANGED)[..., 3] > 0
+        centroid = np.argwhere(alpha)[:, ::-1].mean(axis=0)
+        if role == "target":
+            assert np.allclose(centroid, e["center"], atol=1e-6)
+        else:
+            assert np.linalg.norm(centroid - e["center"]) < 3.0
+        full[(cam, role)] = np.asarray(e["center"]) + np.asarray(e["box"][:2]) + 0.5
+    names = ["base", "side"]
+    uv = np.stack([[full[(c, "object")]] for c in names])
+    _, err = triangulate([cams[c] for c in names], uv, return_error=True)
+    assert err[0] < 0.01
+    uv = np.stack([[full[(c, "target")]] for c in names])
+    _, err_t = triangulate([cams[c] for c in names], uv, return_error=True)
+    assert err_t[0] > err[0]  # the masks' own centroids are images of two 3-D points
+    ep = Episode.load(root / firsts[("base", "object")]["source"]["episode"])
+    assert ep.kind == "demo"
+
+
+def test_mask_centres_on_request(tmp_path):
+    import dataclasses
+
+    make_recording(tmp_path, frames=3, success=1)
+    cfg = Config.profile("quick")
+    cfg = dataclasses.replace(cfg, extract=dataclasses.replace(cfg.extract, labelled_centre="mask"))
+    extract_task(tmp_path, "insertion", cfg)
+    folder = Workspace(tmp_path).extraction("insertion")
+    for e in read_json(folder / "cutouts.json"):
+        if e["role"] == "object" and e["source"]["frame"] == 0:
+            alpha = cv2.imread(str(folder / e["file"]), cv2.IMREAD_UNCHANGED)[..., 3] > 0
+            assert np.allclose(np.argwhere(alpha)[:, ::-1].mean(axis=0), e["center"], atol=1e-6)
 
 
 def test_second_run_is_skipped_and_a_new_config_redone(extracted):

@@ -51,7 +51,7 @@ def box_center_regressor(image, boxes, classes):
     return np.c_[(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.zeros(len(b))]
 
 
-def make(per_cam, promps=None, threshold=0.7, hides_object=None):
+def make(per_cam, promps=None, threshold=0.7, hides_object=None, **kw):
     specs = {t: load_task(t) for t in ("insertion", "toolbox", "plier_strip")}
 
     def detector(images):
@@ -65,6 +65,7 @@ def make(per_cam, promps=None, threshold=0.7, hides_object=None):
         promps,
         success_threshold=threshold,
         hides_object=hides_object,
+        **kw,
     )
 
 
@@ -158,6 +159,82 @@ def test_phase_from_promp():
     s = est.assess(frames())
     expected = promp.estimate_phase(OBJ - TGT)
     assert s.phase == pytest.approx(float(np.clip(expected, 0, 1)), abs=1e-6)
+
+
+def descending_promp(goal, drop=0.1):
+    """A ProMP of demonstrations that come straight down onto ``goal`` (relative, metres)."""
+    k = np.linspace(0, 1, 40)[:, None]
+    demos = [
+        np.asarray(goal, float) + np.hstack([0 * k + e, 0 * k - e, drop * (1 - k) ** 2])
+        for e in (0.0, 0.001, -0.001)
+    ]
+    return ProMP(3, n_basis=8).fit(demos)
+
+
+def test_a_success_claim_short_of_the_goal_along_the_approach_is_not_believed():
+    # plier_strip: depth tolerance 8 mm; the object is seen 20 mm above the learned goal
+    seen = {c: scene_detections(c, success=0.9, task="plier_strip") for c in CAMS}
+    above = {"plier_strip": descending_promp(OBJ - TGT - [0, 0, 0.02])}
+    s = make(seen, promps=above).assess(frames(), task="plier_strip")
+    assert s.status is Status.IN_PROGRESS
+    np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)
+    assert s.phase is not None and s.phase < 1.0
+    near = {"plier_strip": descending_promp(OBJ - TGT - [0, 0, 0.005])}
+    assert make(seen, promps=near).assess(frames(), task="plier_strip").status is Status.SUCCESS
+    # beside the goal (across the approach) is not "short of it": the gate measures depth
+    beside = {"plier_strip": descending_promp(OBJ - TGT - [0.03, 0, 0])}
+    s = make(seen, promps=beside).assess(frames(), task="plier_strip")
+    assert s.status is Status.SUCCESS
+    # past the goal (pressed lower than the demonstrations went) is not short of it either
+    below = {"plier_strip": descending_promp(OBJ - TGT + [0, 0, 0.02])}
+    s = make(seen, promps=below).assess(frames(), task="plier_strip")
+    assert s.status is Status.SUCCESS
+    off = make(seen, promps=above, approach_gate=False).assess(frames(), task="plier_strip")
+    assert off.status is Status.SUCCESS
+    # without the object in two cameras there is no height to doubt the claim with
+    alone = {
+        "base": scene_detections("base", success=0.9, task="plier_strip"),
+        "side": scene_detections("side", success=0.9, with_object=False, task="plier_strip"),
+    }
+    s = make(alone, promps=above).assess(frames(), task="plier_strip")
+    assert s.status is Status.SUCCESS and s.relative_position is None
+
+
+def test_the_approach_gate_leaves_a_task_that_hides_its_object_to_the_hidden_object_rule():
+    seen = {c: scene_detections(c, success=0.8) for c in CAMS}
+    for dets in seen.values():
+        dets[0]["score"] = 0.35  # an unsure object: min(0.8, 1 - 0.35) = 0.65 passes
+    above = {"insertion": descending_promp(OBJ - TGT - [0, 0, 0.05])}
+    kw = {"promps": above, "threshold": 0.5, "detection_threshold": 0.3}
+    s = make(seen, hides_object={"insertion": True}, **kw).assess(frames())
+    assert s.status is Status.SUCCESS and s.relative_position is not None
+    s = make(seen, **kw).assess(frames())
+    assert s.status is Status.IN_PROGRESS  # where it does not hide the object, the gate acts
+
+
+def test_approach_axis_of_a_promp_that_does_not_move_at_the_end_is_none():
+    from taskverify.status.estimator import approach_axis
+
+    k = np.linspace(0, 1, 40)[:, None]
+    still = [np.hstack([0 * k + e, 0 * k, 0 * k + 0.01]) for e in (0.0, 0.001, -0.001)]
+    assert approach_axis(ProMP(3, n_basis=8).fit(still)) is None
+    goal, direction, spread = approach_axis(descending_promp([0.0, 0.0, 0.01]))
+    np.testing.assert_allclose(goal, [0, 0, 0.01], atol=2e-3)
+    np.testing.assert_allclose(direction, [0, 0, -1], atol=0.05)
+    assert spread < 0.002  # the three demonstrations end 1 mm apart, across the approach
+
+
+def test_the_goals_spread_along_the_approach_widens_the_gate():
+    # demonstrations whose ends differ by 3 cm in height: a claim 2 cm short is believed
+    k = np.linspace(0, 1, 40)[:, None]
+    goal = OBJ - TGT - [0, 0, 0.02]
+    demos = [goal + np.hstack([0 * k, 0 * k, 0.1 * (1 - k) ** 2 + e]) for e in (-0.03, 0, 0.03)]
+    wide = {"plier_strip": ProMP(3, n_basis=8).fit(demos)}
+    seen = {c: scene_detections(c, success=0.9, task="plier_strip") for c in CAMS}
+    assert make(seen, promps=wide).assess(frames(), task="plier_strip").status is Status.SUCCESS
+    narrow = {"plier_strip": descending_promp(goal)}
+    s = make(seen, promps=narrow).assess(frames(), task="plier_strip")
+    assert s.status is Status.IN_PROGRESS
 
 
 def test_merged_classes_pick_the_higher_part_as_object():

@@ -38,6 +38,7 @@ from taskverify.extraction.trajectory import (
     relative_yaw,
     triangulate_track,
 )
+from taskverify.geometry.hull import hull_centroid
 from taskverify.tasks.spec import TaskSpec, load_task
 
 ROLES = ("object", "target")
@@ -99,6 +100,37 @@ def _label_masks(ep: Episode, camera: str, index: int = 0) -> dict[str, np.ndarr
         if role not in labels:
             raise InputError(ep.path, f"no label value for {role!r}", "mask_labels")
         out[role] = mask == int(labels[role])
+    return out
+
+
+def labelled_centres(
+    cameras: dict, masks: dict[str, dict[str, np.ndarray]], cfg: ExtractConfig
+) -> dict[tuple[str, str], np.ndarray]:
+    """The held object's labelled centre in each model view, ``(camera, role) -> (x, y)``.
+
+    With ``cfg.labelled_centre == "hull"``: the projection of the centroid of the object's
+    visual hull in all the cameras (:func:`taskverify.geometry.hull.hull_centroid`), one
+    3-D point of the part for every camera. The hand hides part of the held object and
+    each camera sees other faces of it, so its mask centroids are images of different
+    points: on the built-in demonstrations their rays met 1-16 mm from its true centre,
+    the hull's centroid 0.2-4 mm (extraction accuracy, quick profile: object centre
+    5.0 -> 4.0 px insertion, 5.7 -> 3.0 plier_strip, 18.4 -> 13.3 toolbox). The target,
+    resting whole in view, keeps its mask centroids: its hull came out no closer to its
+    centre (a strip's two supports carve phantom volumes) and its image centre further
+    (insertion 3.0 -> 4.0 px, toolbox 4.5 -> 7.9). An object whose masks carve no hull
+    (or whose hull centre falls outside an image), and ``"mask"``, keep each mask's
+    centroid (the default of :func:`learn_model`): absent from the result.
+    """
+    if cfg.labelled_centre == "mask":
+        return {}
+    out = {}
+    cams = list(masks)
+    X = hull_centroid([cameras[c] for c in cams], [masks[c]["object"] for c in cams])
+    if X is None:
+        return out
+    uv = {c: cameras[c].project(X) for c in cams}
+    if all(np.all(np.isfinite(p)) and cameras[c].in_image(p) for c, p in uv.items()):
+        out.update({(c, "object"): np.asarray(p, float) for c, p in uv.items()})
     return out
 
 
@@ -251,14 +283,25 @@ def extract_demo(
     seconds = 0.0
     confident: dict[tuple[str, str], list[tuple[int, PoseEstimate]]] = defaultdict(list)
     models: dict[tuple[str, str], AppearanceModel] = {}
+    all_masks = {cam: _label_masks(ep, cam, 0) for cam in cams}
+    centres = labelled_centres(cameras, all_masks, cfg)
     for ci, cam in enumerate(cams):
         image0 = ep.image(0, cam)
-        masks = _label_masks(ep, cam, 0)
+        masks = all_masks[cam]
         t0 = time.perf_counter()
         f0 = compute_features(image0, fp)
         for role in ROLES:
             try:
-                model = learn_model(image0, masks[role], order, mp, fp, rng, features=f0)
+                model = learn_model(
+                    image0,
+                    masks[role],
+                    order,
+                    mp,
+                    fp,
+                    rng,
+                    features=f0,
+                    center=centres.get((cam, role)),
+                )
             except InputError as exc:
                 raise InputError(
                     ep.path, f"{role} in camera {cam!r}, frame 0: {exc.problem}", "masks"

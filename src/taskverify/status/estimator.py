@@ -22,6 +22,23 @@ Rules (documented choices):
   0.74 (threshold 0.5), the area under the ROC curve from 0.64 / 0.54 / 0.50 to 0.89 /
   0.91 / 0.80; where the finished task leaves the object in view
   (pliers on a strip, a closed toolbox) it would hurt, and is not applied.
+* Short of the goal (``approach_gate``, on by default), where the finished task leaves the
+  object in view: a success claim is not believed when the object is also detected in two
+  cameras and its relative position is short of the learned goal (the ProMP's mean at
+  k = 1) by more than the task's depth tolerance (``[success] depth``) plus the spread of
+  that goal across the demonstrations (the ProMP's standard deviation at k = 1), both
+  along the direction the demonstrations arrived in (their mean motion over the last
+  ``APPROACH_SPAN`` of the phase; about straight down in the built-in tasks). The status
+  is then in progress, with that relative position. The spread is there because
+  instances differ in size (the pliers' centres sit 7-10 mm above or below the mean) and
+  the regression in accuracy: at the depth tolerance alone, a novel plier's true
+  successes, placed 22 mm short, were all refused. The success class at the detector's
+  internal resolution takes a plier held over its strip for the finished task (all 31
+  frames of the quick evaluation set with the plier 4-51 mm above where it finishes);
+  the triangulated height tells many of them apart: on two quick models the plier_strip
+  success F1 (learned / novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67
+  to 0.71 / 0.84. Not applied where the finished task hides the object (there a detected
+  object is already evidence against success, above).
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.
@@ -49,6 +66,7 @@ from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
 BACKENDS = ("auto", "torch", "onnx")
+APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' final approach
 
 
 class TaskStatusEstimator:
@@ -71,6 +89,8 @@ class TaskStatusEstimator:
         Remember the resting target's pose across calls (see the module docstring).
     hides_object : dict task name -> bool, optional
         Tasks whose finished state hides the object (see the module docstring).
+    approach_gate : bool
+        Disbelieve a success claim whose object is short of the goal (module docstring).
     """
 
     def __init__(
@@ -84,6 +104,7 @@ class TaskStatusEstimator:
         detection_threshold: float = 0.5,
         static_target: bool = False,
         hides_object: Mapping[str, bool] | None = None,
+        approach_gate: bool = True,
     ):
         self.detector = detector
         self.regressor = regressor
@@ -94,6 +115,8 @@ class TaskStatusEstimator:
         self.detection_threshold = float(detection_threshold)
         self.static_target = bool(static_target)
         self.hides_object = {t: bool(v) for t, v in (hides_object or {}).items()}
+        self.approach_gate = bool(approach_gate)
+        self._approach = {t: approach_axis(p) for t, p in self.promps.items()}
         self._targets: dict[str, list[Pose2D]] = {}
 
     def reset(self) -> None:
@@ -206,7 +229,9 @@ class TaskStatusEstimator:
         o3, t3 = self._position(task, obj), self._position(task, tgt)
         rel = self._relative_position(task, obj, tgt) if obj and tgt else None
         where = {"object_position": o3, "target_position": t3}
-        if success >= self.success_threshold:
+        if success >= self.success_threshold and not (
+            self.approach_gate and not hides and self.short_of_goal(task, rel)
+        ):
             # The poses, where the object and target are also detected, go along: a
             # controller that has not yet reached its goal may want to check the claim.
             return TaskStatus(Status.SUCCESS, success, task, obj, tgt, rel, 1.0, per_cam, **where)
@@ -359,8 +384,37 @@ class TaskStatusEstimator:
             return None
         return pts[0] - pts[1]
 
+    def short_of_goal(self, task: str, rel: np.ndarray | None) -> bool:
+        """Whether ``rel`` (object minus target, metres) is short of the learned goal by
+        more than the task's depth tolerance and the goal's spread along the final
+        approach (module docstring);
+        False when it cannot tell (no relative position, no ProMP)."""
+        axis = self._approach.get(task)
+        if rel is None or axis is None:
+            return False
+        goal, direction, spread = axis
+        short = float(np.dot(goal - np.asarray(rel, float), direction))
+        return short > self.specs[task].success.depth + spread
+
     def _phase(self, task, rel) -> float | None:
         promp = self.promps.get(task)
         if rel is None or promp is None:
             return None
         return float(np.clip(promp.estimate_phase(rel), 0.0, 1.0))
+
+
+def approach_axis(promp: ProMP) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The learned goal (mean at k = 1), the unit direction the mean arrives in over the
+    last ``APPROACH_SPAN`` of the phase, and the goal's standard deviation along it
+    (metres); None where the mean does not move there."""
+    ends = np.asarray(promp.mean([1.0 - APPROACH_SPAN, 1.0]), float)
+    if ends.shape != (2, 3):
+        return None
+    step = ends[1] - ends[0]
+    norm = float(np.linalg.norm(step))
+    if not np.isfinite(norm) or norm < 1e-4:
+        return None
+    direction = step / norm
+    cov = np.asarray(promp.cov([1.0]), float)[0]
+    spread = float(np.sqrt(max(float(direction @ cov @ direction), 0.0)))
+    return ends[1], direction, spread

@@ -18,6 +18,7 @@ from taskverify.tasks import TaskSpec, category_names
 from taskverify.types import is_finite_number as finite_number
 
 MIN_DEMO_FRAMES = 5  # a demonstration with fewer triangulated frames is not used
+COVER_PHASE = 0.1  # a demo covers the task if it is triangulated within this of k = 0 and 1
 HIDDEN_OBJECT_SCORE = 0.5  # below this on the success captures, success hides the object
 
 
@@ -111,8 +112,22 @@ def relative_trajectories(
     return trajs, phases
 
 
+def covering(phases: Sequence[np.ndarray], margin: float = COVER_PHASE) -> list[int]:
+    """Indices of the demonstrations triangulated from phase <= ``margin`` to >= 1 - margin."""
+    return [i for i, k in enumerate(phases) if k[0] <= margin and k[-1] >= 1.0 - margin]
+
+
 def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
-    """The ProMP of the object's position relative to the target, from the demos."""
+    """The ProMP of the object's position relative to the target, from the demos.
+
+    Only the demonstrations that are triangulated from start to end (:func:`covering`)
+    are used when there are any: each is fitted by its own ridge regression, and one whose
+    relative positions stop early (the object lost in a camera as it goes into its hole)
+    leaves the weights of the basis functions beyond its last frame all but free; their
+    extreme values then swing the mean away (measured: a mean that rose 15 cm between
+    k = 0.5 and 0.7 and led two guided insertions 30 cm off, into the arm's reach
+    limits). Without any covering demonstration, all of them are used.
+    """
     path = ws.extraction(spec.name) / "trajectories.json"
     trajs, phases = relative_trajectories(path)
     if not trajs:
@@ -121,7 +136,8 @@ def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
             f"no demonstration of {spec.name!r} has {MIN_DEMO_FRAMES} or "
             "more triangulated frames: cannot learn its trajectory",
         )
-    return ProMP(3, n_basis=n_basis).fit(trajs, phases)
+    keep = covering(phases) or list(range(len(trajs)))
+    return ProMP(3, n_basis=n_basis).fit([trajs[i] for i in keep], [phases[i] for i in keep])
 
 
 def train_stage(

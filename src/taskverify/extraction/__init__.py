@@ -58,10 +58,12 @@ All files are written atomically; ``DIR/extraction/done-<task>.json`` records th
                       "frames": [{"index", "views": {cam: {"box", "center", "theta",
                                                             "score", "lost"}}}]}]}
 
-    ``x, y`` (pixels) is where the part's labelled centre (the centroid of its model-view
-    mask) lands; ``theta`` radians as in :mod:`taskverify.types`; ``scale`` relative to the
-    model view; ``score`` the detection score normalised by the model's self-match (1 is
-    perfect); ``lost`` when ``score < lost_score`` (the pose is then not to be trusted).
+    ``x, y`` (pixels) is where the part's labelled centre lands (the image of its visual
+    hull's centroid for the held object, the centroid of its model-view mask for the target;
+    :func:`.pipeline.labelled_centres`); ``theta`` radians as in :mod:`taskverify.types`;
+    ``scale`` relative to the model view; ``score`` the detection score normalised by the
+    model's self-match (1 is perfect); ``lost`` when ``score < lost_score`` (the pose is
+    then not to be trusted).
     Positions are metres in the world frame: the part's *anchor*, the 3-D point its
     model-view centres agree on best, carried by each camera's estimated image transform
     and triangulated from the cameras that did not lose the part

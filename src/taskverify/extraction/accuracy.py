@@ -9,10 +9,11 @@ exact; it needs no simulator import).
 Errors are over the camera-frames where the truth says the object is visible; those the
 estimator flagged lost count toward ``lost_fraction`` and not toward the errors.
 
-The labelled centre and axis come from the model view's mask (its centroid and major
-axis), which differ from the truth's (the projection of the part's full 3-D centre and
-axis) wherever the mask is not the whole part: a hand covering the top of a held peg
-moves the centroid down the peg by a quarter of the covered length. That offset is fixed
+The labelled centre and axis come from the model views' masks (the held object's visual
+hull centroid, the target's mask centroid, and each mask's major axis), which differ from
+the truth's (the projection of the part's full 3-D centre and axis) wherever the masks are
+not the whole part: a hand covering the top of a held peg moves a mask's centroid down the
+peg by a quarter of the covered length, and its hull's centroid too, less. That offset is fixed
 in the part's frame, so it is measured once (``labelled_centre_offset_px``, the model
 view's error) and the ``tracking_*`` errors are measured with it removed, carried along by
 the true rotation and the estimated scale (and for 3-D, as displacements from frame 0):

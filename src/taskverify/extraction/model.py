@@ -1,7 +1,8 @@
 """Appearance model of a part learned from one view: an image and a mask of the part.
 
-The model is a set of feature points in the part's own frame (pixel offsets from the
-mask's centroid in the model view), each with what the image should show there:
+The model is a set of feature points in the part's own frame (pixel offsets from its
+labelled centre in the model view, by default the mask's centroid), each with what the image
+should show there:
 
 * edge points: Canny pixels in and at the border of the mask, with their undirected
   orientation (the silhouette and the strong internal edges);
@@ -77,7 +78,8 @@ class AppearanceModel:
     Attributes
     ----------
     center : array (2,)
-        The part's labelled centre in the model view: the centroid of its mask, pixels.
+        The part's labelled centre in the model view, pixels: the centroid of its mask
+        unless :func:`learn_model` was given another.
     theta0 : float
         Image angle of the part's principal axis in the model view, radians, wrapped to
         the symmetry order: the mask's major axis (:func:`principal_axis`) refined by the

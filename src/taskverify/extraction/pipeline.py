@@ -123,15 +123,14 @@ def labelled_centres(
     """
     if cfg.labelled_centre == "mask":
         return {}
-    out = {}
     cams = list(masks)
     X = hull_centroid([cameras[c] for c in cams], [masks[c]["object"] for c in cams])
     if X is None:
-        return out
-    uv = {c: cameras[c].project(X) for c in cams}
-    if all(np.all(np.isfinite(p)) and cameras[c].in_image(p) for c, p in uv.items()):
-        out.update({(c, "object"): np.asarray(p, float) for c, p in uv.items()})
-    return out
+        return {}
+    uv = {c: np.asarray(cameras[c].project(X), float) for c in cams}
+    if not all(np.all(np.isfinite(p)) and cameras[c].in_image(p) for c, p in uv.items()):
+        return {}
+    return {(c, "object"): p for c, p in uv.items()}
 
 
 def _view(est: PoseEstimate) -> dict[str, Any]:

@@ -35,15 +35,15 @@ def anchor_track(
 ) -> np.ndarray:
     """Image track, in every camera, of one 3-D point of the part: its anchor.
 
-    A part's labelled centre (its model-view mask centroid) is, in each camera, the image
-    of a *different* 3-D point wherever the masks are not the projections of the whole
+    A part labelled by its model-view mask centroids (the target) is, in each camera, the
+    image of a *different* 3-D point wherever the masks are not the projections of the whole
     part (a hand covering part of it, the image border cutting it): triangulating those
     would give points the cameras disagree on. The anchor ``X0`` is instead the point the
-    model views' centres agree on best; it is projected into each model view and carried,
-    frame by frame, by that camera's estimated image transform (which follows the part's
-    rotation and foreshortening too), so that all cameras track the image of the same
-    point of the part, and the triangulation's reprojection error says how well they
-    agree.
+    model views' centres agree on best (for the held object, labelled by the images of its
+    visual hull's centroid, that point itself); it is projected into each model view and
+    carried, frame by frame, by that camera's estimated image transform (which follows the
+    part's rotation and foreshortening too), so that all cameras track the image of the same
+    point of the part, and the triangulation's reprojection error says how well they agree.
 
     Parameters
     ----------

@@ -112,9 +112,10 @@ def labelled_centres(
     visual hull in all the cameras (:func:`taskverify.geometry.hull.hull_centroid`), one
     3-D point of the part for every camera. The hand hides part of the held object and
     each camera sees other faces of it, so its mask centroids are images of different
-    points: on the built-in demonstrations their rays met 1-16 mm from its true centre,
-    the hull's centroid 0.2-4 mm (extraction accuracy, quick profile: object centre
-    5.0 -> 4.0 px insertion, 5.7 -> 3.0 plier_strip, 18.4 -> 13.3 toolbox). The target,
+    points: on the built-in demonstrations their rays met 1.6-16 mm from its true centre
+    (median 5.2), the hull's centroid 0.4-15 mm (median 2.0, nearer in 9 of 10; extraction
+    accuracy, quick profile: object centre 5.0 -> 4.0 px insertion, 5.7 -> 3.0 plier_strip,
+    18.4 -> 13.3 toolbox). The target,
     resting whole in view, keeps its mask centroids: its hull came out no closer to its
     centre (a strip's two supports carve phantom volumes) and its image centre further
     (insertion 3.0 -> 4.0 px, toolbox 4.5 -> 7.9). An object whose masks carve no hull

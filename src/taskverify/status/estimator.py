@@ -24,21 +24,21 @@ Rules (documented choices):
   (pliers on a strip, a closed toolbox) it would hurt, and is not applied.
 * Short of the goal (``approach_gate``, on by default), where the finished task leaves the
   object in view: a success claim is not believed when the object is also detected in two
-  cameras and its relative position is short of the learned goal (the ProMP's mean at
-  k = 1) by more than the task's depth tolerance (``[success] depth``) plus the spread of
-  that goal across the demonstrations (the ProMP's standard deviation at k = 1), both
-  along the direction the demonstrations arrived in (their mean motion over the last
-  ``APPROACH_SPAN`` of the phase; about straight down in the built-in tasks). The status
-  is then in progress, with that relative position. The spread is there because
-  instances differ in size (the pliers' centres sit 7-10 mm above or below the mean) and
-  the regression in accuracy: at the depth tolerance alone, a novel plier's true
-  successes, placed 22 mm short, were all refused. The success class at the detector's
-  internal resolution takes a plier held over its strip for the finished task (all 31
-  frames of the quick evaluation set with the plier 4-51 mm above where it finishes);
-  the triangulated height tells many of them apart: on two quick models the plier_strip
-  success F1 (learned / novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67
-  to 0.71 / 0.84. Not applied where the finished task hides the object (there a detected
-  object is already evidence against success, above).
+  cameras and its relative position is short of the learned goal (the ProMP's mean at k = 1)
+  by more than the task's depth tolerance (``[success] depth``) plus the spread of that goal
+  across the demonstrations (the ProMP's standard deviation at k = 1), both along the
+  direction the demonstrations arrived in (their mean motion over the last ``APPROACH_SPAN``
+  of the phase; about straight down in the built-in tasks). The status is then in progress,
+  with that relative position. The spread is there because instances differ in size (by
+  their dimensions the novel plier's centre sits 10 mm above the learned ones' mean) and the
+  regression in accuracy: at the depth tolerance alone, a novel plier's true successes,
+  placed 22 mm short, were all refused. The success class at the detector's internal
+  resolution takes a plier held over its strip for the finished task (all 31 frames of the
+  quick evaluation set with the plier 4-51 mm above where it finishes); the triangulated
+  height tells many of them apart: on two quick models the plier_strip success F1 (learned /
+  novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67 to 0.71 / 0.84. Not
+  applied where the finished task hides the object (there a detected object is already
+  evidence against success, above).
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.

@@ -260,6 +260,9 @@ class GuideConfig:
     recalibrate_px: float = 15.0  # with "robot": a camera whose view of the held object
     # says it turned from its calibration by more than moves it this far (median, pixels;
     # 2 degrees: about 18 px) is corrected (0: off; see taskverify.control.recalibration)
+    reference_views: int = 3  # with recalibrate_px > 0: demonstrations whose first frame per
+    # camera (views taken with the calibration) the loop's first view is registered
+    # against; a camera whose scene matches is judged by it, not by the held object (0: off)
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)

@@ -13,7 +13,13 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController
-from taskverify.control.recalibration import CameraCheck, rotated, rotation_offset
+from taskverify.control.recalibration import (
+    CameraCheck,
+    image_shift,
+    rotated,
+    rotation_offset,
+    view_turn,
+)
 from taskverify.geometry import PinholeCamera, triangulate
 from taskverify.types import Pose2D, Status, TaskStatus
 
@@ -194,18 +200,53 @@ def test_claims_not_believed_on_the_approach_still_feed_the_check():
     assert (res.status, is_done(robot)) == (Status.SUCCESS, True)
 
 
+def test_the_loop_registers_its_first_view_and_ignores_a_biased_held_object():
+    """Both cameras turned 3 degrees and the estimator's held object 20 px off in both (its
+    bias): corrected by the held object, the cameras put the target beside the hole and the
+    loop fails (no search); registered against views taken with the calibration, they are
+    corrected by the static scene and the loop finishes."""
+    rng = np.random.default_rng(5)
+    turns = {n: _bump(c, 3.0, rng)[1] for n, c in CAMS.items()}
+    truth = {n: rotated(c, turns[n]) for n, c in CAMS.items()}
+    refs = {n: [_scene(np.random.default_rng(40 + i))] for i, n in enumerate(CAMS)}
+    views = {n: _turned_view(CAMS[n], refs[n][0], turns[n]) for n in CAMS}
+    results = {}
+    for use_refs in (False, True):
+        robot = HoleRobot(start_pose(np.random.default_rng(21)))
+        g = goal_tool_pose()
+        prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
+        cfg = dataclasses.replace(
+            GuideConfig(), max_steps=30, vision_gate_sigma=0.0, search_radius_m=0.0,
+            search_prior_radius_m=0.0,
+        )  # fmt: skip
+        ctl = GuidanceController(
+            robot, Bumped(robot, truth, bias_px=20.0), fake_promp(), lambda: views, "fake",
+            cfg=cfg, goal_prior=prior, centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
+            reference_views=refs if use_refs else None,
+        )  # fmt: skip
+        res = ctl.run()
+        results[use_refs] = (res.status, is_done(robot), res.cameras)
+    assert results[False][:2] == (Status.FAILURE, False)
+    assert results[False][2]["registered"] == {}
+    assert results[True][:2] == (Status.SUCCESS, True)
+    assert sorted(results[True][2]["registered"]) == ["base", "side"]
+    assert results[True][2]["corrected"] == ["base", "side"]
+    assert all(abs(t - 3.0) < 0.1 for t in results[True][2]["turn_deg"].values())
+
+
 class Bumped:
     """Sees through the bumped cameras ``truth``, triangulates with the calibrated ones;
-    with ``claims``, every status is a success claim with the poses."""
+    with ``claims``, every status is a success claim with the poses; ``bias_px`` moves the
+    held object's pixels right in every camera."""
 
-    def __init__(self, robot, truth, claims=False):
-        self.robot, self.truth, self.claims = robot, truth, claims
+    def __init__(self, robot, truth, claims=False, bias_px=0.0):
+        self.robot, self.truth, self.claims, self.bias = robot, truth, claims, bias_px
 
     def assess(self, frames, task=None):
         obj = centre_of(self.robot.end_effector_pose())
         if is_done(self.robot):
             return TaskStatus(Status.SUCCESS, 0.95, "fake")
-        o = {n: Pose2D(*c.project(obj), 0.0) for n, c in self.truth.items()}
+        o = {n: Pose2D(*(c.project(obj) + [self.bias, 0.0]), 0.0) for n, c in self.truth.items()}
         t = {n: Pose2D(*c.project(FAKE_TARGET), 0.0) for n, c in self.truth.items()}
         uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
         pts = triangulate(list(CAMS.values()), uv)
@@ -254,3 +295,89 @@ def test_a_target_one_camera_sees_is_placed_at_the_height_the_prior_implies(one_
     else:  # nothing it can use: it holds, never moves, and gives up
         assert res.status == Status.FAILURE and not is_done(robot)
         assert {r.action for r in res.records} <= {"observe", "hold"}
+
+
+def _scene(rng, w=400, h=320) -> np.ndarray:
+    """A textured view (blobs of colour at several scales): what a table cloth gives SIFT."""
+    import cv2
+
+    img = np.zeros((h, w, 3), np.float32)
+    for scale in (3, 9, 27):
+        noise = rng.uniform(0, 255, (h // scale + 2, w // scale + 2, 3)).astype(np.float32)
+        img += cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC) / 3
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _turned_view(cam, img, rot) -> np.ndarray:
+    """What ``cam`` turned by ``rot`` sees of a scene ``img`` showed: a homography."""
+    import cv2
+
+    K = np.asarray(cam.K, float)
+    H = K @ rot.as_matrix() @ np.linalg.inv(K)
+    return cv2.warpPerspective(img, H, (cam.width, cam.height), borderMode=cv2.BORDER_REFLECT)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_turn_of_a_camera_is_found_from_its_view_of_the_static_scene(seed):
+    rng = np.random.default_rng(seed)
+    cam = CAMS["side"]
+    rot = _bump(cam, rng.uniform(2.0, 4.0), rng)[1]
+    ref = _scene(rng)
+    now = _turned_view(cam, ref, rot)
+    now[100:220, 150:260] = _scene(rng)[:120, :110]  # an arm and an object that moved
+    now = np.clip(now + rng.normal(0, 3, now.shape), 0, 255).astype(np.uint8)
+    est, n = view_turn(cam, ref, now)
+    assert est is not None and n >= 100
+    assert math.degrees((est * rot.inv()).magnitude()) < 0.05
+    assert image_shift(cam, est * rot.inv()) < 0.3  # pixels
+
+
+def test_a_registered_camera_is_judged_by_its_view_not_by_the_held_object():
+    """The side camera turned 3 degrees, the base not: registration corrects the side only;
+    the held object's pixels, 20 px off in both (the estimator's bias, over the 15 px gate),
+    no longer turn either camera; the target lands where it is."""
+    rng = np.random.default_rng(11)
+    rot = _bump(CAMS["side"], 3.0, rng)[1]
+    truth = {"base": CAMS["base"], "side": rotated(CAMS["side"], rot)}
+    refs = {n: [_scene(np.random.default_rng(i))] for i, n in enumerate(CAMS)}
+    views = {
+        "base": refs["base"][0].copy(),
+        "side": _turned_view(CAMS["side"], refs["side"][0], rot),
+    }
+    check = CameraCheck(CAMS)
+    check.register(views, refs)
+    assert sorted(check.registered) == ["base", "side"]
+    assert sorted(check.corrected) == ["side"] and check.shifts["base"] < 0.5
+    for p in _approach(rng, 12):
+        check.add(
+            p,
+            {
+                n: SimpleNamespace(x=c.project(p)[0] + 20, y=c.project(p)[1])
+                for n, c in truth.items()
+            },
+        )
+    assert sorted(check.corrected) == ["side"]
+    seen = {
+        n: SimpleNamespace(x=u, y=v)
+        for n, (u, v) in ((n, c.project(TARGET)) for n, c in truth.items())
+    }
+    np.testing.assert_allclose(check.target_position(seen), TARGET, atol=1e-3)
+
+
+def test_a_view_of_another_scene_leaves_the_camera_to_the_held_object():
+    rng = np.random.default_rng(5)
+    check = CameraCheck(CAMS)
+    refs = {n: [_scene(rng)] for n in CAMS}
+    check.register({n: _scene(rng) for n in CAMS}, refs)  # nothing in common
+    assert check.registered == {} and check.corrected == {}
+    assert view_turn(CAMS["base"], np.zeros((320, 400), np.uint8), _scene(rng)) == (None, 0)
+    truth = {n: _bump(c, 3.0, rng)[0] for n, c in CAMS.items()}
+    for p in _approach(rng, 10):
+        check.add(
+            p,
+            {
+                n: SimpleNamespace(x=u, y=v)
+                for n, (u, v) in ((n, c.project(p)) for n, c in truth.items())
+            },
+        )
+    assert sorted(check.corrected) == ["base", "side"]

@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from taskverify.cli.main import main
 from taskverify.config import Config
 from taskverify.control.oracle import OracleEstimator, truth_promp
+from taskverify.control.recalibration import CameraCheck, image_shift, view_turn
 from taskverify.control.trials import camera_bumps, read_trials, run_guidance, run_trial
 from taskverify.dataset import Workspace, read_json
 from taskverify.types import Pose3D, Status
@@ -101,6 +104,30 @@ def test_the_record_measures_the_bump_of_each_camera(world):
     assert all(1.9 <= b <= 4.1 for b in bumps.values()), bumps
     setup_trial(world, "red_square_peg", seed=4, condition="same")
     assert camera_bumps(world) == {"base": 0.0, "side": 0.0}
+
+
+def test_a_bumped_cameras_turn_is_found_against_a_view_from_another_scene(world):
+    """The registration of the first trial view against a view taken with the calibration
+    (another scene: the target elsewhere, the arm elsewhere, other light) finds each rendering
+    camera's bump to a fraction of a degree, and a camera that was not bumped is left."""
+    setup_trial(world, "red_square_peg", seed=21, condition="same")
+    refs = {n: [img] for n, img in world.render().items()}
+    setup_trial(world, "blue_round_peg", seed=4, condition="camera")
+    views = world.render()
+    for name, cam in world.cameras.items():
+        rot, n = view_turn(cam, refs[name][0], views[name])
+        assert rot is not None and n >= 40, (name, n)
+        true = world.render_cameras[name].R @ cam.R.T  # the bump, camera frame
+        err = rot * Rotation.from_matrix(true).inv()
+        assert math.degrees(err.magnitude()) < 0.15, (name, math.degrees(err.magnitude()))
+        assert image_shift(cam, err) < 1.0
+    check = CameraCheck(world.cameras)
+    check.register(views, refs)
+    assert sorted(check.corrected) == ["base", "side"]
+    setup_trial(world, "blue_round_peg", seed=5, condition="same")
+    check = CameraCheck(world.cameras)
+    check.register(world.render(), refs)
+    assert sorted(check.registered) == ["base", "side"] and check.corrected == {}
 
 
 def test_open_loop_with_calibration_error_mostly_jams(world, spec, promp):

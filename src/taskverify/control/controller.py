@@ -423,6 +423,7 @@ class GuidanceController:
         limits: SafetyLimits | None = None,
         rng: np.random.Generator | int | None = None,
         cameras: Mapping[str, Any] | None = None,
+        reference_views: Mapping[str, Any] | None = None,
     ):
         self.cfg = cfg or GuideConfig()
         if not (0.0 < self.cfg.dk <= 1.0):
@@ -447,6 +448,7 @@ class GuidanceController:
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.r_goal = promp.mean(1.0)[0]  # the learned goal, relative position (3,)
         self.cameras = dict(cameras) if cameras else None
+        self.reference_views = {k: list(v) for k, v in (reference_views or {}).items()}
         self._reset()
 
     # ------------------------------------------------------------------ the loop
@@ -550,6 +552,7 @@ class GuidanceController:
         self.probes = 0
         use = self.cameras and self.cfg.object_source == "robot" and self.cfg.recalibrate_px > 0
         self.check = CameraCheck(self.cameras, gate_px=self.cfg.recalibrate_px) if use else None
+        self.registered = False  # the first view was registered against reference_views
         self.confirmations = 0
         self.goal_estimate: np.ndarray | None = None
         self.start_rotation: Rotation | None = None
@@ -559,7 +562,12 @@ class GuidanceController:
 
     # ------------------------------------------------------------------ observing
     def _assess(self):
-        return self.estimator.assess(self.frames(), task=self.task)
+        frames = self.frames()
+        if self.check is not None and self.reference_views and not self.registered:
+            # The first view: is a camera turned from its calibration? (CameraCheck.register)
+            self.check.register(frames, self.reference_views)
+            self.registered = True
+        return self.estimator.assess(frames, task=self.task)
 
     def _first_observation(self) -> None:
         """Observe until the object and target are seen (holding in place); k = 0 there."""
@@ -1032,5 +1040,6 @@ class GuidanceController:
                 "turn_deg": {c: round(math.degrees(v), 3) for c, v in self.check.turns.items()},
                 "shift_px": {c: round(v, 2) for c, v in self.check.shifts.items()},
                 "corrected": sorted(self.check.corrected),
+                "registered": dict(self.check.registered),
             },
         )

@@ -1,4 +1,14 @@
-"""A bumped camera, found and corrected with the held object as the calibration target.
+"""A bumped camera, found and corrected from its view of the static scene or with the held
+object as the calibration target.
+
+First choice, :meth:`CameraCheck.register`: the loop's first view of each camera is matched
+against views the camera took with its calibration (the demonstrations' first frames): the
+table, its cloth and the stands have not moved, so SIFT features matched between the two
+views give the camera's turn (:func:`view_turn`): within 0.11 degree (0.75 px) of the
+true bump in 16 views of the simulator's `camera` condition (two tasks, four trials, two
+cameras, 42-104 agreeing matches each), whatever the estimator makes of the held object. A
+camera whose view does not match (the scene changed: another cloth, other clutter) falls
+back to the held object, as follows.
 
 With ``object_source = "robot"`` the controller places the target by triangulation with the
 cameras' calibration, so a camera knocked off its calibrated pose (the ``camera`` condition:
@@ -26,7 +36,8 @@ fixed and only the rotation is unknown.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -78,12 +89,21 @@ def rotation_offset(
         The pairs that agree with it.
     """
     v, d = camera_rays(cam, points), pixel_rays(cam, pixels)
+    return consensus_rotation(v, d, float(inlier_px) / float(cam.K[0, 0]), max_hypotheses)
+
+
+def consensus_rotation(
+    v: np.ndarray, d: np.ndarray, tol: float, max_hypotheses: int = 300
+) -> tuple[Rotation | None, np.ndarray]:
+    """The rotation ``dR`` with ``d_i = dR v_i`` for the most pairs of unit rays (N, 3),
+    within ``tol`` radians, fitted again to those; and which pairs agree (see
+    :func:`rotation_offset`). None, all False, when fewer than two agree."""
     n = len(v)
-    tol = float(inlier_px) / float(cam.K[0, 0])
-    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    if len(pairs) > max_hypotheses:
-        pick = np.random.default_rng(0).choice(len(pairs), max_hypotheses, replace=False)
-        pairs = [pairs[k] for k in pick]
+    if n * (n - 1) // 2 <= max_hypotheses:
+        pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    else:  # drawn with a fixed seed (pairs with a == b are skipped)
+        draw = np.random.default_rng(0).integers(0, n, size=(max_hypotheses, 2))
+        pairs = [(int(a), int(b)) for a, b in draw if a != b]
     best, best_kept = None, np.zeros(n, bool)
     for a, b in pairs or [(0, 0)]:
         rot = _align(d[[a, b]], v[[a, b]]) if a != b else _align(d, v)
@@ -110,6 +130,80 @@ def _align(d: np.ndarray, v: np.ndarray) -> Rotation | None:
     return rot
 
 
+@dataclass(frozen=True)
+class ViewFeatures:
+    """SIFT features of one view (OpenCV): pixel positions (N, 2) and descriptors (N, 128).
+    Computed once for a reference view that many trials register against."""
+
+    points: np.ndarray
+    descriptors: np.ndarray | None
+
+    @classmethod
+    def of(cls, image: np.ndarray, max_features: int = 3000) -> ViewFeatures:
+        """The features of ``image`` ((H, W, 3) RGB or (H, W), uint8). The contrast threshold
+        is a tenth of OpenCV's default: a table cloth's wood grain is faint, and the default
+        found 2-13 consistent matches in the simulator's views, this one 42-104."""
+        import cv2
+
+        a = np.asarray(image)
+        if a.ndim == 3:
+            a = cv2.cvtColor(np.ascontiguousarray(a[..., :3]).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+        sift = cv2.SIFT_create(nfeatures=int(max_features), contrastThreshold=0.004)
+        kp, desc = sift.detectAndCompute(np.ascontiguousarray(a, dtype=np.uint8), None)
+        pts = np.array([k.pt for k in kp], float).reshape(-1, 2)
+        return cls(pts, desc if desc is not None and len(kp) else None)
+
+    def __len__(self) -> int:
+        return len(self.points) if self.descriptors is not None else 0
+
+
+def view_turn(
+    cam: PinholeCamera,
+    reference: np.ndarray | ViewFeatures,
+    image: np.ndarray | ViewFeatures,
+    inlier_px: float = 1.5,
+    ratio: float = 0.75,
+) -> tuple[Rotation | None, int]:
+    """How far the camera has turned about its optical centre since ``reference``, a view it
+    took with its calibration: ``dR`` (the camera's frame is ``dR`` times the calibrated
+    one, as :func:`rotation_offset`) and the number of matched features that agree.
+
+    The static scene (table, cloth, stand) is the calibration target: SIFT features
+    (:class:`ViewFeatures`) of both views are matched (Lowe's ratio test), and a turn about
+    the optical centre maps the ray through each reference pixel onto the ray through its
+    match, whatever the point's depth, so :func:`consensus_rotation` fits it over rays, the
+    parts that moved (arm, object, target, a hand) being outliers. A homography fitted to
+    the matches (``cv2.findHomography``) would have eight unknowns where a turn has three;
+    ``(None, 0)`` when fewer than two features match.
+
+    Parameters
+    ----------
+    cam : PinholeCamera
+        The calibration (its intrinsics turn pixels into rays).
+    reference, image : (H, W, 3) uint8 or (H, W) arrays of the camera's size, or their
+        :class:`ViewFeatures`
+    inlier_px : float
+        Agreement of a match with the turn, pixels.
+    ratio : float
+        Lowe's ratio test.
+    """
+    import cv2
+
+    ref = reference if isinstance(reference, ViewFeatures) else ViewFeatures.of(reference)
+    now = image if isinstance(image, ViewFeatures) else ViewFeatures.of(image)
+    if len(ref) < 2 or len(now) < 2:
+        return None, 0
+    matches = cv2.BFMatcher(cv2.NORM_L2).knnMatch(ref.descriptors, now.descriptors, k=2)
+    good = [m[0] for m in matches if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    if len(good) < 2:
+        return None, 0
+    uv_r = ref.points[[m.queryIdx for m in good]]
+    uv_i = now.points[[m.trainIdx for m in good]]
+    tol = float(inlier_px) / float(cam.K[0, 0])
+    rot, kept = consensus_rotation(pixel_rays(cam, uv_r), pixel_rays(cam, uv_i), tol)
+    return rot, int(kept.sum())
+
+
 def image_xy(pose) -> np.ndarray | None:
     """An image pose's centre (2,) pixels (any object with ``x`` and ``y``), or None when
     it has none or it is not finite."""
@@ -118,6 +212,16 @@ def image_xy(pose) -> np.ndarray | None:
     except (AttributeError, TypeError, ValueError):
         return None
     return uv if np.all(np.isfinite(uv)) else None
+
+
+def image_shift(cam: PinholeCamera, rot: Rotation, n: int = 5) -> float:
+    """Median distance, pixels, that turning ``cam`` by ``rot`` moves the points seen on an
+    ``n`` x ``n`` grid over its image."""
+    w, h = cam.width, cam.height
+    uv = np.stack(np.meshgrid(np.linspace(0, w, n), np.linspace(0, h, n)), -1).reshape(-1, 2)
+    d = rot.apply(pixel_rays(cam, uv)) @ np.asarray(cam.K, float).T
+    moved = d[:, :2] / d[:, 2:3]
+    return float(np.median(np.linalg.norm(moved - uv, axis=1)))
 
 
 def rotated(cam: PinholeCamera, rot: Rotation) -> PinholeCamera:
@@ -158,6 +262,44 @@ class CameraCheck:
         self.turns: dict[str, float] = {}  # camera -> estimated turn, radians (judged ones)
         self.shifts: dict[str, float] = {}  # camera -> median shift of its points, pixels
         self.corrected: dict[str, PinholeCamera] = {}
+        self.registered: dict[str, int] = {}  # camera -> agreeing features (register())
+        self._by_view: dict[str, PinholeCamera] = {}  # corrections found by register()
+
+    def register(
+        self,
+        images: Mapping[str, np.ndarray],
+        references: Mapping[str, Sequence[np.ndarray | ViewFeatures]],
+        min_matches: int = 40,
+        gate_px: float = 2.0,
+    ) -> None:
+        """Judge each camera by its view of the static scene (:func:`view_turn`) against
+        the ``references`` it took with its calibration (the best-matching one counts).
+
+        A camera with at least ``min_matches`` agreeing features is judged by its view from
+        then on, not by the held object: corrected when the turn moves the image by more
+        than ``gate_px`` (median over the image, pixels), left as calibrated otherwise. The
+        static scene gives hundreds of matches to a pixel, where the estimator's view of the
+        held object is biased by several pixels. Cameras whose view does not match (another
+        scene, a cloth changed) stay with the held object's pairs (:meth:`add`)."""
+        for name, cam in self.cameras.items():
+            if name in self.registered or name not in images:
+                continue
+            best: tuple[Rotation | None, int] = (None, 0)
+            refs = references.get(name, ())
+            now = ViewFeatures.of(images[name]) if len(refs) else None
+            for ref in refs:
+                rot, n = view_turn(cam, ref, now)
+                if rot is not None and n > best[1]:
+                    best = (rot, n)
+            rot, n = best
+            if rot is None or n < int(min_matches) or rot.magnitude() > MAX_TURN_RAD:
+                continue
+            self.registered[name] = n
+            self.turns[name] = float(rot.magnitude())
+            self.shifts[name] = image_shift(cam, rot)
+            if self.shifts[name] > float(gate_px):
+                self._by_view[name] = rotated(cam, rot)
+        self._judge()
 
     def add(self, centre, object_pose: Mapping) -> None:
         """One observation: the object's centre (3,) as the arm knows it, and the
@@ -175,8 +317,10 @@ class CameraCheck:
         self._judge()
 
     def _judge(self) -> None:
-        self.corrected = {}
+        self.corrected = dict(self._by_view)
         for name, cam in self.cameras.items():
+            if name in self.registered:
+                continue  # judged by its view of the scene
             pts = np.asarray(self.points[name])
             if len(pts) < self.min_pairs:
                 continue

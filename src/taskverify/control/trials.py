@@ -33,7 +33,7 @@ import os
 import sys
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +42,14 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import Config, config_hash
 from taskverify.control.controller import GuidanceController
-from taskverify.dataset import Workspace, atomic_path, write_image
+from taskverify.control.recalibration import ViewFeatures
+from taskverify.dataset import Workspace, atomic_path, find_episodes, write_image
 from taskverify.errors import InputError
 from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, load_task
 from taskverify.tasks.success import goal_error
 
-TRIAL_FORMAT = 12  # bump when a trial's behaviour or record changes for the same config
+TRIAL_FORMAT = 13  # bump when a trial's behaviour or record changes for the same config
 GUIDED_TASKS = {"insertion": ("same", "background", "novel"), "plier_strip": ("camera",)}
 MODES = ("closed", "open")
 FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last
@@ -92,6 +93,7 @@ def run_trial(
     condition: str,
     mode: str,
     keep_frames: bool = False,
+    reference_views: Mapping[str, list[ViewFeatures]] | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, np.ndarray]]]:
     """One trial in ``world`` (a PyBulletWorld with a robot); returns its record and, with
     ``keep_frames``, the frames the controller saw."""
@@ -128,6 +130,7 @@ def run_trial(
         yaw_symmetry=world.instance.yaw_symmetry,
         rng=seed,
         cameras=world.cameras,  # the calibration the robot has (nominal)
+        reference_views=reference_views,
     )
     t0 = time.perf_counter()
     result = controller.run() if mode == "closed" else controller.run_open_loop()
@@ -279,6 +282,21 @@ def _median_mm(values) -> float | None:
 
 
 # ------------------------------------------------------------------------------ the stage
+def reference_views(ws: Workspace, task: str, n: int) -> dict[str, list[ViewFeatures]]:
+    """The features of the first frame per camera of the task's first ``n`` recorded
+    demonstrations: views the cameras took with their calibration (``{}`` when there are
+    none, or ``n`` is 0)."""
+    views: dict[str, list[ViewFeatures]] = {}
+    folder = ws.episodes_dir(task, "demo")
+    if n <= 0 or not folder.is_dir():
+        return views
+    for ep in find_episodes(folder)[:n]:
+        if len(ep):
+            for cam, img in ep.images(0).items():
+                views.setdefault(cam, []).append(ViewFeatures.of(img))
+    return views
+
+
 def load_promp(ws: Workspace, spec: TaskSpec, oracle: bool) -> tuple[ProMP, str]:
     """The task's ProMP: the model's; for the oracle also the extraction's, or one fitted to
     scripted demonstrations' ground truth. Returns it and where it came from."""
@@ -395,6 +413,7 @@ def run_guidance(
                 ws.models, f"the model was not trained for {spec.name!r} (it knows {sorted(known)})"
             )
         promp, source = load_promp(ws, spec, oracle)
+        refs = reference_views(ws, spec.name, cfg.guide.reference_views)
         h = guidance_hash(spec, cfg, _estimator_id(ws, oracle, pixel_noise) + ":" + source)
         folder = root / spec.name
         with PyBulletWorld(spec, robot=True) as world:
@@ -429,6 +448,7 @@ def run_guidance(
                         condition=cond,
                         mode=mode,
                         keep_frames=keep,
+                        reference_views=refs,
                     )
                     record["config_hash"] = h
                     record["promp"] = source

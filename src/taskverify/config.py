@@ -115,8 +115,12 @@ class ExtractConfig:
     # The held object's labelled centre in its model views: "hull", the image of the
     # centroid of the visual hull of its masks in all cameras (one 3-D point for every
     # camera), or "mask", each mask's own centroid (each camera then labels another 3-D
-    # point); see extraction.pipeline.labelled_centres. Targets keep their mask centroids
+    # point); see extraction.pipeline.labelled_centres
     labelled_centre: str = "hull"
+    # A target whose visual hull is at least this many times as long as it is wide (a strip
+    # on supports: 3.7-4.4; a hole block, a box: 1.1-1.5) is labelled by the middle of its
+    # hull's length (one 3-D point); others keep their mask centroids (0: always)
+    elongated_target: float = 2.5
 
 
 @dataclass(frozen=True)

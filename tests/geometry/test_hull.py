@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 
 from taskverify.geometry import PinholeCamera, triangulate
-from taskverify.geometry.hull import hull_centroid
+from taskverify.geometry.hull import axis_centre, hull_centroid, principal_axes, visual_hull
 
 CAMS = [
     PinholeCamera.look_at("base", [0.10, -0.35, 0.50], [0.60, 0.0, 0.05]),
@@ -64,3 +64,52 @@ def test_no_hull_from_an_empty_mask_masks_that_do_not_meet_or_one_camera():
     far[:40, :40] = True  # a mask in a corner that no ray through the first one reaches
     assert hull_centroid(CAMS, [masks[0], far]) is None
     assert hull_centroid(CAMS[:1], masks[:1]) is None
+
+
+def _strip_on_supports(yaw):
+    """Masks of a 22 cm bar on two 4 cm supports under its ends, and the bar's centre."""
+    centre = np.array([0.60, 0.02, 0.044])
+    d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    solids = [box_corners(centre, (0.22, 0.012, 0.004), yaw)]
+    for end in (-0.1, 0.1):
+        solids.append(box_corners(centre + end * d - [0, 0, 0.022], (0.012, 0.03, 0.04), yaw))
+    masks = [np.any([silhouette(c, s) for s in solids], axis=0) for c in CAMS]
+    return masks, centre, d
+
+
+def test_a_strips_hull_middle_is_near_its_centre():
+    for yaw in (-0.5, 0.0, 0.4):
+        masks, centre, along = _strip_on_supports(yaw)
+        hull = visual_hull(CAMS, masks)
+        _, axes, ext = principal_axes(hull)
+        assert ext[0] > 2.5 * ext[1] and abs(axes[0] @ along) > 0.99  # long, along the bar
+        p = axis_centre(hull)
+        across = np.cross([0.0, 0.0, 1.0], along)
+        assert abs((p - centre) @ along) < 0.004  # along the bar: the middle of its ends
+        assert abs((p - centre) @ across) < 0.002
+
+
+def test_only_an_elongated_target_gets_the_hulls_middle_as_its_label():
+    from taskverify.config import ExtractConfig
+    from taskverify.extraction.pipeline import labelled_centres
+
+    cams = {c.name: c for c in CAMS}
+    masks, centre, _ = _strip_on_supports(0.3)
+    obj = [silhouette(c, box_corners([0.55, -0.05, 0.15], (0.03, 0.03, 0.05))) for c in CAMS]
+    roles = {c.name: {"object": o, "target": t} for c, o, t in zip(CAMS, obj, masks, strict=True)}
+    out = labelled_centres(cams, roles, ExtractConfig())
+    assert sorted(out) == sorted((c, r) for c in cams for r in ("object", "target"))
+    uv = np.stack([[out[(c, "target")]] for c in cams])
+    X, err = triangulate(CAMS, uv, return_error=True)
+    assert err[0] < 1e-6  # the labels are images of one 3-D point
+    assert np.linalg.norm((X[0] - centre)[:2]) < 0.005
+    import dataclasses
+
+    off = labelled_centres(cams, roles, dataclasses.replace(ExtractConfig(), elongated_target=0))
+    assert sorted(off) == [("base", "object"), ("side", "object")]
+    block = [silhouette(c, box_corners([0.6, 0.0, 0.03], (0.06, 0.05, 0.06))) for c in CAMS]
+    roles = {c.name: {"object": o, "target": t} for c, o, t in zip(CAMS, obj, block, strict=True)}
+    assert sorted(labelled_centres(cams, roles, ExtractConfig())) == [
+        ("base", "object"),
+        ("side", "object"),
+    ]

@@ -38,7 +38,7 @@ from taskverify.extraction.trajectory import (
     relative_yaw,
     triangulate_track,
 )
-from taskverify.geometry.hull import hull_centroid
+from taskverify.geometry.hull import axis_centre, hull_centroid, principal_axes, visual_hull
 from taskverify.tasks.spec import TaskSpec, load_task
 
 ROLES = ("object", "target")
@@ -106,7 +106,8 @@ def _label_masks(ep: Episode, camera: str, index: int = 0) -> dict[str, np.ndarr
 def labelled_centres(
     cameras: dict, masks: dict[str, dict[str, np.ndarray]], cfg: ExtractConfig
 ) -> dict[tuple[str, str], np.ndarray]:
-    """The held object's labelled centre in each model view, ``(camera, role) -> (x, y)``.
+    """The labelled centres of the held object and of an elongated target in each model
+    view, ``(camera, role) -> (x, y)``.
 
     With ``cfg.labelled_centre == "hull"``: the projection of the centroid of the object's
     visual hull in all the cameras (:func:`taskverify.geometry.hull.hull_centroid`), one
@@ -115,23 +116,41 @@ def labelled_centres(
     points: on the built-in demonstrations their rays met 1.6-16 mm from its true centre
     (median 5.2), the hull's centroid 0.4-15 mm (median 2.0, nearer in 9 of 10; extraction
     accuracy, quick profile: object centre 5.0 -> 4.0 px insertion, 5.7 -> 3.0 plier_strip,
-    18.4 -> 13.3 toolbox). The target,
-    resting whole in view, keeps its mask centroids: its hull came out no closer to its
-    centre (a strip's two supports carve phantom volumes) and its image centre further
-    (insertion 3.0 -> 4.0 px, toolbox 4.5 -> 7.9). An object whose masks carve no hull
-    (or whose hull centre falls outside an image), and ``"mask"``, keep each mask's
-    centroid (the default of :func:`learn_model`): absent from the result.
+    18.4 -> 13.3 toolbox).
+
+    A target, resting whole in view, keeps its mask centroids (its hull's centroid came out
+    no closer to its centre, and its image centre further: insertion 3.0 -> 4.0 px, toolbox
+    4.5 -> 7.9), unless it is elongated (``cfg.elongated_target``): then the middle of its
+    hull's length (:func:`~taskverify.geometry.hull.axis_centre`). A strip on two supports
+    is the case: in each view the supports pull the mask centroid below the bar, each
+    camera by another amount, so the rays meet nowhere near one point of it; over the 10
+    plier_strip recordings' first frames the point they agree on best was off the strip's
+    centre by 4.2 / 5.8 / 10.6 mm (standard deviation along, across, up), the hull's
+    centroid 9.2 / 1.4 / 1.6 (two views carve phantom volume along the bar), the middle of
+    the hull's length 2.5 / 1.2 / 1.5 (a constant offset down, the supports' volume, is
+    learned with the goal). An object or target whose masks carve no hull (or whose centre
+    falls outside an image), and ``"mask"`` for the object, keep each mask's centroid (the
+    default of :func:`learn_model`): absent from the result.
     """
-    if cfg.labelled_centre == "mask":
-        return {}
     cams = list(masks)
-    X = hull_centroid([cameras[c] for c in cams], [masks[c]["object"] for c in cams])
-    if X is None:
-        return {}
-    uv = {c: np.asarray(cameras[c].project(X), float) for c in cams}
-    if not all(np.all(np.isfinite(p)) and cameras[c].in_image(p) for c, p in uv.items()):
-        return {}
-    return {(c, "object"): p for c, p in uv.items()}
+    views = [cameras[c] for c in cams]
+    points: dict[str, np.ndarray | None] = {}
+    if cfg.labelled_centre == "hull":
+        points["object"] = hull_centroid(views, [masks[c]["object"] for c in cams])
+    if cfg.elongated_target > 0:
+        hull = visual_hull(views, [masks[c]["target"] for c in cams])
+        if hull is not None:
+            ext = principal_axes(hull)[2]
+            if ext[0] >= cfg.elongated_target * max(ext[1], 1e-9):
+                points["target"] = axis_centre(hull)
+    out = {}
+    for role, X in points.items():
+        if X is None:
+            continue
+        uv = {c: np.asarray(cameras[c].project(X), float) for c in cams}
+        if all(np.all(np.isfinite(p)) and cameras[c].in_image(p) for c, p in uv.items()):
+            out.update({(c, role): p for c, p in uv.items()})
+    return out
 
 
 def _view(est: PoseEstimate) -> dict[str, Any]:

@@ -46,7 +46,41 @@ def hull_centroid(
     fine: int = 96,
     min_voxels: int = 20,
 ) -> np.ndarray | None:
-    """Centroid (3,) of the visual hull of ``masks``, or None where there is none.
+    """Centroid (3,) of the visual hull of ``masks`` (:func:`visual_hull`), or None where
+    there is none."""
+    kept = visual_hull(cameras, masks, coarse, fine, min_voxels)
+    return None if kept is None else kept.mean(0)
+
+
+def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid (3,), principal axes (3, 3: rows, longest first) and extents (3,) of a point
+    set (N, 3): the range of the points along each axis."""
+    c = points.mean(0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    t = (points - c) @ vt.T
+    return c, vt, t.max(0) - t.min(0)
+
+
+def axis_centre(points: np.ndarray, trim: float = 0.05) -> np.ndarray:
+    """The centroid (3,) of ``points`` moved along their longest axis to the middle of
+    their extent there, between the ``trim`` and ``1 - trim`` quantiles: for a long part's
+    hull, whose carving by two views leaves phantom volume along the part's length (its
+    supports seen against its bar), the middle between its ends, which both views see;
+    the trim sets aside the thin phantom tips beyond them."""
+    c, axes, _ = principal_axes(points)
+    lo, hi = np.quantile((points - c) @ axes[0], [trim, 1.0 - trim])
+    return c + axes[0] * 0.5 * (lo + hi)
+
+
+def visual_hull(
+    cameras: Sequence[PinholeCamera],
+    masks: Sequence[np.ndarray],
+    coarse: int = 64,
+    fine: int = 96,
+    min_voxels: int = 20,
+) -> np.ndarray | None:
+    """The grid points (N, 3) inside every mask (the visual hull), or None where there
+    are too few.
 
     Parameters
     ----------
@@ -63,8 +97,8 @@ def hull_centroid(
 
     Returns
     -------
-    array (3,) or None
-        Metres, world frame.
+    array (N, 3) or None
+        Metres, world frame: the fine pass's points.
     """
     if len(cameras) < 2 or len(cameras) != len(masks):
         return None
@@ -93,4 +127,4 @@ def hull_centroid(
             return None
         step = np.array([a[1] - a[0] for a in axes])
         lo, hi = kept.min(0) - step, kept.max(0) + step
-    return kept.mean(0)
+    return kept

@@ -15,6 +15,7 @@ from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController
 from taskverify.control.recalibration import (
     CameraCheck,
+    ViewFeatures,
     image_shift,
     rotated,
     rotation_offset,
@@ -246,7 +247,8 @@ class Bumped:
         obj = centre_of(self.robot.end_effector_pose())
         if is_done(self.robot):
             return TaskStatus(Status.SUCCESS, 0.95, "fake")
-        o = {n: Pose2D(*(c.project(obj) + [self.bias, 0.0]), 0.0) for n, c in self.truth.items()}
+        shift = (self.bias, 0.0)
+        o = {n: Pose2D(*np.add(c.project(obj), shift), 0.0) for n, c in self.truth.items()}
         t = {n: Pose2D(*c.project(FAKE_TARGET), 0.0) for n, c in self.truth.items()}
         uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
         pts = triangulate(list(CAMS.values()), uv)
@@ -381,3 +383,18 @@ def test_a_view_of_another_scene_leaves_the_camera_to_the_held_object():
             },
         )
     assert sorted(check.corrected) == ["base", "side"]
+
+
+def test_reference_views_are_the_demonstrations_first_frames(tmp_path):
+    from taskverify.control.trials import reference_views
+    from taskverify.dataset import Workspace
+
+    from ..extraction.synthetic import make_recording
+
+    make_recording(tmp_path, frames=3, success=0)
+    ws = Workspace(tmp_path)
+    views = reference_views(ws, "insertion", 3)
+    assert sorted(views) == ["base", "side"] and all(len(v) == 1 for v in views.values())
+    assert all(isinstance(v[0], ViewFeatures) for v in views.values())
+    assert reference_views(ws, "insertion", 0) == {}
+    assert reference_views(ws, "toolbox", 3) == {}  # nothing recorded

@@ -345,8 +345,10 @@ class GuidanceResult:
     cameras : dict
         With the camera check (``object_source = "robot"`` and cameras given):
         ``turn_deg`` per judged camera (its estimated turn from the calibration),
-        ``shift_px`` (how far that turn moves the held object's pixels, median) and
-        ``corrected`` (the cameras taken as bumped).
+        ``shift_px`` (how far that turn moves the held object's pixels, or for a
+        registered camera its image, median), ``corrected`` (the cameras taken as bumped)
+        and ``registered`` (camera -> agreeing features, for those judged by their view of
+        the scene).
     """
 
     status: Status
@@ -406,6 +408,13 @@ class GuidanceController:
         Default: from ``cfg``.
     rng : numpy Generator or int, optional
         Draws the random end motions.
+    cameras : mapping camera name -> PinholeCamera, optional
+        The calibration the robot has; with ``object_source = "robot"`` it places the target
+        and the camera check (:class:`~taskverify.control.recalibration.CameraCheck`) may
+        correct it.
+    reference_views : mapping camera name -> list of images or ViewFeatures, optional
+        Views the cameras took with that calibration (the demonstrations' first frames):
+        the loop's first view is registered against them (:meth:`CameraCheck.register`).
     """
 
     def __init__(

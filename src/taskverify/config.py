@@ -119,8 +119,11 @@ class ExtractConfig:
     labelled_centre: str = "hull"
     # A target whose visual hull is at least this many times as long as it is wide (a strip
     # on supports: 3.7-4.4; a hole block, a box: 1.1-1.5) is labelled by the middle of its
-    # hull's length (one 3-D point); others keep their mask centroids (0: always)
-    elongated_target: float = 2.5
+    # hull's length (one 3-D point); others keep their mask centroids. 0 (the default):
+    # every target keeps its mask centroids. At 2.5 the plier_strip extraction's relative
+    # error fell from 20.4 to 14.7 mm, but the model trained on it placed the strip no
+    # better in the robot trials and refused the novel plier's successes (README, Method)
+    elongated_target: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -120,7 +120,8 @@ def labelled_centres(
 
     A target, resting whole in view, keeps its mask centroids (its hull's centroid came out
     no closer to its centre, and its image centre further: insertion 3.0 -> 4.0 px, toolbox
-    4.5 -> 7.9), unless it is elongated (``cfg.elongated_target``): then the middle of its
+    4.5 -> 7.9), unless ``cfg.elongated_target`` is set (off by default, see the README's
+    Method) and it is elongated: then the middle of its
     hull's length (:func:`~taskverify.geometry.hull.axis_centre`). A strip on two supports
     is the case: in each view the supports pull the mask centroid below the bar, each
     camera by another amount, so the rays meet nowhere near one point of it; over the 10

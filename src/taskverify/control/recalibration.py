@@ -8,7 +8,8 @@ views give the camera's turn (:func:`view_turn`): within 0.11 degree (0.75 px) o
 true bump in 16 views of the simulator's `camera` condition (two tasks, four trials, two
 cameras, 42-104 agreeing matches each), whatever the estimator makes of the held object. A
 camera whose view does not match (the scene changed: another cloth, other clutter) falls
-back to the held object, as follows.
+back to the held object, as follows. A camera that moved (not only turned) is not modelled
+by either: parallax leaves no single turn that the matches agree on.
 
 With ``object_source = "robot"`` the controller places the target by triangulation with the
 cameras' calibration, so a camera knocked off its calibrated pose (the ``camera`` condition:

@@ -398,3 +398,53 @@ def test_reference_views_are_the_demonstrations_first_frames(tmp_path):
     assert all(isinstance(v[0], ViewFeatures) for v in views.values())
     assert reference_views(ws, "insertion", 0) == {}
     assert reference_views(ws, "toolbox", 3) == {}  # nothing recorded
+
+
+class BiasedTarget:
+    """Calibrated cameras; the regressed target 15 px right in every camera, the detector's
+    target box centred on it (the strip's supports pull the regression, not the box)."""
+
+    def __init__(self, robot):
+        self.robot = robot
+
+    def assess(self, frames, task=None):
+        from taskverify.types import Detection
+
+        if is_done(self.robot):
+            return TaskStatus(Status.SUCCESS, 0.95, "fake")
+        obj = centre_of(self.robot.end_effector_pose())
+        o = {n: Pose2D(*c.project(obj), 0.0) for n, c in CAMS.items()}
+        t = {n: Pose2D(*np.add(c.project(FAKE_TARGET), (15.0, 0.0)), 0.0) for n, c in CAMS.items()}
+        dets = {}
+        for n, c in CAMS.items():
+            u, v = c.project(FAKE_TARGET)
+            dets[n] = [
+                Detection("fake", "object", [0, 0, 5, 5], 0.99),  # not the target's
+                Detection("fake", "target", [u - 20, v - 9, u + 20, v + 9], 0.9),
+            ]
+        uv = np.stack([[o[n].xy, t[n].xy] for n in CAMS])
+        pts = triangulate(list(CAMS.values()), uv)
+        return TaskStatus(
+            Status.IN_PROGRESS, 0.9, "fake", o, t, pts[0] - pts[1], detections=dets,
+            object_position=pts[0], target_position=pts[1],
+        )  # fmt: skip
+
+
+def test_the_target_from_its_box_centre_when_the_regression_is_biased():
+    results = {}
+    for point in ("regression", "box"):
+        robot = HoleRobot(start_pose(np.random.default_rng(21)))
+        g = goal_tool_pose()
+        prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
+        cfg = dataclasses.replace(
+            GuideConfig(), max_steps=30, vision_gate_sigma=0.0, search_radius_m=0.0,
+            search_prior_radius_m=0.0, target_point=point,
+        )  # fmt: skip
+        ctl = GuidanceController(
+            robot, BiasedTarget(robot), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
+            centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
+        )  # fmt: skip
+        res = ctl.run()
+        results[point] = (res.status, is_done(robot))
+    assert results["regression"] == (Status.FAILURE, False)
+    assert results["box"] == (Status.SUCCESS, True)

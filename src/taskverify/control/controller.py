@@ -101,6 +101,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -110,6 +111,7 @@ from taskverify.config import GuideConfig
 from taskverify.control.recalibration import CameraCheck, image_xy
 from taskverify.control.safety import SafeRobot, SafetyLimits
 from taskverify.errors import InputError, SafetyError
+from taskverify.geometry import triangulate
 from taskverify.motion import ProMP
 from taskverify.types import Pose3D, Status
 from taskverify.world.protocols import MoveResult, Robot
@@ -562,6 +564,7 @@ class GuidanceController:
         use = self.cameras and self.cfg.object_source == "robot" and self.cfg.recalibrate_px > 0
         self.check = CameraCheck(self.cameras, gate_px=self.cfg.recalibrate_px) if use else None
         self.registered = False  # the first view was registered against reference_views
+        self.target_boxes: dict[str, list[np.ndarray]] = {}  # target_point = "box"
         self.confirmations = 0
         self.goal_estimate: np.ndarray | None = None
         self.start_rotation: Rotation | None = None
@@ -615,14 +618,19 @@ class GuidanceController:
             else None
         )
         target = None
+        tpose = getattr(status, "target_pose", None)
+        boxes = held is not None and self.cfg.target_point == "box" and bool(self.cameras)
+        if boxes:
+            tpose = self._box_centres(status)
+            target = self._triangulated(tpose)
         if self.check is not None and held is not None:
             # On the approach only; a claim not believed carries the object's poses too.
             if self.k < 1.0 and (early or str(getattr(status, "status", "")) == Status.IN_PROGRESS):
                 self.check.add(held, getattr(status, "object_pose", None))
-            target = self.check.target_position(getattr(status, "target_pose", None))
+            target = self.check.target_position(tpose) if self.check.corrected else target
         if held is not None and target is None and self.cfg.one_camera_target:
-            if _finite3(getattr(status, "target_position", None)) is None:
-                target = self._target_at_prior_height(getattr(status, "target_pose", None))
+            if boxes or _finite3(getattr(status, "target_position", None)) is None:
+                target = self._target_at_prior_height(tpose)
         rel = relative_of(status, success_too=early, held=held, target=target)
         # An early claim without poses is no reason to stop: the plan stands (the robot
         # moves on along the plan it already has, from earlier observations).
@@ -658,6 +666,34 @@ class GuidanceController:
         if early and rel is None:
             seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
+
+    def _box_centres(self, status) -> dict[str, Any]:
+        """``target_point = "box"``: the target's image position per camera from the
+        detector's best target box (its centre), remembered over the trial (median): the
+        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``."""
+        for cam, dets in (getattr(status, "detections", None) or {}).items():
+            found = [d for d in dets if getattr(d, "label", None) == "target"]
+            if found:
+                b = np.asarray(max(found, key=lambda d: float(d.score)).box, float)
+                centre = np.array([0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])])
+                if np.all(np.isfinite(centre)):
+                    self.target_boxes.setdefault(cam, []).append(centre)
+        out = {}
+        for cam, seen in self.target_boxes.items():
+            x, y = np.median(seen, axis=0)
+            out[cam] = SimpleNamespace(x=float(x), y=float(y))
+        return out
+
+    def _triangulated(self, target_pose) -> np.ndarray | None:
+        """The target's centre (3,) triangulated from image positions with the calibration
+        (corrected where the camera check corrected it); None with fewer than two cameras."""
+        corrected = self.check.corrected if self.check is not None else {}
+        names = [c for c in target_pose if c in self.cameras]
+        if len(names) < 2:
+            return None
+        cams = [corrected.get(c) or self.cameras[c] for c in names]
+        uv = np.array([[[target_pose[c].x, target_pose[c].y]] for c in names], float)
+        return _finite3(triangulate(cams, uv)[0])
 
     def _target_at_prior_height(self, target_pose) -> np.ndarray | None:
         """The target's centre (3,) from the cameras that see it when too few do to

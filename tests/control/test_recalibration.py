@@ -402,7 +402,7 @@ def test_reference_views_are_the_demonstrations_first_frames(tmp_path):
 
 class BiasedTarget:
     """Calibrated cameras; the regressed target 15 px right in every camera, the detector's
-    target box centred on it (the strip's supports pull the regression, not the box)."""
+    target box centred on it (a biased regression beside an unbiased box)."""
 
     def __init__(self, robot):
         self.robot = robot

@@ -29,7 +29,10 @@ Rules (documented choices):
   within a few mm). The robot's own object needs no image of it, so an ``unknown`` status
   with the target placed is usable there; without a finite target position it is not. A
   target seen by one camera only is placed where that camera's ray meets the height the
-  prior implies for it (``one_camera_target``, :meth:`_target_at_prior_height`).
+  prior implies for it (``one_camera_target``, :meth:`_target_at_prior_height`). With
+  ``target_point = "box"`` the target's image position in each camera is the centre of the
+  detector's target box, remembered over the trial (:meth:`_box_centres`), instead of the
+  regressed pose.
 
 * **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
   ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the

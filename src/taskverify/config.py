@@ -268,9 +268,10 @@ class GuideConfig:
     recalibrate_px: float = 15.0  # with "robot": a camera whose view of the held object
     # says it turned from its calibration by more than moves it this far (median, pixels;
     # 2 degrees: about 18 px) is corrected (0: off; see taskverify.control.recalibration)
-    target_point: str = "regression"  # with "robot": the target's image position from the
-    # regression ("regression", the estimator's target_pose) or the centre of the detector's
-    # target box, remembered over the trial ("box"); see taskverify.control.controller
+    target_point: str = "box"  # with "robot": the target's image position from the centre
+    # of the detector's target box, remembered over the trial ("box"; a camera without one
+    # keeps the regression) or the regression ("regression", the estimator's target_pose);
+    # see taskverify.control.controller
     reference_views: int = 3  # with recalibrate_px > 0: demonstrations whose first frame per
     # camera (views taken with the calibration) the loop's first view is registered
     # against; a camera whose scene matches is judged by it, not by the held object (0: off)

@@ -263,8 +263,8 @@ class OneCamera:
     """Sees the object in both cameras and the target in ``base`` only: no triangulated
     target position, as when clutter hides the target from one view."""
 
-    def __init__(self, robot):
-        self.robot = robot
+    def __init__(self, robot, bias_px=15.0, boxes=("base", "side")):
+        self.robot, self.bias_px, self.boxes = robot, bias_px, boxes
 
     def assess(self, frames, task=None):
         if is_done(self.robot):
@@ -404,8 +404,8 @@ class BiasedTarget:
     """Calibrated cameras; the regressed target 15 px right in every camera, the detector's
     target box centred on it (a biased regression beside an unbiased box)."""
 
-    def __init__(self, robot):
-        self.robot = robot
+    def __init__(self, robot, bias_px=15.0, boxes=("base", "side")):
+        self.robot, self.bias_px, self.boxes = robot, bias_px, boxes
 
     def assess(self, frames, task=None):
         from taskverify.types import Detection
@@ -414,9 +414,12 @@ class BiasedTarget:
             return TaskStatus(Status.SUCCESS, 0.95, "fake")
         obj = centre_of(self.robot.end_effector_pose())
         o = {n: Pose2D(*c.project(obj), 0.0) for n, c in CAMS.items()}
-        t = {n: Pose2D(*np.add(c.project(FAKE_TARGET), (15.0, 0.0)), 0.0) for n, c in CAMS.items()}
+        t = {
+            n: Pose2D(*np.add(c.project(FAKE_TARGET), (self.bias_px, 0.0)), 0.0)
+            for n, c in CAMS.items()
+        }
         dets = {}
-        for n, c in CAMS.items():
+        for n, c in ((n, CAMS[n]) for n in self.boxes):
             u, v = c.project(FAKE_TARGET)
             dets[n] = [
                 Detection("fake", "object", [0, 0, 5, 5], 0.99),  # not the target's
@@ -430,21 +433,29 @@ class BiasedTarget:
         )  # fmt: skip
 
 
+def _box_trial(point, **fake):
+    """One trial of the BiasedTarget fake with ``target_point = point``: (status, done)."""
+    robot = HoleRobot(start_pose(np.random.default_rng(21)))
+    g = goal_tool_pose()
+    prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
+    cfg = dataclasses.replace(
+        GuideConfig(), max_steps=30, vision_gate_sigma=0.0, search_radius_m=0.0,
+        search_prior_radius_m=0.0, target_point=point,
+    )  # fmt: skip
+    ctl = GuidanceController(
+        robot, BiasedTarget(robot, **fake), fake_promp(), dict, "fake", cfg=cfg,
+        goal_prior=prior, centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
+    )  # fmt: skip
+    return ctl.run().status, is_done(robot)
+
+
 def test_the_target_from_its_box_centre_when_the_regression_is_biased():
-    results = {}
-    for point in ("regression", "box"):
-        robot = HoleRobot(start_pose(np.random.default_rng(21)))
-        g = goal_tool_pose()
-        prior = type(g)(g.position + np.array([0.008, 0.004, 0.0]), g.quaternion)
-        cfg = dataclasses.replace(
-            GuideConfig(), max_steps=30, vision_gate_sigma=0.0, search_radius_m=0.0,
-            search_prior_radius_m=0.0, target_point=point,
-        )  # fmt: skip
-        ctl = GuidanceController(
-            robot, BiasedTarget(robot), fake_promp(), dict, "fake", cfg=cfg, goal_prior=prior,
-            centre_in_tool=CENTRE_IN_TOOL, rng=0, cameras=CAMS,
-        )  # fmt: skip
-        res = ctl.run()
-        results[point] = (res.status, is_done(robot))
-    assert results["regression"] == (Status.FAILURE, False)
-    assert results["box"] == (Status.SUCCESS, True)
+    assert _box_trial("regression") == (Status.FAILURE, False)
+    assert _box_trial("box") == (Status.SUCCESS, True)
+
+
+def test_a_camera_without_target_boxes_keeps_the_regression():
+    # No detections at all, an unbiased regression: "box" steers as "regression" does.
+    assert _box_trial("box", bias_px=0.0, boxes=()) == (Status.SUCCESS, True)
+    # The 15-px-biased regression and no boxes: "box" cannot know better and misses too.
+    assert _box_trial("box", boxes=()) == (Status.FAILURE, False)

@@ -32,7 +32,9 @@ Rules (documented choices):
   prior implies for it (``one_camera_target``, :meth:`_target_at_prior_height`). With
   ``target_point = "box"`` the target's image position in each camera is the centre of the
   detector's target box, remembered over the trial (:meth:`_box_centres`), instead of the
-  regressed pose.
+  regressed pose (the default: in the plier_strip trials the box centres placed the strip
+  4.1 mm off sideways at the trials' starts, median, the regression 7.7); a camera that has
+  never had a target box keeps the regressed pose.
 
 * **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
   ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
@@ -624,7 +626,7 @@ class GuidanceController:
         tpose = getattr(status, "target_pose", None)
         boxes = held is not None and self.cfg.target_point == "box" and bool(self.cameras)
         if boxes:
-            tpose = self._box_centres(status)
+            tpose = self._box_centres(status, tpose)
             target = self._triangulated(tpose)
         if self.check is not None and held is not None:
             # On the approach only; a claim not believed carries the object's poses too.
@@ -670,10 +672,14 @@ class GuidanceController:
             seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
 
-    def _box_centres(self, status) -> dict[str, Any]:
+    def _box_centres(self, status, regressed=None) -> dict[str, Any]:
         """``target_point = "box"``: the target's image position per camera from the
         detector's best target box (its centre), remembered over the trial (median): the
-        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``."""
+        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``.
+
+        A camera that has never had a target box keeps its ``regressed`` pose (the status's
+        ``target_pose``), so an estimator without detections is steered as with
+        ``"regression"``."""
         for cam, dets in (getattr(status, "detections", None) or {}).items():
             found = [d for d in dets if getattr(d, "label", None) == "target"]
             if found:
@@ -681,7 +687,11 @@ class GuidanceController:
                 centre = np.array([0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])])
                 if np.all(np.isfinite(centre)):
                     self.target_boxes.setdefault(cam, []).append(centre)
-        out = {}
+        out = {
+            cam: pose
+            for cam, pose in dict(regressed or {}).items()
+            if cam not in self.target_boxes and image_xy(pose) is not None
+        }
         for cam, seen in self.target_boxes.items():
             x, y = np.median(seen, axis=0)
             out[cam] = SimpleNamespace(x=float(x), y=float(y))

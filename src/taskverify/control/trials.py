@@ -49,7 +49,7 @@ from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, load_task
 from taskverify.tasks.success import goal_error
 
-TRIAL_FORMAT = 13  # bump when a trial's behaviour or record changes for the same config
+TRIAL_FORMAT = 14  # bump when a trial's behaviour or record changes for the same config
 GUIDED_TASKS = {"insertion": ("same", "background", "novel"), "plier_strip": ("camera",)}
 MODES = ("closed", "open")
 FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last

@@ -64,7 +64,10 @@ KINDS = (
     "unknown",
     "no_status",
     "nan_confidence",
+    "boxes",
+    "bad_boxes",
 )
+BAD_BOXES = ("nan", "inf", "huge", "jump", "shape", "score", "not_a_mapping", "no_fields")
 
 
 class StrictRobot(PointRobot):
@@ -108,6 +111,7 @@ class Adversary:
     def __init__(self, robot: PointRobot, kinds, rng: np.random.Generator):
         self.robot, self.kinds, self.rng = robot, list(kinds), rng
         self.calls = 0
+        self.box_calls = 0  # statuses with detector boxes
         self.history: list[np.ndarray] = []
 
     def truth(self) -> np.ndarray:
@@ -152,11 +156,50 @@ class Adversary:
             return None
         elif kind == "nan_confidence":
             return SimpleNamespace(status=status, confidence=np.nan, relative_position=rel)
+        elif kind in ("boxes", "bad_boxes"):
+            self.box_calls += 1
+            return self._with_boxes(rel, bad=kind == "bad_boxes")
         # the target where this relative position puts it (as corrupted as the position)
         target = centre_of(self.robot.end_effector_pose()) - rel
         return SimpleNamespace(
             status=status, confidence=0.8, relative_position=rel, target_position=target
         )
+
+    def _with_boxes(self, rel: np.ndarray, bad: bool):
+        """An in-progress status with the target's image poses and detector boxes (what
+        ``guide.target_point = "box"`` reads); ``bad``: the boxes corrupted one way."""
+        poses, dets = {}, {}
+        for cam in CAMS:
+            u, v = cam.project(TARGET[None])[0] + self.rng.normal(0, 1.0, 2)
+            poses[cam.name] = SimpleNamespace(x=u, y=v, theta=0.0)
+            box = [u - 20, v - 10, u + 20, v + 10]
+            score = 0.9
+            how = str(self.rng.choice(BAD_BOXES)) if bad else "ok"
+            if how == "nan":
+                box[int(self.rng.integers(4))] = np.nan
+            elif how == "inf":
+                box = [np.inf, -np.inf, np.inf, np.inf]
+            elif how == "huge":
+                box = list(np.asarray(box) + 10.0 ** self.rng.uniform(3, 12))
+            elif how == "jump":
+                box = list(np.asarray(box) + self.rng.uniform(-400, 400, 2).repeat(2)[[0, 2, 1, 3]])
+            elif how == "shape":
+                box = box[:3]
+            elif how == "score":
+                score = np.nan if self.rng.uniform() < 0.5 else "high"
+            dets[cam.name] = [
+                SimpleNamespace(label="target", score=score, box=box),
+                SimpleNamespace(label="object", score=0.99, box=[0, 0, 5, 5]),
+            ]
+            if how == "no_fields":
+                dets[cam.name] = [SimpleNamespace(label="target"), 7, None]
+        if bad and self.rng.uniform() < 0.2:
+            dets = ["not", "a", "mapping"]
+        target = centre_of(self.robot.end_effector_pose()) - rel
+        return SimpleNamespace(
+            status=Status.IN_PROGRESS, confidence=0.8, relative_position=rel,
+            target_position=target, target_pose=poses, detections=dets,
+        )  # fmt: skip
 
     def _swapped(self, rel: np.ndarray) -> np.ndarray:
         """The relative position triangulated with the two cameras' images swapped."""
@@ -199,9 +242,10 @@ def _start(rng: np.random.Generator, edge: str) -> Pose3D:
     edge=st.sampled_from(["none", "box_low", "box_side", "joint"]),
     prior_off=st.sampled_from([0.0, 0.01, 0.3, 2.0]),
     source=st.sampled_from(["vision", "robot"]),
+    cameras=st.booleans(),
 )
 def test_no_adversarial_observation_gets_a_command_past_the_limits(
-    kinds, seed, edge, prior_off, source
+    kinds, seed, edge, prior_off, source, cameras
 ):
     rng = np.random.default_rng(seed)
     robot = StrictRobot(_start(rng, edge))
@@ -220,6 +264,8 @@ def test_no_adversarial_observation_gets_a_command_past_the_limits(
         centre_in_tool=CENTRE_IN_TOOL,
         yaw_symmetry=int(rng.choice([0, 1, 4])),
         rng=seed,
+        # with cameras, "robot" places the target itself (from the boxes, the camera check)
+        cameras={c.name: c for c in CAMS} if cameras else None,
     )
     result = ctrl.run()
     assert robot.violations == [], robot.violations[:3]
@@ -232,8 +278,32 @@ def test_no_adversarial_observation_gets_a_command_past_the_limits(
     ROBOT_LIMITS["commands checked"] += safety["checked"]
     ROBOT_LIMITS["commands executed"] += len(robot.commands)
     ROBOT_LIMITS["violations"] += len(robot.violations)
+    if cameras and source == "robot":
+        ROBOT_LIMITS["observations with target boxes read"] += est.box_calls
     for reason, n in safety["refused_by"].items():
         ROBOT_LIMITS[f"refused: {reason}"] += n
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_corrupted_target_boxes_get_no_command_past_the_limits(seed):
+    """The target placed from detector boxes (``target_point = "box"``, cameras given):
+    NaN, infinite, huge, jumping, misshapen and unscored boxes, and detections that are
+    not a mapping, in every observation."""
+    rng = np.random.default_rng(seed)
+    robot = StrictRobot(_start(rng, ["none", "box_low", "box_side", "joint"][seed % 4]))
+    goal = goal_tool_pose()
+    prior = Pose3D(goal.position + rng.normal(0, 0.01, 3), goal.quaternion)
+    est = Adversary(robot, ["bad_boxes", "bad_boxes", "boxes"], rng)
+    ctrl = GuidanceController(
+        robot, est, PROMP, dict, "fake", cfg=dataclasses.replace(CFG, target_point="box"),
+        goal_prior=prior, centre_in_tool=CENTRE_IN_TOOL, rng=seed,
+        cameras={c.name: c for c in CAMS},
+    )  # fmt: skip
+    result = ctrl.run()
+    assert robot.violations == [], robot.violations[:3]
+    assert est.box_calls == est.calls > 0
+    assert result.safety["checked"] == len(robot.commands) + result.safety["refused"]
+    ROBOT_LIMITS["observations with target boxes read"] += est.box_calls
 
 
 # ------------------------------------------------------------------------------ raw commands
@@ -294,3 +364,4 @@ def test_the_limits_were_exercised():
     refused = {k for k in ROBOT_LIMITS if k.startswith("refused: ")}
     assert refused, dict(ROBOT_LIMITS)  # some commands ran into the limits
     assert ROBOT_LIMITS["raw commands executed"] > 0
+    assert ROBOT_LIMITS["observations with target boxes read"] > 0, dict(ROBOT_LIMITS)

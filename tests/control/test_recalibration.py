@@ -459,3 +459,21 @@ def test_a_camera_without_target_boxes_keeps_the_regression():
     assert _box_trial("box", bias_px=0.0, boxes=()) == (Status.SUCCESS, True)
     # The 15-px-biased regression and no boxes: "box" cannot know better and misses too.
     assert _box_trial("box", boxes=()) == (Status.FAILURE, False)
+
+
+def test_the_best_target_box_skips_malformed_detections():
+    from taskverify.control.controller import _best_target_centre
+
+    def d(label="target", score=0.5, box=(0, 0, 10, 20)):
+        return SimpleNamespace(label=label, score=score, box=box)
+
+    got = _best_target_centre([d(score=0.4), d(score=0.8, box=(10, 10, 30, 50)), d("object", 0.99)])
+    np.testing.assert_allclose(got, [20.0, 30.0])
+    # non-finite, wrongly shaped, unscored boxes and entries without fields are skipped
+    bad = [
+        d(score=0.99, box=(np.nan, 0, 1, 1)), d(score=0.99, box=(0, 0, 1)),
+        d(score=np.nan), d(score="high"), SimpleNamespace(label="target"), None, 7,
+    ]  # fmt: skip
+    assert _best_target_centre(bad) is None
+    np.testing.assert_allclose(_best_target_centre([*bad, d(score=0.1)]), [5.0, 10.0])
+    assert _best_target_centre(None) is None and _best_target_centre(3) is None

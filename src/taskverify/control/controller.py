@@ -248,6 +248,30 @@ def relative_of(
     return None if target is None or held is None else held - target
 
 
+def _best_target_centre(detections) -> np.ndarray | None:
+    """The centre (2,) of the highest-scoring finite ``target`` box among ``detections``
+    (objects with ``label``, ``score`` and ``box`` (x0, y0, x1, y1)); None when there is
+    none. Malformed entries are skipped, so a faulty estimator cannot stop the loop."""
+    best, best_score = None, -np.inf
+    try:
+        items = list(detections)
+    except TypeError:
+        return None
+    for d in items:
+        try:
+            if getattr(d, "label", None) != "target":
+                continue
+            score = float(d.score)
+            b = np.asarray(d.box, dtype=float).reshape(-1)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            continue
+        if b.shape != (4,) or not np.all(np.isfinite(b)) or not np.isfinite(score):
+            continue
+        if score > best_score:
+            best, best_score = np.array([0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])]), score
+    return best
+
+
 def _finite3(value) -> np.ndarray | None:
     """``value`` as three finite floats, else None."""
     if value is None:
@@ -680,13 +704,11 @@ class GuidanceController:
         A camera that has never had a target box keeps its ``regressed`` pose (the status's
         ``target_pose``), so an estimator without detections is steered as with
         ``"regression"``."""
-        for cam, dets in (getattr(status, "detections", None) or {}).items():
-            found = [d for d in dets if getattr(d, "label", None) == "target"]
-            if found:
-                b = np.asarray(max(found, key=lambda d: float(d.score)).box, float)
-                centre = np.array([0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])])
-                if np.all(np.isfinite(centre)):
-                    self.target_boxes.setdefault(cam, []).append(centre)
+        detections = getattr(status, "detections", None)
+        for cam, dets in detections.items() if isinstance(detections, Mapping) else ():
+            centre = _best_target_centre(dets)
+            if centre is not None and cam in self.cameras:
+                self.target_boxes.setdefault(cam, []).append(centre)
         out = {
             cam: pose
             for cam, pose in dict(regressed or {}).items()

@@ -263,8 +263,8 @@ class OneCamera:
     """Sees the object in both cameras and the target in ``base`` only: no triangulated
     target position, as when clutter hides the target from one view."""
 
-    def __init__(self, robot, bias_px=15.0, boxes=("base", "side")):
-        self.robot, self.bias_px, self.boxes = robot, bias_px, boxes
+    def __init__(self, robot):
+        self.robot = robot
 
     def assess(self, frames, task=None):
         if is_done(self.robot):

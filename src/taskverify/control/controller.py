@@ -113,10 +113,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from taskverify.config import GuideConfig
-from taskverify.control.recalibration import CameraCheck, image_xy
+from taskverify.control.recalibration import CameraCheck, image_xy, triangulated_target
 from taskverify.control.safety import SafeRobot, SafetyLimits
 from taskverify.errors import InputError, SafetyError
-from taskverify.geometry import triangulate
 from taskverify.motion import ProMP
 from taskverify.types import Pose3D, Status
 from taskverify.world.protocols import MoveResult, Robot
@@ -651,12 +650,13 @@ class GuidanceController:
         boxes = held is not None and self.cfg.target_point == "box" and bool(self.cameras)
         if boxes:
             tpose = self._box_centres(status, tpose)
-            target = self._triangulated(tpose)
         if self.check is not None and held is not None:
             # On the approach only; a claim not believed carries the object's poses too.
             if self.k < 1.0 and (early or str(getattr(status, "status", "")) == Status.IN_PROGRESS):
                 self.check.add(held, getattr(status, "object_pose", None))
-            target = self.check.target_position(tpose) if self.check.corrected else target
+            target = self.check.target_position(tpose)  # None while no camera is corrected
+        if boxes and (self.check is None or not self.check.corrected):
+            target = triangulated_target(self.cameras, {}, tpose)
         if held is not None and target is None and self.cfg.one_camera_target:
             if boxes or _finite3(getattr(status, "target_position", None)) is None:
                 target = self._target_at_prior_height(tpose)
@@ -718,17 +718,6 @@ class GuidanceController:
             x, y = np.median(seen, axis=0)
             out[cam] = SimpleNamespace(x=float(x), y=float(y))
         return out
-
-    def _triangulated(self, target_pose) -> np.ndarray | None:
-        """The target's centre (3,) triangulated from image positions with the calibration
-        (corrected where the camera check corrected it); None with fewer than two cameras."""
-        corrected = self.check.corrected if self.check is not None else {}
-        names = [c for c in target_pose if c in self.cameras]
-        if len(names) < 2:
-            return None
-        cams = [corrected.get(c) or self.cameras[c] for c in names]
-        uv = np.array([[[target_pose[c].x, target_pose[c].y]] for c in names], float)
-        return _finite3(triangulate(cams, uv)[0])
 
     def _target_at_prior_height(self, target_pose) -> np.ndarray | None:
         """The target's centre (3,) from the cameras that see it when too few do to

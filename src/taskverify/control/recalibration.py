@@ -205,6 +205,25 @@ def view_turn(
     return rot, int(kept.sum())
 
 
+def triangulated_target(
+    cameras: Mapping, corrected: Mapping, target_pose: Mapping | None
+) -> np.ndarray | None:
+    """The target's centre (3,) triangulated from its image poses per camera (objects with
+    ``x``, ``y``), each camera's corrected calibration where it has one; None when fewer
+    than two of ``cameras`` have a finite pose or the point is not finite."""
+    names, uv = [], []
+    for name, pose in (target_pose or {}).items():
+        xy = image_xy(pose) if name in cameras else None
+        if xy is not None:
+            names.append(name)
+            uv.append([xy])
+    if len(names) < 2:
+        return None
+    cams = [corrected.get(n, cameras[n]) for n in names]
+    pts = triangulate(cams, np.asarray(uv))
+    return pts[0] if np.all(np.isfinite(pts[0])) else None
+
+
 def image_xy(pose) -> np.ndarray | None:
     """An image pose's centre (2,) pixels (any object with ``x`` and ``y``), or None when
     it has none or it is not finite."""
@@ -344,16 +363,4 @@ class CameraCheck:
         the estimator's own ``target_position``) or fewer than two cameras see it."""
         if not self.corrected:
             return None
-        names, uv = [], []
-        for name, pose in (target_pose or {}).items():
-            if name not in self.cameras:
-                continue
-            xy = image_xy(pose)
-            if xy is not None:
-                names.append(name)
-                uv.append([xy])
-        if len(names) < 2:
-            return None
-        cams = [self.corrected.get(n, self.cameras[n]) for n in names]
-        pts = triangulate(cams, np.asarray(uv))
-        return pts[0] if np.all(np.isfinite(pts[0])) else None
+        return triangulated_target(self.cameras, self.corrected, target_pose)

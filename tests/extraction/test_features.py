@@ -2,14 +2,18 @@
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from taskverify.extraction.features import (
+    _edge_maps,
+    _gaussian_kernel,
     compute_features,
     sample_bilinear,
     sample_binned,
     sample_edges,
+    without_edges,
 )
 from taskverify.types import check_image
 
@@ -77,3 +81,53 @@ def test_a_uniform_image_has_no_edges_and_bad_input_is_refused():
         compute_features(np.zeros((40, 50), np.uint8))
     assert check_image(np.zeros((4, 4, 3), np.uint8)) is not None
     assert math.isfinite(float(f.lab.mean()))
+
+
+def _clutter(h: int, w: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.full((h, w, 3), 90, np.uint8)
+    for _ in range(25):
+        x, y = rng.integers(0, w), rng.integers(0, h)
+        cv2.rectangle(img, (x, y), (x + rng.integers(5, 60), y + rng.integers(5, 60)),
+                      rng.integers(0, 255, 3).tolist(), -1)
+    return img
+
+
+@pytest.mark.parametrize("size", [(120, 160), (121, 157)])
+def test_without_edges_equals_maps_rebuilt_from_the_edges_left(size):
+    """Explaining edges away patches the maps only near them; every value must be what
+    rebuilding the whole maps from the remaining edges gives, also at the image borders
+    and for an odd size (whose last row and column are in no coarse cell; such an image's
+    features failed in OpenCV's resize before)."""
+    h, w = size
+    feats = compute_features(_clutter(h, w, 3))
+    rng = np.random.default_rng(0)
+    for x0, y0, bw, bh in [(-10, -10, 40, 30), (50, 40, 30, 50), (w - 20, h - 15, 40, 40)] + [
+        (int(rng.integers(0, w)), int(rng.integers(0, h)), int(rng.integers(3, 80)), 20)
+        for _ in range(4)
+    ]:
+        mask = np.zeros((h, w), bool)
+        mask[max(0, y0) : y0 + bh, max(0, x0) : x0 + bw] = True
+        got = without_edges(feats, mask)
+        keep = ~mask[feats.edge_xy[:, 1].astype(int), feats.edge_xy[:, 0].astype(int)]
+        assert (~keep).any()
+        xy = feats.edge_xy[keep]
+        idx = xy[:, 1].astype(np.int64) * w + xy[:, 0].astype(np.int64)
+        fine, coarse = _edge_maps(idx, feats.edge_angle[keep], (h, w), feats.params)
+        np.testing.assert_array_equal(got.edges_fine, fine)
+        np.testing.assert_array_equal(got.edges_coarse, coarse)
+        assert len(got.edge_xy) == keep.sum()
+        assert not (got.edge_mask & mask).any()
+    # nothing under the mask: the same features back, and the input's maps untouched
+    before = feats.edges_fine.copy()
+    assert without_edges(feats, np.zeros((h, w), bool)) is feats
+    np.testing.assert_array_equal(feats.edges_fine, before)
+
+
+def test_the_blur_is_opencvs_gaussian_blur():
+    x = np.random.default_rng(1).random((40, 52, 16)).astype(np.float32)
+    for sigma in (0.8, 1.2, 1.5, 3.0):
+        want = cv2.GaussianBlur(x, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+        k = _gaussian_kernel(sigma)
+        got = cv2.sepFilter2D(x, -1, k, k, borderType=cv2.BORDER_CONSTANT)
+        np.testing.assert_array_equal(got, want)

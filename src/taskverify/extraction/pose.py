@@ -312,11 +312,17 @@ def hough_proposals(
     rx = np.concatenate([r[:, 0], r[:, 0]])[:, None]
     ry = np.concatenate([r[:, 1], r[:, 1]])[:, None]
     alpha = np.mod(alpha, TWO_PI)
-    valid_a = np.ones(alpha.shape, bool)
+    na = params.hough_angle_bins
+    ia = np.minimum((alpha * (na / TWO_PI)).astype(np.int64), na - 1)
     if alpha_range is not None:
-        valid_a = angular_distance(alpha, alpha_range[0]) <= alpha_range[1]
+        # only the pairings whose rotation is in range vote: keep just those (a tracking
+        # window's range is a few tenths of the circle); the votes are the same
+        pick = np.nonzero(angular_distance(alpha, alpha_range[0]) <= alpha_range[1])
+        alpha, ia = alpha[pick], ia[pick]
+        rx, ry = rx[pick[0], 0], ry[pick[0], 0]
+        qx, qy = qx[0, pick[1]], qy[0, pick[1]]
     ca, sa = np.cos(alpha), np.sin(alpha)
-    rot_x = ca * rx - sa * ry  # (2M, J)
+    rot_x = ca * rx - sa * ry  # (2M, J), or the pairings in range
     rot_y = sa * rx + ca * ry
     cell = params.hough_cell_px
     if center is None:
@@ -326,14 +332,11 @@ def hough_proposals(
         x_lo, y_lo, x_hi, y_hi = cx0 - rad, cy0 - rad, cx0 + rad, cy0 + rad
     wc = max(1, math.ceil((x_hi - x_lo) / cell))
     hc = max(1, math.ceil((y_hi - y_lo) / cell))
-    na = params.hough_angle_bins
-    ia = np.minimum((alpha * (na / TWO_PI)).astype(np.int64), na - 1)
-    ia = np.where(valid_a, ia, -1)
     flat_all = []
     for k, s in enumerate(scales):
         ix = np.floor((qx - s * rot_x - x_lo) / cell).astype(np.int64)
         iy = np.floor((qy - s * rot_y - y_lo) / cell).astype(np.int64)
-        ok = (ia >= 0) & (ix >= 0) & (iy >= 0) & (ix < wc) & (iy < hc)
+        ok = (ix >= 0) & (iy >= 0) & (ix < wc) & (iy < hc)
         flat_all.append(((k * na + ia[ok]) * hc + iy[ok]) * wc + ix[ok])
     flat = np.concatenate(flat_all)
     if flat.size == 0:

@@ -88,8 +88,13 @@ def _clutter(h: int, w: int, seed: int) -> np.ndarray:
     img = np.full((h, w, 3), 90, np.uint8)
     for _ in range(25):
         x, y = rng.integers(0, w), rng.integers(0, h)
-        cv2.rectangle(img, (x, y), (x + rng.integers(5, 60), y + rng.integers(5, 60)),
-                      rng.integers(0, 255, 3).tolist(), -1)
+        cv2.rectangle(
+            img,
+            (x, y),
+            (x + rng.integers(5, 60), y + rng.integers(5, 60)),
+            rng.integers(0, 255, 3).tolist(),
+            -1,
+        )
     return img
 
 

@@ -81,7 +81,9 @@ class ImageFeatures:
         Blurred, soft-binned Canny edge densities, coarse kernel, at reduced resolution
         (read them with :func:`sample_edges`).
     edges_fine : array (H, W, edge_bins) float32
-        The same with the fine kernel, full resolution.
+        The same with the fine kernel, full resolution, before its scaling by
+        :func:`fine_scale` (which :func:`sample_edges` applies to what it reads: the
+        scaled map would be float64, twice the memory to fill and read).
     gradients : array (H, W, gradient_bins) float32
         Blurred, soft-binned directed gradient strengths (fine kernel).
     edge_xy : array (N, 2) float32
@@ -126,11 +128,16 @@ def color_gradient(lab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     gx = cv2.Sobel(lab, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(lab, cv2.CV_32F, 0, 1, ksize=3)
-    pick = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
-    return (
-        np.take_along_axis(gx, pick, axis=2)[..., 0],
-        np.take_along_axis(gy, pick, axis=2)[..., 0],
-    )
+    m = gx * gx + gy * gy
+    # the channel of largest m, the first on ties (= np.argmax over the 3 channels, which
+    # is several times slower on so short an axis)
+    c1 = m[..., 1] > m[..., 0]
+    c2 = m[..., 2] > np.where(c1, m[..., 1], m[..., 0])
+
+    def pick(g):
+        return np.where(c2, g[..., 2], np.where(c1, g[..., 1], g[..., 0]))
+
+    return pick(gx), pick(gy)
 
 
 def _soft_bin(
@@ -162,7 +169,8 @@ def _soft_bin(
     row = np.asarray(flat_index, np.int64) * n_bins
     for k in range(-reach, reach + 1):
         g = np.exp(-((k - frac) ** 2) / (2.0 * sigma_bins**2))
-        maps[row + (b0 + k) % n_bins] = wt * g
+        b = (b0 + k) & (n_bins - 1) if n_bins & (n_bins - 1) == 0 else (b0 + k) % n_bins
+        maps[row + b] = wt * g
     return maps.reshape(shape[0], shape[1], n_bins)
 
 
@@ -190,13 +198,18 @@ def _edge_maps(
     # maps are scaled so that it peaks near 1. The coarse map is smooth enough to keep at
     # half resolution (4x less to blur); scores are ratios to the model's own values in
     # the same map, so its scale does not matter.
-    fine = _blur(edge_maps, p.blur_fine_px) * (np.sqrt(2 * np.pi) * p.blur_fine_px)
+    fine = _blur(edge_maps, p.blur_fine_px)  # scaled by fine_scale(p) where it is read
     hh, hw = h // COARSE, w // COARSE  # an odd last row or column is left out
     blocks = np.ascontiguousarray(edge_maps[: COARSE * hh, : COARSE * hw])
     half = cv2.resize(blocks, (hw, hh), interpolation=cv2.INTER_AREA)
     coarse = _blur(half.reshape(hh, hw, -1), p.blur_coarse_px / COARSE)
     coarse *= np.sqrt(2 * np.pi) * p.blur_coarse_px
     return fine, coarse
+
+
+def fine_scale(p: FeatureParams) -> np.float64:
+    """The factor of the fine edge map (see :func:`_edge_maps`), applied on reading."""
+    return np.sqrt(2 * np.pi) * p.blur_fine_px
 
 
 def _window(lo: int, hi: int, pad: int, size: int) -> tuple[int, int]:
@@ -237,9 +250,7 @@ def _edge_maps_patched(
     cx0, cx1 = _window(x_lo, x_hi, 2 * r, w)  # the edges they see
     cy0, cy1 = _window(y_lo, y_hi, 2 * r, h)
     patch = _blur(rebuilt(cx0, cy0, cx1, cy1), p.blur_fine_px)
-    fine[oy0:oy1, ox0:ox1] = patch[oy0 - cy0 : oy1 - cy0, ox0 - cx0 : ox1 - cx0] * (
-        np.sqrt(2 * np.pi) * p.blur_fine_px
-    )
+    fine[oy0:oy1, ox0:ox1] = patch[oy0 - cy0 : oy1 - cy0, ox0 - cx0 : ox1 - cx0]
     # the coarse map: COARSE x COARSE blocks averaged (INTER_AREA), then blurred (a removed
     # pixel in an odd last row or column is in no block: the windows below stay in range)
     hw, hh = w // COARSE, h // COARSE
@@ -345,7 +356,12 @@ def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> 
 
 
 def sample_binned(
-    stack: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, period: float
+    stack: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    angle: np.ndarray,
+    period: float,
+    scale: float | None = None,
 ) -> np.ndarray:
     """Trilinear look-up in an orientation-binned map, circular in orientation.
 
@@ -359,6 +375,9 @@ def sample_binned(
         Orientations, radians (any value; wrapped by ``period``).
     period : float
         ``pi`` for undirected maps, ``2 pi`` for directed ones.
+    scale : float, optional
+        A factor on every value read, before the interpolation (as if the map had been
+        multiplied by it).
 
     Returns
     -------
@@ -376,10 +395,16 @@ def sample_binned(
     u = np.mod(angle, period) * (nb / period) - 0.5
     b0 = np.floor(u)
     fb = (u - b0).astype(np.float32)
-    b0 = b0.astype(np.int64) % nb
+    b0 = b0.astype(np.int64)
+    if nb & (nb - 1) == 0:  # a power of two: the modulo as a bit mask (the same, faster)
+        b1 = (b0 + 1) & (nb - 1)
+        b0 &= nb - 1
+    else:
+        b1 = (b0 + 1) % nb
+        b0 %= nb
     base = (y0 * w + x0) * nb
     i0 = base + b0
-    i1 = base + (b0 + 1) % nb
+    i1 = base + b1
     gb, gx, gy = 1 - fb, 1 - fx, 1 - fy
     row = w * nb
     out = None
@@ -387,7 +412,10 @@ def sample_binned(
     # corner); the sum's order and each term's are the plain formula's
     for off, wt in ((0, gx * gy), (nb, fx * gy), (row, gx * fy), (row + nb, fx * fy)):
         at = flat[off:]
-        term = wt * (gb * np.take(at, i0) + fb * np.take(at, i1))
+        a0, a1 = np.take(at, i0), np.take(at, i1)
+        if scale is not None:
+            a0, a1 = a0 * scale, a1 * scale
+        term = wt * (gb * a0 + fb * a1)
         if out is None:
             out = np.asarray(term, np.float32)  # (a float64 map's terms are summed in float32)
         else:
@@ -405,7 +433,7 @@ def sample_edges(
     full-resolution pixels ``COARSE * i ... COARSE * i + COARSE - 1``).
     """
     if fine:
-        return sample_binned(feats.edges_fine, x, y, angle, np.pi)
+        return sample_binned(feats.edges_fine, x, y, angle, np.pi, fine_scale(feats.params))
     k = 1.0 / COARSE
     off = 0.5 * (1.0 - k)
     return sample_binned(feats.edges_coarse, x * k - off, y * k - off, angle, np.pi)
@@ -435,12 +463,12 @@ def sample_bilinear(
     y0 = ys.astype(np.int64)
     fx = (xs - x0).astype(np.float32)[..., None]
     fy = (ys - y0).astype(np.float32)[..., None]
+    gx, gy = 1 - fx, 1 - fy
     flat = image.reshape(-1, c)
     i = y0 * w + x0
-    v = (
-        (1 - fx) * (1 - fy) * flat[i]
-        + fx * (1 - fy) * flat[i + 1]
-        + (1 - fx) * fy * flat[i + w]
-        + fx * fy * flat[i + w + 1]
-    )
+
+    def at(off):  # rows i + off; np.take is several times faster than indexing here
+        return np.take(flat[off:], i, axis=0)
+
+    v = gx * gy * at(0) + fx * gy * at(1) + gx * fy * at(w) + fx * fy * at(w + 1)
     return v, inside

@@ -242,7 +242,8 @@ def score_poses(
     if w[2] > 0:
         x, y = _transform(model, model.color_ax, poses)
         lab, inside = sample_bilinear(feats.lab, x, y)
-        d2 = np.sum((lab - model.color_lab[None]) ** 2, axis=2)
+        sq = (lab - model.color_lab[None]) ** 2
+        d2 = sq[..., 0] + sq[..., 1] + sq[..., 2]  # = np.sum(axis=2), 10x faster on 3
         k = np.exp(-d2 / (2.0 * model.color_sigma**2)) * inside
         terms.append((w[2], k.mean(axis=1)))
     # weighted geometric mean: as the arithmetic one when the terms agree (a part partly
@@ -305,22 +306,20 @@ def hough_proposals(
     if len(q) > params.hough_image_points:
         pick = rng.choice(len(q), size=params.hough_image_points, replace=False)
         q, psi = q[pick], psi[pick]
-    qx = q[:, 0].astype(np.float64)[None, :]
-    qy = q[:, 1].astype(np.float64)[None, :]
-    dphi = psi[None, :].astype(np.float64) - phi[:, None]  # (M, J)
-    alpha = np.concatenate([dphi, dphi + np.pi])  # undirected: two rotations per pairing
-    rx = np.concatenate([r[:, 0], r[:, 0]])[:, None]
-    ry = np.concatenate([r[:, 1], r[:, 1]])[:, None]
-    alpha = np.mod(alpha, TWO_PI)
     na = params.hough_angle_bins
+    if alpha_range is None:
+        qx = q[:, 0].astype(np.float64)[None, :]
+        qy = q[:, 1].astype(np.float64)[None, :]
+        dphi = psi[None, :].astype(np.float64) - phi[:, None]  # (M, J)
+        alpha = np.concatenate([dphi, dphi + np.pi])  # undirected: two rotations per pairing
+        rx = np.concatenate([r[:, 0], r[:, 0]])[:, None]
+        ry = np.concatenate([r[:, 1], r[:, 1]])[:, None]
+        alpha = np.mod(alpha, TWO_PI)
+    else:
+        m, j, alpha = _pairings_in_range(phi, psi.astype(np.float64), alpha_range)
+        rx, ry = r[m, 0], r[m, 1]
+        qx, qy = q[j, 0].astype(np.float64), q[j, 1].astype(np.float64)
     ia = np.minimum((alpha * (na / TWO_PI)).astype(np.int64), na - 1)
-    if alpha_range is not None:
-        # only the pairings whose rotation is in range vote: keep just those (a tracking
-        # window's range is a few tenths of the circle); the votes are the same
-        pick = np.nonzero(angular_distance(alpha, alpha_range[0]) <= alpha_range[1])
-        alpha, ia = alpha[pick], ia[pick]
-        rx, ry = rx[pick[0], 0], ry[pick[0], 0]
-        qx, qy = qx[0, pick[1]], qy[0, pick[1]]
     ca, sa = np.cos(alpha), np.sin(alpha)
     rot_x = ca * rx - sa * ry  # (2M, J), or the pairings in range
     rot_y = sa * rx + ca * ry
@@ -358,6 +357,59 @@ def hough_proposals(
         ],
         axis=1,
     )
+
+
+def _pairings_in_range(
+    phi: np.ndarray, psi: np.ndarray, alpha_range: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (model point, image point) pairings whose rotation is within ``alpha_range``.
+
+    A pairing of model edge angle ``phi[m]`` with image edge angle ``psi[j]`` votes for
+    the rotations ``mod(psi[j] - phi[m] (+ pi), 2 pi)``. Rather than computing all
+    ``2 M J`` of them and keeping the few in range (a tracking window's range is a tenth
+    of the circle), each model point's candidates are looked up among the sorted image
+    angles, with a margin, and then tested exactly as every pairing would be: the same
+    rotations, the same votes, at a fraction of the cost.
+
+    Returns
+    -------
+    m, j : int arrays (K,)
+        Model and image point indices of the pairings (each pairing's two rotations are
+        separate entries).
+    alpha : array (K,)
+        Their rotations in ``[0, 2 pi)``.
+    """
+    centre, half = float(alpha_range[0]), float(alpha_range[1])
+    n = len(psi)
+    if half + 1e-6 >= math.pi:  # the whole circle: every pairing is a candidate
+        m_c = np.repeat(np.arange(len(phi)), n)
+        j_c = np.tile(np.arange(n), len(phi))
+        m_all, j_all, a_all = [], [], []
+        for flip in (0.0, math.pi):
+            d = psi[j_c] - phi[m_c]
+            a = np.mod(d + flip if flip else d, TWO_PI)
+            ok = angular_distance(a, centre) <= half
+            m_all.append(m_c[ok]), j_all.append(j_c[ok]), a_all.append(a[ok])
+        return np.concatenate(m_all), np.concatenate(j_all), np.concatenate(a_all)
+    order = np.argsort(np.mod(psi, TWO_PI), kind="stable")
+    key = np.mod(psi, TWO_PI)[order]
+    ext = np.concatenate([key - TWO_PI, key, key + TWO_PI])  # sorted, wraps the circle
+    ext_j = np.concatenate([order, order, order])
+    m_all, j_all, a_all = [], [], []
+    for flip in (0.0, math.pi):
+        # psi near phi + centre - flip (mod 2 pi); the margin covers any rounding
+        t = np.mod(phi + centre - flip, TWO_PI)
+        lo = np.searchsorted(ext, t - half - 1e-6, side="left")
+        hi = np.searchsorted(ext, t + half + 1e-6, side="right")
+        counts = hi - lo
+        m_c = np.repeat(np.arange(len(phi)), counts)
+        start = np.repeat(lo - np.cumsum(counts) + counts, counts)
+        j_c = ext_j[start + np.arange(len(m_c))]
+        d = psi[j_c] - phi[m_c]  # as the full computation: psi - phi, then + pi
+        a = np.mod(d + flip if flip else d, TWO_PI)
+        ok = angular_distance(a, centre) <= half
+        m_all.append(m_c[ok]), j_all.append(j_c[ok]), a_all.append(a[ok])
+    return np.concatenate(m_all), np.concatenate(j_all), np.concatenate(a_all)
 
 
 def _local_maxima(acc: np.ndarray, shape: tuple[int, int, int, int], top: int) -> np.ndarray:

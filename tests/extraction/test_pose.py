@@ -7,7 +7,13 @@ import pytest
 
 from taskverify.errors import InputError
 from taskverify.extraction import compute_features, estimate_pose, learn_model
-from taskverify.extraction.pose import SearchParams, score_poses, systematic_resample
+from taskverify.extraction.pose import (
+    TWO_PI,
+    SearchParams,
+    _pairings_in_range,
+    score_poses,
+    systematic_resample,
+)
 from taskverify.geometry.angles import angular_distance
 
 from .synthetic import ASYMMETRIC, RECTANGLE, background, scene, transform
@@ -151,3 +157,26 @@ def test_search_can_be_restricted_to_a_window(model):
     f = compute_features(img)
     near = estimate_pose(model, f, SearchParams(), center=(300, 220), radius=20)
     assert np.hypot(*(near.pose[:2] - true_center(model, (300, 220, -1.0, 1.0)))) < 1.5
+
+
+def test_pairings_in_range_are_exactly_those_of_every_pairing():
+    """The tracking window's Hough votes come from the pairings found among the sorted
+    image angles; they must be the very pairings (and rotations, to the bit) that testing
+    every one of the 2 M J gives, across the wrap of the circle and at its ends."""
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        m_pts, j_pts = int(rng.integers(1, 40)), int(rng.integers(1, 300))
+        phi = rng.uniform(-4, 4, m_pts)
+        psi = rng.uniform(0, math.pi, j_pts).astype(np.float32).astype(np.float64)
+        if trial % 5 == 0:  # equal angles: rotations of exactly 0 and pi
+            psi[:3] = 0.0
+            phi[:2] = psi[0]
+        centre = float(rng.uniform(-7, 7))
+        half = float(rng.choice([0.0, 0.05, 0.4, 1.5, 3.0, math.pi]))
+        dphi = psi[None, :] - phi[:, None]
+        alpha = np.mod(np.concatenate([dphi, dphi + np.pi]), TWO_PI)
+        ok = angular_distance(alpha, centre) <= half
+        mm, jj = np.nonzero(ok)
+        want = sorted(zip((mm % m_pts).tolist(), jj.tolist(), alpha[ok].tolist(), strict=True))
+        m, j, a = _pairings_in_range(phi, psi, (centre, half))
+        assert sorted(zip(m.tolist(), j.tolist(), a.tolist(), strict=True)) == want

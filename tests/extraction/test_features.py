@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from taskverify.extraction.features import (
+    _blur,
     _edge_maps,
-    _gaussian_kernel,
     compute_features,
     sample_bilinear,
     sample_binned,
@@ -133,6 +133,4 @@ def test_the_blur_is_opencvs_gaussian_blur():
     x = np.random.default_rng(1).random((40, 52, 16)).astype(np.float32)
     for sigma in (0.8, 1.2, 1.5, 3.0):
         want = cv2.GaussianBlur(x, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
-        k = _gaussian_kernel(sigma)
-        got = cv2.sepFilter2D(x, -1, k, k, borderType=cv2.BORDER_CONSTANT)
-        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(_blur(x, sigma), want)

@@ -140,6 +140,11 @@ def color_gradient(lab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pick(gx), pick(gy)
 
 
+def _wrap_bins(b: np.ndarray, n: int) -> np.ndarray:
+    """``b % n`` for integer bins; a bit mask where ``n`` is a power of two (faster)."""
+    return b & (n - 1) if n & (n - 1) == 0 else b % n
+
+
 def _soft_bin(
     flat_index: np.ndarray,
     angle: np.ndarray,
@@ -169,8 +174,7 @@ def _soft_bin(
     row = np.asarray(flat_index, np.int64) * n_bins
     for k in range(-reach, reach + 1):
         g = np.exp(-((k - frac) ** 2) / (2.0 * sigma_bins**2))
-        b = (b0 + k) & (n_bins - 1) if n_bins & (n_bins - 1) == 0 else (b0 + k) % n_bins
-        maps[row + b] = wt * g
+        maps[row + _wrap_bins(b0 + k, n_bins)] = wt * g
     return maps.reshape(shape[0], shape[1], n_bins)
 
 
@@ -182,7 +186,7 @@ def _gaussian_kernel(sigma: float) -> np.ndarray:
 
 def _blur(stack: np.ndarray, sigma: float) -> np.ndarray:
     """``cv2.GaussianBlur`` with zero borders, as two 1-D passes: the same values (the same
-    kernel, separable), 20 % faster on a 16-channel map, whose cost this is."""
+    kernel, separable), about 20 % faster on a 16-channel map, whose cost this is."""
     k = _gaussian_kernel(sigma)
     out = cv2.sepFilter2D(stack, -1, k, k, borderType=cv2.BORDER_CONSTANT)
     return out.reshape(stack.shape)
@@ -200,11 +204,17 @@ def _edge_maps(
     # the same map, so its scale does not matter.
     fine = _blur(edge_maps, p.blur_fine_px)  # scaled by fine_scale(p) where it is read
     hh, hw = h // COARSE, w // COARSE  # an odd last row or column is left out
-    blocks = np.ascontiguousarray(edge_maps[: COARSE * hh, : COARSE * hw])
-    half = cv2.resize(blocks, (hw, hh), interpolation=cv2.INTER_AREA)
-    coarse = _blur(half.reshape(hh, hw, -1), p.blur_coarse_px / COARSE)
+    return fine, _coarse_map(edge_maps[: COARSE * hh, : COARSE * hw], p)
+
+
+def _coarse_map(edge_maps: np.ndarray, p: FeatureParams) -> np.ndarray:
+    """The coarse map of soft-binned edges (sides multiples of COARSE): COARSE x COARSE
+    blocks averaged (INTER_AREA), blurred and scaled."""
+    h, w = edge_maps.shape[0] // COARSE, edge_maps.shape[1] // COARSE
+    half = cv2.resize(np.ascontiguousarray(edge_maps), (w, h), interpolation=cv2.INTER_AREA)
+    coarse = _blur(half.reshape(h, w, -1), p.blur_coarse_px / COARSE)
     coarse *= np.sqrt(2 * np.pi) * p.blur_coarse_px
-    return fine, coarse
+    return coarse
 
 
 def fine_scale(p: FeatureParams) -> np.float64:
@@ -251,8 +261,8 @@ def _edge_maps_patched(
     cy0, cy1 = _window(y_lo, y_hi, 2 * r, h)
     patch = _blur(rebuilt(cx0, cy0, cx1, cy1), p.blur_fine_px)
     fine[oy0:oy1, ox0:ox1] = patch[oy0 - cy0 : oy1 - cy0, ox0 - cx0 : ox1 - cx0]
-    # the coarse map: COARSE x COARSE blocks averaged (INTER_AREA), then blurred (a removed
-    # pixel in an odd last row or column is in no block: the windows below stay in range)
+    # the coarse map, from whole blocks (a removed pixel in an odd last row or column is in
+    # no block: the windows below stay in range)
     hw, hh = w // COARSE, h // COARSE
     rc = _gaussian_kernel(p.blur_coarse_px / COARSE).size // 2
     bx_lo, by_lo = x_lo // COARSE, y_lo // COARSE
@@ -261,10 +271,7 @@ def _edge_maps_patched(
     oy0, oy1 = _window(by_lo, by_hi, rc, hh)
     cx0, cx1 = _window(bx_lo, bx_hi, 2 * rc, hw)
     cy0, cy1 = _window(by_lo, by_hi, 2 * rc, hh)
-    full = rebuilt(COARSE * cx0, COARSE * cy0, COARSE * cx1, COARSE * cy1)
-    half = cv2.resize(full, (cx1 - cx0, cy1 - cy0), interpolation=cv2.INTER_AREA)
-    patch = _blur(half.reshape(cy1 - cy0, cx1 - cx0, -1), p.blur_coarse_px / COARSE)
-    patch *= np.sqrt(2 * np.pi) * p.blur_coarse_px
+    patch = _coarse_map(rebuilt(COARSE * cx0, COARSE * cy0, COARSE * cx1, COARSE * cy1), p)
     coarse[oy0:oy1, ox0:ox1] = patch[oy0 - cy0 : oy1 - cy0, ox0 - cx0 : ox1 - cx0]
     return fine, coarse
 
@@ -396,15 +403,9 @@ def sample_binned(
     b0 = np.floor(u)
     fb = (u - b0).astype(np.float32)
     b0 = b0.astype(np.int64)
-    if nb & (nb - 1) == 0:  # a power of two: the modulo as a bit mask (the same, faster)
-        b1 = (b0 + 1) & (nb - 1)
-        b0 &= nb - 1
-    else:
-        b1 = (b0 + 1) % nb
-        b0 %= nb
     base = (y0 * w + x0) * nb
-    i0 = base + b0
-    i1 = base + b1
+    i0 = base + _wrap_bins(b0, nb)
+    i1 = base + _wrap_bins(b0 + 1, nb)
     gb, gx, gy = 1 - fb, 1 - fx, 1 - fy
     row = w * nb
     out = None

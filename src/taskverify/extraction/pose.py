@@ -380,35 +380,34 @@ def _pairings_in_range(
         Their rotations in ``[0, 2 pi)``.
     """
     centre, half = float(alpha_range[0]), float(alpha_range[1])
-    n = len(psi)
-    if half + 1e-6 >= math.pi:  # the whole circle: every pairing is a candidate
-        m_c = np.repeat(np.arange(len(phi)), n)
-        j_c = np.tile(np.arange(n), len(phi))
-        m_all, j_all, a_all = [], [], []
-        for flip in (0.0, math.pi):
-            d = psi[j_c] - phi[m_c]
-            a = np.mod(d + flip if flip else d, TWO_PI)
-            ok = angular_distance(a, centre) <= half
-            m_all.append(m_c[ok]), j_all.append(j_c[ok]), a_all.append(a[ok])
-        return np.concatenate(m_all), np.concatenate(j_all), np.concatenate(a_all)
-    order = np.argsort(np.mod(psi, TWO_PI), kind="stable")
-    key = np.mod(psi, TWO_PI)[order]
-    ext = np.concatenate([key - TWO_PI, key, key + TWO_PI])  # sorted, wraps the circle
-    ext_j = np.concatenate([order, order, order])
+    whole = half + 1e-6 >= math.pi  # the whole circle: every pairing is a candidate
+    if whole:
+        all_m = np.repeat(np.arange(len(phi)), len(psi))
+        all_j = np.tile(np.arange(len(psi)), len(phi))
+    else:
+        order = np.argsort(np.mod(psi, TWO_PI), kind="stable")
+        key = np.mod(psi, TWO_PI)[order]
+        ext = np.concatenate([key - TWO_PI, key, key + TWO_PI])  # sorted, wraps the circle
+        ext_j = np.concatenate([order, order, order])
     m_all, j_all, a_all = [], [], []
     for flip in (0.0, math.pi):
-        # psi near phi + centre - flip (mod 2 pi); the margin covers any rounding
-        t = np.mod(phi + centre - flip, TWO_PI)
-        lo = np.searchsorted(ext, t - half - 1e-6, side="left")
-        hi = np.searchsorted(ext, t + half + 1e-6, side="right")
-        counts = hi - lo
-        m_c = np.repeat(np.arange(len(phi)), counts)
-        start = np.repeat(lo - np.cumsum(counts) + counts, counts)
-        j_c = ext_j[start + np.arange(len(m_c))]
+        if whole:
+            m_c, j_c = all_m, all_j
+        else:
+            # psi near phi + centre - flip (mod 2 pi); the margin covers any rounding
+            t = np.mod(phi + centre - flip, TWO_PI)
+            lo = np.searchsorted(ext, t - half - 1e-6, side="left")
+            hi = np.searchsorted(ext, t + half + 1e-6, side="right")
+            counts = hi - lo
+            m_c = np.repeat(np.arange(len(phi)), counts)
+            start = np.repeat(lo - np.cumsum(counts) + counts, counts)
+            j_c = ext_j[start + np.arange(len(m_c))]
         d = psi[j_c] - phi[m_c]  # as the full computation: psi - phi, then + pi
         a = np.mod(d + flip if flip else d, TWO_PI)
         ok = angular_distance(a, centre) <= half
-        m_all.append(m_c[ok]), j_all.append(j_c[ok]), a_all.append(a[ok])
+        m_all.append(m_c[ok])
+        j_all.append(j_c[ok])
+        a_all.append(a[ok])
     return np.concatenate(m_all), np.concatenate(j_all), np.concatenate(a_all)
 
 

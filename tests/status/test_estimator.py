@@ -200,16 +200,51 @@ def test_a_success_claim_short_of_the_goal_along_the_approach_is_not_believed():
     assert s.status is Status.SUCCESS and s.relative_position is None
 
 
-def test_the_approach_gate_leaves_a_task_that_hides_its_object_to_the_hidden_object_rule():
-    seen = {c: scene_detections(c, success=0.8) for c in CAMS}
+def test_a_task_that_hides_its_object_does_not_hold_its_object_seen_at_the_goal_against_it():
+    seen = {c: scene_detections(c, success=0.8) for c in CAMS}  # the object at 0.9 too
+    kw = {"threshold": 0.5, "hides_object": {"insertion": True}}
+    # no learned goal: the object seen beside the success contradicts it, min(0.8, 0.1)
+    assert make(seen, **kw).assess(frames()).status is Status.IN_PROGRESS
+    # seen where the demonstrations finished, the object is what sticks out of the target
+    at_goal = {"insertion": descending_promp(OBJ - TGT)}
+    s = make(seen, promps=at_goal, **kw).assess(frames())
+    assert s.status is Status.SUCCESS and s.confidence == pytest.approx(0.8)
+    assert make(seen, promps=at_goal, approach_gate=False, **kw).assess(frames()).status is (
+        Status.IN_PROGRESS
+    )
+    # 10 cm past or beside the goal is not at it (a misplaced triangulation): the rule holds
+    for off in ([0, 0, 0.1], [0.1, 0, 0]):
+        past = {"insertion": descending_promp(OBJ - TGT + off)}
+        assert make(seen, promps=past, **kw).assess(frames()).status is Status.IN_PROGRESS
+    # 5 cm short of the goal: the hidden-object rule alone, the approach gate is not used
     for dets in seen.values():
         dets[0]["score"] = 0.35  # an unsure object: min(0.8, 1 - 0.35) = 0.65 passes
     above = {"insertion": descending_promp(OBJ - TGT - [0, 0, 0.05])}
-    kw = {"promps": above, "threshold": 0.5, "detection_threshold": 0.3}
-    s = make(seen, hides_object={"insertion": True}, **kw).assess(frames())
-    assert s.status is Status.SUCCESS and s.relative_position is not None
-    s = make(seen, **kw).assess(frames())
+    s = make(seen, promps=above, detection_threshold=0.3, **kw).assess(frames())
+    assert s.status is Status.SUCCESS and s.confidence == pytest.approx(0.65)
+    s = make(seen, promps=above, detection_threshold=0.3, threshold=0.5).assess(frames())
     assert s.status is Status.IN_PROGRESS  # where it does not hide the object, the gate acts
+    # the object in one camera only: no 3-D position, the hidden-object rule alone
+    one = {
+        "base": scene_detections("base", success=0.8),
+        "side": scene_detections("side", success=0.8, with_object=False),
+    }
+    s = make(one, promps=at_goal, **kw).assess(frames())
+    assert s.relative_position is None and s.confidence == pytest.approx(min(0.8, 1 - 0.45))
+
+
+def test_the_approach_is_the_motion_onto_the_goal_not_the_jitter_of_holding_it():
+    from taskverify.status.estimator import approach_axis
+
+    # down 10 cm onto the goal by k = 0.8, then held, rising 2 mm by k = 1
+    k = np.linspace(0, 1, 60)[:, None]
+    down = np.clip(1 - k / 0.8, 0, None) ** 2
+    held = np.clip((k - 0.8) / 0.2, 0, None)
+    demos = [np.hstack([0 * k + e, 0 * k - e, 0.1 * down + 0.002 * held]) for e in (0, 1e-3)]
+    goal, direction, spread = approach_axis(ProMP(3, n_basis=12).fit(demos))
+    np.testing.assert_allclose(goal, [0, 0, 0.002], atol=1e-3)
+    np.testing.assert_allclose(direction, [0, 0, -1], atol=0.05)
+    assert spread < 0.002  # the demonstrations end 1 mm apart, across the approach
 
 
 def test_approach_axis_of_a_promp_that_does_not_move_at_the_end_is_none():

@@ -21,24 +21,39 @@ Rules (documented choices):
   (the success class alone, threshold 0.5; 0.50 / 0.38 / 0.29 at 0.7) to 0.75 / 0.81 /
   0.74 (threshold 0.5), the area under the ROC curve from 0.64 / 0.54 / 0.50 to 0.89 /
   0.91 / 0.80; where the finished task leaves the object in view
-  (pliers on a strip, a closed toolbox) it would hurt, and is not applied.
-* Short of the goal (``approach_gate``, on by default), where the finished task leaves the
-  object in view: a success claim is not believed when the object is also detected in two
-  cameras and its relative position is short of the learned goal (the ProMP's mean at k = 1)
-  by more than the task's depth tolerance (``[success] depth``) plus the spread of that goal
-  across the demonstrations (the ProMP's standard deviation at k = 1), both along the
-  direction the demonstrations arrived in (their mean motion over the last ``APPROACH_SPAN``
-  of the phase; about straight down in the built-in tasks). The status is then in progress,
-  with that relative position. The spread is there because instances differ in size (by
-  their dimensions the novel plier's centre sits 10 mm above the learned ones' mean) and the
-  regression in accuracy: at the depth tolerance alone, a novel plier's true successes,
-  placed 22 mm short, were all refused. The success class at the detector's internal
-  resolution takes a plier held over its strip for the finished task (all 31 frames of the
-  quick evaluation set with the plier 4-51 mm above where it finishes); the triangulated
-  height tells many of them apart: on two quick models the plier_strip success F1 (learned /
-  novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67 to 0.71 / 0.84. Not
-  applied where the finished task hides the object (there a detected object is already
-  evidence against success, above).
+  (pliers on a strip, a closed toolbox) it would hurt, and is not applied. Except where
+  the object is seen in two cameras *at* the learned goal (within the allowance of the
+  gate below, in every direction; ``approach_gate`` on): what the object class sees there
+  is the part that sticks out of the target (the top of a peg in its hole fired it at 0.70
+  in the side camera), and the success score is ``s``. On the quick model of the README
+  (the same networks judged both ways), insertion success F1 learned / novel / all went
+  from 0.76 / 0.75 / 0.76 to 0.87 / 0.75 / 0.83 on the ``make demo`` evaluation set, and
+  from 0.89 / 0.87 / 0.88 to 0.93 / 0.87 / 0.91 on a second one (``record --seed 1
+  --episodes 2``): its false negatives, 7 in each, all went.
+* Short of the goal (``approach_gate``, on by default): a success claim is not believed
+  when the object is also detected in two cameras and its relative position is short of the
+  learned goal (the ProMP's mean at k = 1) by more than the task's depth tolerance
+  (``[success] depth``) plus the spread of that goal across the demonstrations (the ProMP's
+  standard deviation at k = 1), both along the direction the demonstrations arrived in
+  (:func:`approach_axis`: from where the mean was ``APPROACH_DISTANCE`` from the goal;
+  within 8 degrees of straight down in the built-in tasks; the mean motion over the last
+  0.15 of the phase, used before, pointed 39 degrees from straight *up* for insertion and
+  57 from down for the toolbox; plier_strip success F1 learned / novel / all, the same
+  networks: 0.71 / 0.84 / 0.74 -> 0.71 / 0.89 / 0.75 and, on the second evaluation set
+  below, 0.70 / 0.80 / 0.72 -> 0.78 / 0.82 / 0.79). The status is then in
+  progress, with that relative position. The spread is there because instances differ in
+  size (by their dimensions the novel plier's centre sits 10 mm above the learned ones'
+  mean) and the regression in accuracy: at the depth tolerance alone, a novel plier's true
+  successes, placed 22 mm short, were all refused. The success class at the detector's
+  internal resolution takes a plier held over its strip for the finished task (all 31
+  frames of the quick evaluation set with the plier 4-51 mm above where it finishes); the
+  triangulated height tells many of them apart: on two quick models the plier_strip
+  success F1 (learned / novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67
+  to 0.71 / 0.84. Not applied where the finished task hides the object (there a detected
+  object is already evidence against success, above): applied to insertion too, it
+  refused a held peg 5 cm over its hole, but also all eight true successes of the novel
+  chair leg, whose visible top sits 29 mm above where the learned pegs' does (F1 novel
+  0.87 -> 0.78 on the second set).
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.
@@ -66,7 +81,8 @@ from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
 BACKENDS = ("auto", "torch", "onnx")
-APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' final approach
+APPROACH_DISTANCE = 0.03  # metres from the goal where the final approach is taken to start
+APPROACH_SAMPLES = 201  # phases the mean is sampled at to find that point
 
 
 class TaskStatusEstimator:
@@ -221,7 +237,6 @@ class TaskStatusEstimator:
         spec = self.specs[task]
         per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
         hides = self.hides_object.get(task, False) and not spec.merged  # the part is the target too
-        success = self._success_score(per_cam, hides)
         obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
         if self.static_target:
             tgt = self._remembered_targets(tgt)
@@ -229,8 +244,12 @@ class TaskStatusEstimator:
         o3, t3 = self._position(task, obj), self._position(task, tgt)
         rel = self._relative_position(task, obj, tgt) if obj and tgt else None
         where = {"object_position": o3, "target_position": t3}
+        gate = self.approach_gate
+        # A hidden-object task's object seen at its goal is what sticks out of the target
+        # (a peg's top above its hole), not evidence against the success (module docstring).
+        success = self._success_score(per_cam, hides and not (gate and self.at_goal(task, rel)))
         if success >= self.success_threshold and not (
-            self.approach_gate and not hides and self.short_of_goal(task, rel)
+            gate and not hides and self.short_of_goal(task, rel)
         ):
             # The poses, where the object and target are also detected, go along: a
             # controller that has not yet reached its goal may want to check the claim.
@@ -384,17 +403,33 @@ class TaskStatusEstimator:
             return None
         return pts[0] - pts[1]
 
-    def short_of_goal(self, task: str, rel: np.ndarray | None) -> bool:
-        """Whether ``rel`` (object minus target, metres) is short of the learned goal by
-        more than the task's depth tolerance and the goal's spread along the final
-        approach (module docstring);
-        False when it cannot tell (no relative position, no ProMP)."""
+    def _allowance(self, task: str) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The learned goal, the approach direction and how far from the goal a finished
+        task may be seen: the depth tolerance plus the goal's spread along the approach."""
         axis = self._approach.get(task)
-        if rel is None or axis is None:
-            return False
+        if axis is None:
+            return None
         goal, direction, spread = axis
-        short = float(np.dot(goal - np.asarray(rel, float), direction))
-        return short > self.specs[task].success.depth + spread
+        return goal, direction, self.specs[task].success.depth + spread
+
+    def short_of_goal(self, task: str, rel: np.ndarray | None) -> bool:
+        """Whether ``rel`` (object minus target, metres) is short of the learned goal, along
+        the final approach, by more than the allowance (module docstring); False when it
+        cannot tell (no relative position, no ProMP)."""
+        allowed = self._allowance(task)
+        if rel is None or allowed is None:
+            return False
+        goal, direction, allowance = allowed
+        return float(np.dot(goal - np.asarray(rel, float), direction)) > allowance
+
+    def at_goal(self, task: str, rel: np.ndarray | None) -> bool:
+        """Whether ``rel`` is within the allowance of the learned goal in every direction
+        (module docstring); False when it cannot tell."""
+        allowed = self._allowance(task)
+        if rel is None or allowed is None:
+            return False
+        goal, _, allowance = allowed
+        return float(np.linalg.norm(np.asarray(rel, float) - goal)) <= allowance
 
     def _phase(self, task, rel) -> float | None:
         promp = self.promps.get(task)
@@ -404,17 +439,23 @@ class TaskStatusEstimator:
 
 
 def approach_axis(promp: ProMP) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """The learned goal (mean at k = 1), the unit direction the mean arrives in over the
-    last ``APPROACH_SPAN`` of the phase, and the goal's standard deviation along it
-    (metres); None where the mean does not move there."""
-    ends = np.asarray(promp.mean([1.0 - APPROACH_SPAN, 1.0]), float)
-    if ends.shape != (2, 3):
+    """The learned goal (mean at k = 1), the unit direction the mean arrives in, and the
+    goal's standard deviation along it (metres); None where the mean never comes from
+    ``APPROACH_DISTANCE`` away.
+
+    The direction is from the mean's last point ``APPROACH_DISTANCE`` or more from the goal
+    to the goal: the final approach, not the last moments, where demonstrations that hold
+    the finished task still only jitter (over the last 0.15 of the phase the insertion
+    mean moved 3 mm, an "approach" 39 degrees from straight up)."""
+    ks = np.linspace(0.0, 1.0, APPROACH_SAMPLES)
+    mean = np.asarray(promp.mean(ks), float)
+    if mean.shape != (len(ks), 3) or not np.all(np.isfinite(mean)):
         return None
-    step = ends[1] - ends[0]
-    norm = float(np.linalg.norm(step))
-    if not np.isfinite(norm) or norm < 1e-4:
+    away = np.flatnonzero(np.linalg.norm(mean - mean[-1], axis=1) >= APPROACH_DISTANCE)
+    if not len(away):
         return None
-    direction = step / norm
+    step = mean[-1] - mean[away[-1]]
+    direction = step / np.linalg.norm(step)
     cov = np.asarray(promp.cov([1.0]), float)[0]
     spread = float(np.sqrt(max(float(direction @ cov @ direction), 0.0)))
-    return ends[1], direction, spread
+    return mean[-1], direction, spread

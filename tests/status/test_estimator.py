@@ -233,20 +233,6 @@ def test_a_task_that_hides_its_object_does_not_hold_its_object_seen_at_the_goal_
     assert s.relative_position is None and s.confidence == pytest.approx(min(0.8, 1 - 0.45))
 
 
-def test_the_approach_is_the_motion_onto_the_goal_not_the_jitter_of_holding_it():
-    from taskverify.status.estimator import approach_axis
-
-    # down 10 cm onto the goal by k = 0.8, then held, rising 2 mm by k = 1
-    k = np.linspace(0, 1, 60)[:, None]
-    down = np.clip(1 - k / 0.8, 0, None) ** 2
-    held = np.clip((k - 0.8) / 0.2, 0, None)
-    demos = [np.hstack([0 * k + e, 0 * k - e, 0.1 * down + 0.002 * held]) for e in (0, 1e-3)]
-    goal, direction, spread = approach_axis(ProMP(3, n_basis=12).fit(demos))
-    np.testing.assert_allclose(goal, [0, 0, 0.002], atol=1e-3)
-    np.testing.assert_allclose(direction, [0, 0, -1], atol=0.05)
-    assert spread < 0.002  # the demonstrations end 1 mm apart, across the approach
-
-
 def test_approach_axis_of_a_promp_that_does_not_move_at_the_end_is_none():
     from taskverify.status.estimator import approach_axis
 

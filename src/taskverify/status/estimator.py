@@ -28,19 +28,16 @@ Rules (documented choices):
   in the side camera), and the success score is ``s``. On the quick model of the README
   (the same networks judged both ways), insertion success F1 learned / novel / all went
   from 0.76 / 0.75 / 0.76 to 0.87 / 0.75 / 0.83 on the ``make demo`` evaluation set, and
-  from 0.89 / 0.87 / 0.88 to 0.93 / 0.87 / 0.91 on a second one (``record --seed 1
-  --episodes 2``): its false negatives, 7 in each, all went.
+  from 0.89 / 0.87 / 0.88 to 0.92 / 0.87 / 0.91 on a second one (``record --seed 1
+  --episodes 2``): its false negatives, 7 in each, all went. On a ``background`` set it
+  changed nothing (0.63 / 0.62 / 0.63).
 * Short of the goal (``approach_gate``, on by default): a success claim is not believed
   when the object is also detected in two cameras and its relative position is short of the
   learned goal (the ProMP's mean at k = 1) by more than the task's depth tolerance
   (``[success] depth``) plus the spread of that goal across the demonstrations (the ProMP's
   standard deviation at k = 1), both along the direction the demonstrations arrived in
-  (:func:`approach_axis`: from where the mean was ``APPROACH_DISTANCE`` from the goal;
-  within 8 degrees of straight down in the built-in tasks; the mean motion over the last
-  0.15 of the phase, used before, pointed 39 degrees from straight *up* for insertion and
-  57 from down for the toolbox; plier_strip success F1 learned / novel / all, the same
-  networks: 0.71 / 0.84 / 0.74 -> 0.71 / 0.89 / 0.75 and, on the second evaluation set
-  below, 0.70 / 0.80 / 0.72 -> 0.78 / 0.82 / 0.79). The status is then in
+  (their mean motion over the last ``APPROACH_SPAN`` of the phase; for plier_strip 17
+  degrees from straight down, see :func:`approach_axis`). The status is then in
   progress, with that relative position. The spread is there because instances differ in
   size (by their dimensions the novel plier's centre sits 10 mm above the learned ones'
   mean) and the regression in accuracy: at the depth tolerance alone, a novel plier's true
@@ -49,11 +46,16 @@ Rules (documented choices):
   frames of the quick evaluation set with the plier 4-51 mm above where it finishes); the
   triangulated height tells many of them apart: on two quick models the plier_strip
   success F1 (learned / novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67
-  to 0.71 / 0.84. Not applied where the finished task hides the object (there a detected
-  object is already evidence against success, above): applied to insertion too, it
-  refused a held peg 5 cm over its hole, but also all eight true successes of the novel
-  chair leg, whose visible top sits 29 mm above where the learned pegs' does (F1 novel
-  0.87 -> 0.78 on the second set).
+  to 0.71 / 0.84. The gate is at the edge of the regression's accuracy: taken straight
+  down (from where the mean was 3 cm from the goal), it raised the plier_strip F1 over
+  all frames from 0.74 to 0.75 and from 0.72 to 0.79 on the two ``same``-condition sets
+  above, but fell from 0.63 to 0.33 on a ``background`` one (``record --seed 2
+  --condition background --episodes 2``), where the regression put the finished plier
+  25 mm high and 22-34 mm aside, so the direction stays. Not applied where the finished
+  task hides the object (there a detected object is already evidence against success,
+  above): applied to insertion too, it refused a held peg 5 cm over its hole, but also
+  all eight true successes of the novel chair leg, whose visible top sits 29 mm above
+  where the learned pegs' does (F1 novel 0.87 -> 0.78 on the second set).
 * Toolbox-like tasks, where object and target share a class: of the two best detections the
   one higher in the image (smaller y) is the object (it is held above the target).
 * ``unknown`` when, in every camera, the object or the target is not detected.
@@ -81,8 +83,7 @@ from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
 BACKENDS = ("auto", "torch", "onnx")
-APPROACH_DISTANCE = 0.03  # metres from the goal where the final approach is taken to start
-APPROACH_SAMPLES = 201  # phases the mean is sampled at to find that point
+APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' final approach
 
 
 class TaskStatusEstimator:
@@ -439,23 +440,24 @@ class TaskStatusEstimator:
 
 
 def approach_axis(promp: ProMP) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """The learned goal (mean at k = 1), the unit direction the mean arrives in, and the
-    goal's standard deviation along it (metres); None where the mean never comes from
-    ``APPROACH_DISTANCE`` away.
+    """The learned goal (mean at k = 1), the unit direction the mean arrives in over the
+    last ``APPROACH_SPAN`` of the phase, and the goal's standard deviation along it
+    (metres); None where the mean does not move there.
 
-    The direction is from the mean's last point ``APPROACH_DISTANCE`` or more from the goal
-    to the goal: the final approach, not the last moments, where demonstrations that hold
-    the finished task still only jitter (over the last 0.15 of the phase the insertion
-    mean moved 3 mm, an "approach" 39 degrees from straight up)."""
-    ks = np.linspace(0.0, 1.0, APPROACH_SAMPLES)
-    mean = np.asarray(promp.mean(ks), float)
-    if mean.shape != (len(ks), 3) or not np.all(np.isfinite(mean)):
+    Where the demonstrations finish early and hold, that motion is the holding's drift, not
+    the approach (for insertion it points 39 degrees from straight up; the gate is not
+    applied there). The direction from where the mean was 3 cm from the goal, which is
+    within 8 degrees of straight down for all three built-in tasks, was tried and is not
+    used: it made the plier_strip gate refuse every true success of the ``background``
+    condition (module docstring)."""
+    ends = np.asarray(promp.mean([1.0 - APPROACH_SPAN, 1.0]), float)
+    if ends.shape != (2, 3):
         return None
-    away = np.flatnonzero(np.linalg.norm(mean - mean[-1], axis=1) >= APPROACH_DISTANCE)
-    if not len(away):
+    step = ends[1] - ends[0]
+    norm = float(np.linalg.norm(step))
+    if not np.isfinite(norm) or norm < 1e-4:
         return None
-    step = mean[-1] - mean[away[-1]]
-    direction = step / np.linalg.norm(step)
+    direction = step / norm
     cov = np.asarray(promp.cov([1.0]), float)[0]
     spread = float(np.sqrt(max(float(direction @ cov @ direction), 0.0)))
-    return mean[-1], direction, spread
+    return ends[1], direction, spread

@@ -2,6 +2,8 @@
 and the ``taskverify extract`` verb."""
 
 import json
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -251,3 +253,25 @@ def test_an_input_error_in_a_worker_process_reaches_the_caller_intact(tmp_path):
     with pytest.raises(InputError, match="no mask") as err:
         extract_tasks(tmp_path, ["insertion", "plier_strip"], Config.profile("quick"), workers=2)
     assert err.value.path.endswith("plier_strip/demo/plate_000/episode.json")
+
+
+def test_worker_processes_exit_on_their_own_and_leak_no_semaphore(tmp_path):
+    # tqdm makes a multiprocessing lock in every process that uses it; a worker killed by
+    # the pool's terminate() left it to the resource tracker's "leaked semaphore" warning
+    script = tmp_path / "run.py"
+    script.write_text(
+        "from taskverify.extraction.pipeline import in_processes\n"
+        "def work(i):\n"
+        "    from tqdm import tqdm\n"
+        "    tqdm(total=1, disable=True).close()\n"
+        "    return i * i\n"
+        "if __name__ == '__main__':\n"
+        "    for _ in range(3):  # each pool a chance to leak\n"
+        "        print(in_processes(work, [(i,) for i in range(4)], 2, initializer=None))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split("\n")[:3] == ["[0, 1, 4, 9]"] * 3
+    assert "leaked" not in run.stderr, run.stderr

@@ -594,11 +594,25 @@ def extract_tasks(workspace, specs, cfg, workers: int = 2) -> list[dict[str, Any
     specs = [s if isinstance(s, TaskSpec) else load_task(s) for s in specs]
     if workers <= 1 or len(specs) <= 1:
         return [extract_task(ws, s, cfg) for s in specs]
+    return in_processes(_extract_one, [(str(ws.root), s, cfg) for s in specs], workers)
+
+
+def in_processes(fn, args: list[tuple], workers: int, initializer=_init_worker) -> list:
+    """``[fn(*a) for a in args]``, in up to ``workers`` worker processes; an exception of
+    any call is raised here.
+
+    Forkserver, not fork: a child forked from a process whose OpenCV thread pool has run
+    can deadlock (as for synthesis). The pool is closed and joined, so the workers exit on
+    their own: the ``terminate()`` of leaving a pool's ``with`` block kills them before
+    their finalizers run, and the semaphore tqdm makes in every process that uses it was
+    then reported leaked at shutdown (resource_tracker's warning).
+    """
     import multiprocessing as mp
 
-    # forkserver, not fork: a child forked from a process whose OpenCV thread pool has run
-    # can deadlock (as for synthesis)
     ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
-    with ctx.Pool(min(workers, len(specs)), initializer=_init_worker) as pool:
-        jobs = [pool.apply_async(_extract_one, (str(ws.root), s, cfg)) for s in specs]
-        return [j.get() for j in jobs]
+    with ctx.Pool(min(workers, len(args)), initializer=initializer) as pool:
+        jobs = [pool.apply_async(fn, a) for a in args]
+        results = [j.get() for j in jobs]
+        pool.close()
+        pool.join()
+    return results

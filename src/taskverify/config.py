@@ -125,6 +125,10 @@ class ExtractConfig:
     # error fell from 20.4 to 14.7 mm, but the model trained on it placed the strip no
     # better in the robot trials and refused the novel plier's successes (README, Method)
     elongated_target: float = 0.0
+    # The target, where it is found, is taken as what may hide the held object: a model
+    # point of the object that lands on the target's silhouette and finds no match counts
+    # as hidden, not as missing (extraction.features.with_occluder)
+    target_occludes: bool = True
 
 
 @dataclass(frozen=True)

@@ -67,3 +67,60 @@ def test_flags_lost_while_out_of_view_and_recovers():
             assert not est.lost
     assert all(lost)
     assert max(after) < 2.0
+
+
+SLAB_X = 230  # a known part (a block) covers the image right of this column
+
+
+def _slide_behind(T=28, seed=3):
+    """A part sliding right behind a fixed slab, then resting with 7 % of it in view
+    (a peg in its hole)."""
+    rng = np.random.default_rng(seed)
+    bg = background(rng)
+    poses = [
+        (min(150 + 5.5 * t, 264), 160 + 0.5 * min(t, 20), 0.01 * min(t, 20), 1.0) for t in range(T)
+    ]
+    img0 = bg.copy()
+    m0 = draw_part(img0, ASYMMETRIC, poses[0])
+    model = learn_model(img0, m0, 1)
+    rel = model.center - np.array(poses[0][:2])
+    occluder = np.zeros(bg.shape[:2], bool)
+    occluder[:, SLAB_X:] = True
+
+    def frame(t, part=True):
+        img = bg.copy()
+        if part:
+            draw_part(img, ASYMMETRIC, poses[t])
+        img[:, SLAB_X:] = (90, 90, 95)
+        return img
+
+    return poses, model, rel, occluder, frame
+
+
+def test_a_part_sinking_behind_a_known_one_stays_tracked_by_what_is_in_view():
+    poses, model, rel, occluder, frame = _slide_behind()
+    runs = {}
+    for name, occ in (("plain", None), ("occluder", occluder)):
+        tracker = PoseTracker(model, SearchParams(), TrackParams(), np.random.default_rng(0))
+        lost, errors = [], []
+        for t in range(len(poses)):
+            est = tracker.update(compute_features(frame(t)), occ)
+            lost.append(est.lost)
+            if not est.lost:
+                errors.append(np.hypot(*(est.pose[:2] - transform(rel[None], poses[t])[0])))
+        runs[name] = (lost, errors)
+    plain_lost, _ = runs["plain"]
+    occ_lost, occ_errors = runs["occluder"]
+    assert sum(plain_lost) >= 5  # by its whole-model score it is lost once it rests
+    assert sum(occ_lost) == 0
+    assert max(occ_errors) < 5.0
+
+
+def test_a_part_gone_from_beside_a_known_one_is_still_lost():
+    _, model, _, occluder, frame = _slide_behind()
+    tracker = PoseTracker(model, SearchParams(), TrackParams(), np.random.default_rng(0))
+    for t in range(6):
+        assert not tracker.update(compute_features(frame(t)), occluder).lost
+    # the part is taken away (not hidden): the slab beside it must not keep it alive
+    for t in range(6, 10):
+        assert tracker.update(compute_features(frame(t, part=False)), occluder).lost, t

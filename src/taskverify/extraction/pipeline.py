@@ -225,8 +225,14 @@ class PartsTracker:
 
     The target is tracked first; where it is found, its edges are explained away
     (:func:`~taskverify.extraction.features.without_edges`) before the object is tracked,
-    so that a peg's hidden bottom is not matched to the hole's rim. The target rests
-    during a demonstration, so it gets half the particles and less diffusion.
+    so that a peg's hidden bottom is not matched to the hole's rim, and (with
+    ``cfg.target_occludes``) its silhouette is handed to the object's tracker as what may
+    hide the object: a peg sinking into its hole stays tracked by the share still in view
+    (:meth:`~taskverify.extraction.tracking.PoseTracker.update`). On the built-in
+    insertion demonstrations that took the frames flagged lost from 12.3 % to 1.3 % of the
+    camera-frames (the median centre error over the frames kept, 4.0 -> 4.5 px: the new
+    ones are the most hidden). The target rests during a demonstration, so it gets half
+    the particles and less diffusion.
 
     Parameters
     ----------
@@ -242,6 +248,7 @@ class PartsTracker:
         sp = search_params(cfg)
         sp_target = dataclasses.replace(sp, particles=max(32, sp.particles // 2))
         self.models = models
+        self.occlusion = bool(cfg.target_occludes)
         self.trackers = {
             r: PoseTracker(models[r], sp if r == "object" else sp_target, track_params(cfg, r), rng)
             for r in ROLES
@@ -250,12 +257,16 @@ class PartsTracker:
     def update(self, feats, explain: bool = True) -> dict[str, PoseEstimate]:
         """Estimates of ``{"target", "object"}`` in the next frame's features."""
         ests = {"target": self.trackers["target"].update(feats)}
+        hiding = None
         if explain and not ests["target"].lost:
             known = edge_mask(
                 self.models["target"], ests["target"].pose, (feats.width, feats.height)
             )
             feats = without_edges(feats, known)
-        ests["object"] = self.trackers["object"].update(feats)
+            if self.occlusion:
+                size = (feats.width, feats.height)
+                hiding = self.models["target"].warped_mask(ests["target"].pose, size)
+        ests["object"] = self.trackers["object"].update(feats, hiding)
         return ests
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taskverify.extraction.features import ImageFeatures
+from taskverify.extraction.features import ImageFeatures, with_occluder
 from taskverify.extraction.model import AppearanceModel
 from taskverify.extraction.pose import (
     MotionPrior,
@@ -113,18 +113,44 @@ class PoseTracker:
         self.pose = start
         self.velocity = np.zeros(2)
         self.lost = False
+        self.missed = 0  # frames since the part was last tracked
         self.last_score = 0.0
         self.particles = perturb(
             np.repeat(start[None], search.particles, axis=0), track.motion, rng
         )
         self.particles[0] = start
 
-    def update(self, feats: ImageFeatures) -> PoseEstimate:
-        """Track into the next frame; returns its estimate (``lost`` set when unsure)."""
+    def update(self, feats: ImageFeatures, occluder: np.ndarray | None = None) -> PoseEstimate:
+        """Track into the next frame; returns its estimate (``lost`` set when unsure).
+
+        ``occluder`` (H, W) bool, optional: where a known part may hide this one. The pose
+        is found by the plain score; whether it is lost is judged by its score over the
+        points taken to be in view (:func:`~taskverify.extraction.features.with_occluder`),
+        so a peg sinking into its hole stays tracked. (Scoring the search itself that way
+        lets the model slide into the occluder, where its misfits cost nothing: on the
+        built-in insertions the median centre error rose from 4.0 to 6.0 px.)
+        """
         if self.lost:
-            return self._redetect(feats)
+            est = self._redetect(feats)
+            if not est.lost or occluder is None:
+                return est
+            # Not found anywhere by its whole-image score: a part lost as it sank behind a
+            # known one is looked for again around where it was last seen, and taken back
+            # only by its score over the points in view.
+            back = self._step(feats, occluder, resume=True)
+            return est if back.lost else back
+        return self._step(feats, occluder)
+
+    def _step(
+        self, feats: ImageFeatures, occluder: np.ndarray | None, resume: bool = False
+    ) -> PoseEstimate:
+        """One frame of the filter around the last pose (``resume``: after a lost frame,
+        from particles spread about the last pose tracked, accepted only on the evidence
+        of the points in view)."""
         n = self.search.particles
         rng = self.rng
+        if resume:
+            self.particles = perturb(np.repeat(self.pose[None], n, axis=0), self.track.motion, rng)
         pred = self.pose.copy()
         pred[:2] += self.velocity
         moved = self.particles.copy()
@@ -146,7 +172,9 @@ class PoseTracker:
             shape=(pred[4], pred[5]),
         )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
-        prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
+        # the prediction grows less sure with every frame the part went unseen
+        sigma = tuple(m * (1 + self.missed) for m in self.track.motion)
+        prior = MotionPrior(pred, sigma, self.track.prior_weight)
         # the diffusion is the first, coarse stage of the annealing: go on from the second
         S = score_poses(self.model, feats, P) - prior.penalty(P) - shape_penalty(P, self.search)
         best, P, S, s = anneal(
@@ -154,14 +182,30 @@ class PoseTracker:
         )
         # a weak match where the motion model expects the part (a part mostly hidden, as
         # a peg in its hole) is evidence; the same match anywhere else is not
-        expected = not self.lost and float(prior.penalty(best[None])[0]) <= (
-            9.0 * self.track.prior_weight
+        expected = resume or (
+            not self.lost and float(prior.penalty(best[None])[0]) <= (9.0 * self.track.prior_weight)
         )
         threshold = self.track.lost_score * (self.track.continue_factor if expected else 1.0)
-        est = make_estimate(self.model, best, s, P, S, self.search, threshold, feats=feats, rng=rng)
+        evidence = None
+        if occluder is not None and expected:
+            evidence = float(score_poses(self.model, with_occluder(feats, occluder), best[None])[0])
+        if resume and (evidence is None or evidence <= s):
+            threshold = np.inf  # none of it taken as hidden: the whole-image search's call
+        est = make_estimate(
+            self.model,
+            best,
+            s,
+            P,
+            S,
+            self.search,
+            threshold,
+            feats=feats,
+            rng=rng,
+            evidence=evidence,
+        )
         w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
         self.particles = P[systematic_resample(w, n, rng)]
-        if est.score < self.track.drop_ratio * self.last_score:
+        if not resume and est.score < self.track.drop_ratio * self.last_score:
             # a sharp drop: the part may have moved farther than the window; look everywhere
             found = estimate_pose(self.model, feats, self.search, rng, self.track.lost_score)
             if not found.lost and found.score > est.score + self.search.min_contrast:
@@ -170,8 +214,10 @@ class PoseTracker:
                 return found
         if est.lost:
             self.lost = True
+            self.missed += 1
             self.velocity[:] = 0.0
         else:
+            self.missed = 0
             step = est.pose[:2] - self.pose[:2]
             self.velocity = self.track.velocity_damping * step if not self.lost else 0 * step
             self.pose = est.pose.copy()
@@ -181,6 +227,7 @@ class PoseTracker:
 
     def _restart(self, pose: np.ndarray) -> None:
         self.pose = pose.copy()
+        self.missed = 0
         self.velocity[:] = 0.0
         self.lost = False
         self.particles = perturb(

@@ -127,8 +127,11 @@ class ExtractConfig:
     elongated_target: float = 0.0
     # The target, where it is found, is taken as what may hide the held object: a model
     # point of the object that lands on the target's silhouette and finds no match counts
-    # as hidden, not as missing (extraction.features.with_occluder)
-    target_occludes: bool = True
+    # as hidden, not as missing (extraction.features.with_occluder). Off by default: it
+    # kept insertion's pegs tracked into their holes (lost 12.3 % -> 1.3 % of
+    # camera-frames), but the model trained on those trajectories judged insertion worse
+    # (success F1 0.83 -> 0.80 and 0.91 -> 0.77 on two evaluation sets; README, Results)
+    target_occludes: bool = False
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,15 @@ class SynthConfig:
     rotation_jitter_rad: float = 0.35
     distractors: int = 2
     occlusion_probability: float = 0.3
+    # A hand over the object comes with its sleeve (a long bar of a random colour reaching
+    # up from it) this often; see synth.generator. Off: at 0.7 (one training, the same
+    # recordings and trajectories) success F1 over all frames insertion 0.84 / 0.83 / 0.12,
+    # plier_strip 0.72 / 0.69 / 0.60, toolbox 0.61 / 0.52 / 0.41 on three evaluation sets
+    # (make demo's; record --seed 1 --episodes 2; --seed 2 --condition background), against
+    # 0.83 / 0.91 / 0.63, 0.74 / 0.72 / 0.63, 0.58 / 0.60 / 0.42 without; detections off
+    # every part (mostly on the demonstrator's arm) insertion 16 / 21 of 403 / 808, toolbox
+    # 5 / 2 of 109 / 274, against 19 / 36 of 378 / 814 and 7 / 2 of 82 / 202
+    sleeve_probability: float = 0.0
     success_fraction: float = 0.35
     # Labelled parts pasted in another hue (see synth.generator); off by default: at 0.5,
     # two trainings each (seeds 0, 1, the same images) gave success F1 insertion 0.87 / 0.85

@@ -276,3 +276,22 @@ def test_generator_recolours_labelled_parts():
     varied = _label_hues(make_gen(recolor_probability=1.0, distractors=0))
     assert len(same) > 5 and len(varied) > 5
     assert spread(varied) > 2 * spread(same) + 0.3
+
+
+def test_a_hand_comes_with_its_sleeve_reaching_up_out_of_it():
+    from types import SimpleNamespace
+
+    local = np.zeros((40, 80), bool)
+    local[10:30, 10:70] = True  # a 60 x 20 part pasted at rows 150-190, columns 160-240
+    part = SimpleNamespace(local=local, region=(slice(150, 190), slice(160, 240)))
+    hidden = {}
+    for p in (0.0, 1.0):
+        gen = make_gen(sleeve_probability=p)
+        image = np.full((320, 400, 3), 128, np.uint8)
+        owner = np.zeros((320, 400), np.int16)
+        gen._hand(image, owner, part, np.random.default_rng(4))
+        hidden[p] = owner == -1
+    assert hidden[1.0].sum() > 1.5 * hidden[0.0].sum()
+    assert (hidden[0.0] & ~hidden[1.0]).sum() == 0  # the same hand, and more
+    rows = np.flatnonzero(hidden[1.0].any(axis=1))
+    assert rows.min() < np.flatnonzero(hidden[0.0].any(axis=1)).min() - 30  # up, out of it

@@ -231,8 +231,8 @@ class PartsTracker:
     (:meth:`~taskverify.extraction.tracking.PoseTracker.update`). On the built-in
     insertion demonstrations that took the frames flagged lost from 12.3 % to 1.3 % of the
     camera-frames (the median centre error over the frames kept, 4.0 -> 4.5 px: the new
-    ones are the most hidden). The target rests during a demonstration, so it gets half
-    the particles and less diffusion.
+    ones are the most hidden); off by default (see the field's comment). The target rests
+    during a demonstration, so it gets half the particles and less diffusion.
 
     Parameters
     ----------

@@ -360,7 +360,8 @@ class SynthGenerator:
         self._fill(image, owner, mask.astype(bool), color, rng)
 
     def _hand(self, image, owner, obj, rng) -> None:
-        """A skin-coloured hand-like blob over part of the object (as in the demos)."""
+        """A skin-coloured hand-like blob over part of the object (as in the demos), with
+        probability ``sleeve_probability`` on the end of a sleeve of a random colour."""
         ys, xs = np.nonzero(obj.local)
         if xs.size == 0:
             return
@@ -385,6 +386,17 @@ class SynthGenerator:
             end = (int(cx + 1.6 * size * np.cos(a)), int(cy + 1.6 * size * np.sin(a)))
             cv2.line(mask, (int(cx), int(cy)), end, 1, max(2, int(size * 0.3)))
         skin = np.array([224, 172, 140]) * rng.uniform(0.6, 1.1)
+        p = self.cfg.sleeve_probability
+        if p > 0 and rng.random() < p:  # (no draw when off: the images stay as they were)
+            # the arm the hand belongs to, in a colour of its own, reaching up out of view:
+            # demonstrators' sleeves, which the detector must not take for a part
+            a = rng.uniform(-np.pi, 0.0)
+            L = rng.uniform(80.0, 260.0)
+            end = (int(cx + L * np.cos(a)), int(cy + L * np.sin(a)))
+            sleeve = np.zeros((H, W), np.uint8)
+            cv2.line(sleeve, (int(cx), int(cy)), end, 1, max(3, int(size * rng.uniform(0.8, 1.4))))
+            color = tuple(int(v) for v in rng.integers(0, 256, 3))
+            self._fill(image, owner, sleeve.astype(bool), color, rng)
         self._fill(image, owner, mask.astype(bool), tuple(np.clip(skin, 0, 255)), rng)
 
     @staticmethod

@@ -229,6 +229,13 @@ class TrainConfig:
     regressor_lr: float = 0.01
     regressor_warmup: int = 100
     regressor_lr_steps: tuple[float, ...] = (0.75,)
+    # Crops mirrored left-right at random in training (the pose mirrored with them), and
+    # at inference the pose averaged over the crop and its mirror image
+    # (models.regressor.PoseRegressor): the demonstrations see each part from one side
+    # only, and a regressor trained on them turned every upright peg the same way (-0.2
+    # rad, undone in its mirror image)
+    regressor_hflip: bool = True
+    regressor_mirror_average: bool = True
     regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)
     regressor_jitter_scale: float = 0.2  # box scale factor in exp(+-log(1 + this))
     angle_weight: float = 1.0  # lambda of eq. (1), see taskverify.models.losses

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ from taskverify.config import TrainConfig
 from taskverify.errors import InputError
 from taskverify.models.losses import pose_loss
 from taskverify.models.regressor import (
+    PoseRegressor,
     add_poses,
     build_regressor,
     class_symmetry_orders,
@@ -124,7 +126,9 @@ def test_a_few_steps_reduce_the_loss():
 
 def test_predict_poses_decodes_into_the_image():
     torch.manual_seed(0)
-    model = build_regressor(CLASSES, ORDERS, CFG)
+    model = build_regressor(
+        CLASSES, ORDERS, dataclasses.replace(CFG, regressor_mirror_average=False)
+    )
     with torch.no_grad():  # make the network output exactly (u, v, c, s) = (0.25, -0.5, 0, 1)
         last = model.head[-1]
         last.weight.zero_()
@@ -142,3 +146,71 @@ def test_predict_poses_decodes_into_the_image():
     out = add_poses(model, [img], dets)
     assert out[0][0]["pose"] == pytest.approx(tuple(poses[0]), abs=1e-5)
     assert out[0][0]["score"] == 0.9
+
+
+def _turning_bias(model, u=0.25, c=0.6, s=0.8):
+    """Make ``model`` output the same (u, v, c, s) whatever it sees."""
+    with torch.no_grad():
+        last = model.head[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([u, -0.5, c, s]))
+
+
+@pytest.mark.parametrize("label,order", [(1, 2), (3, 1)])
+def test_mirror_averaging_cancels_what_the_network_does_alike_to_both_mirror_images(label, order):
+    torch.manual_seed(0)
+    model = build_regressor(CLASSES, ORDERS, CFG).eval()
+    assert model.mirror_average  # the default
+    crops = torch.rand(3, 3, 32, 32)
+    labels = torch.full((3,), label)
+    # A network that answers the same offset and angle for any crop has a bias, not a view:
+    # averaged with its mirror image the sideways offset goes, and the angle lands on the
+    # mirror's axes (theta = pi / 2 for a directed part, 0 or pi / 2 for a 2-fold one)
+    _turning_bias(model)
+    raw = model(crops, labels)
+    assert torch.allclose(raw[:, 0], torch.zeros(3), atol=1e-6)
+    assert torch.allclose(raw[:, 1], torch.full((3,), -0.5), atol=1e-6)
+    theta = torch.atan2(raw[:, 3], raw[:, 2]) / order
+    mirrored = PoseRegressor.mirror_back(raw, torch.full((3,), order))
+    assert torch.allclose(mirrored, raw, atol=1e-6)  # the average is its own mirror image
+    assert torch.allclose(torch.cos(order * (math.pi - theta)), torch.cos(order * theta), atol=1e-5)
+    # A trained network's answer for a crop and for its mirror: mirror_back undoes a mirror
+    torch.manual_seed(1)
+    net = build_regressor(CLASSES, ORDERS, CFG).eval()
+    out, out_flipped = net(crops, labels), net(crops.flip(-1), labels)
+    assert torch.allclose(
+        PoseRegressor.mirror_back(out_flipped, torch.full((3,), order)), out, atol=1e-5
+    )
+    net.mirror_average = False
+    plain, plain_flipped = net(crops, labels), net(crops.flip(-1), labels)
+    orders = torch.full((3,), order)
+    assert torch.allclose(out, 0.5 * (plain + PoseRegressor.mirror_back(plain_flipped, orders)))
+    net.train()
+    assert torch.allclose(net(crops, labels), plain)  # training sees the crops as given
+
+
+def test_training_crops_are_mirrored_with_their_poses():
+    from taskverify.models.toy import ToySamples
+    from taskverify.models.train import _pose_objects, _RegressorBatch
+
+    src = ToySamples(6, seed=3)
+    model = build_regressor(list(src.class_names), {c: 1 for c in src.class_names}, CFG)
+    plain = _RegressorBatch(src, 32, 0.1, 0.1, None, model.windows, hflip=False)
+    flip = _RegressorBatch(src, 32, 0.1, 0.1, None, model.windows, hflip=True)
+    flipped = 0
+    for i in range(6):
+        sample = src[i]
+        for k in _pose_objects(sample, None):
+            a = plain.item(sample, int(k), np.random.default_rng([i, int(k)]))
+            b = flip.item(sample, int(k), np.random.default_rng([i, int(k)]))
+            assert torch.equal(a[2], b[2])  # the same jittered window
+            if torch.equal(a[0], b[0]):
+                assert torch.equal(a[3], b[3]) and a[4] == b[4]
+                continue
+            flipped += 1
+            assert torch.allclose(b[0], a[0].flip(-1))
+            win = a[2]
+            assert torch.allclose(b[3], torch.stack([win[0] + win[2] - a[3][0], a[3][1]]))
+            assert math.cos(b[4]) == pytest.approx(-math.cos(a[4]))
+            assert math.sin(b[4]) == pytest.approx(math.sin(a[4]))
+    assert flipped >= 2

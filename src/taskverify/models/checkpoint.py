@@ -68,8 +68,12 @@ ARCHITECTURE = {
         "regressor_head_dim",
         "regressor_square_crop",
         "regressor_crop_context",
+        "regressor_mirror_average",
     ),
 }
+# Architecture fields added since the first model folders, with the value those folders
+# were trained for (a folder without the field behaves as it did)
+ARCHITECTURE_BEFORE = {"regressor_mirror_average": False}
 
 
 def architecture(kind: str, cfg: TrainConfig) -> dict[str, Any]:
@@ -84,6 +88,7 @@ def config_from_architecture(arch: Mapping[str, Any], path: Path) -> TrainConfig
     from taskverify.config import Config
 
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    arch = {k: v for k, v in ARCHITECTURE_BEFORE.items() if k not in arch} | dict(arch)
     unknown = sorted(set(arch) - fields, key=str)
     if unknown:
         raise InputError(path, f"unknown architecture fields {unknown}", "architecture")

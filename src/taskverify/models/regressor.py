@@ -239,6 +239,12 @@ class PoseRegressor(nn.Module):
         Dropout before each hidden layer's output (AlexNet's 0.5 in the paper profile).
     init_std : float
         N(0, init_std) for the output layer; the hidden layers are He-initialised.
+    mirror_average : bool
+        In eval mode, run each crop and its left-right mirror image and average the two
+        poses (the mirror's one mirrored back: ``u -> -u`` and ``theta -> pi - theta``):
+        a regressor that turns a part the same way in both images, a bias of its
+        one-sided training views, is cancelled; what it sees alike in both is kept
+        (:meth:`mirror_back`). Training runs the crops as given.
     """
 
     def __init__(
@@ -253,8 +259,10 @@ class PoseRegressor(nn.Module):
         init_std: float = 0.01,
         square_crop: bool = True,
         crop_context: float = 0.1,
+        mirror_average: bool = False,
     ):
         super().__init__()
+        self.mirror_average = bool(mirror_average)
         self.square_crop = bool(square_crop)
         self.crop_context = float(crop_context)
         if not (math.isfinite(self.crop_context) and 0.0 <= self.crop_context <= 3.0):
@@ -307,6 +315,24 @@ class PoseRegressor(nn.Module):
 
     def forward(self, crops: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
         """crops (B, 3, crop, crop) float in [0, 1], labels (B,) 1-based -> (B, 4)."""
+        if self.training or not self.mirror_average:
+            return self._raw(crops, labels)
+        n = crops.shape[0]
+        raw = self._raw(torch.cat([crops, crops.flip(-1)]), torch.cat([labels, labels]))
+        return 0.5 * (raw[:n] + self.mirror_back(raw[n:], self.label_orders(labels)))
+
+    @staticmethod
+    def mirror_back(raw: torch.Tensor, orders: torch.Tensor) -> torch.Tensor:
+        """Outputs ``(u, v, c, s)`` for a left-right mirrored crop -> those for the crop.
+
+        Mirroring takes the offset ``u`` to ``-u`` and theta to ``pi - theta``, so the
+        angle vector ``(cos n theta, sin n theta)`` to ``((-1)^n c, -(-1)^n s)``; the same
+        map takes them back.
+        """
+        sign = 1.0 - 2.0 * (orders % 2).to(raw.dtype)  # (-1)^n
+        return torch.stack([-raw[:, 0], raw[:, 1], sign * raw[:, 2], -sign * raw[:, 3]], 1)
+
+    def _raw(self, crops: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
         x = self.features((crops - self.mean) / self.std).flatten(1)
         onehot = nn.functional.one_hot(labels - 1, len(self.class_names)).to(x.dtype)
         return self.head(torch.cat([x, onehot], dim=1))
@@ -349,6 +375,7 @@ def build_regressor(
         init_std=cfg.init_std,
         square_crop=cfg.regressor_square_crop,
         crop_context=cfg.regressor_crop_context,
+        mirror_average=cfg.regressor_mirror_average,
     )
 
 

@@ -624,7 +624,10 @@ class _RegressorBatch:
     crop's window (:meth:`PoseRegressor.windows` of the jittered box), which is what the
     network sees."""
 
-    def __init__(self, source, crop: int, shift: float, scale: float, classes, windows):
+    def __init__(
+        self, source, crop: int, shift: float, scale: float, classes, windows, hflip=False
+    ):
+        self.hflip = bool(hflip)
         self.source, self.crop, self.shift, self.scale, self.classes = (
             source,
             crop,
@@ -653,13 +656,14 @@ class _RegressorBatch:
         img = torch.from_numpy(window).permute(2, 0, 1).float() / 255
         shifted = win - torch.tensor([x0, y0, x0, y0], dtype=torch.float32)
         crop = crop_boxes(img, shifted, self.crop)[0]
-        return (  # the pose is coded relative to the window the network sees
-            crop,
-            int(sample.labels[k]),
-            win[0],
-            torch.as_tensor(sample.centers[k], dtype=torch.float32),
-            float(sample.thetas[k]),
-        )
+        center = torch.as_tensor(sample.centers[k], dtype=torch.float32)
+        theta = float(sample.thetas[k])
+        if self.hflip and rng is not None and rng.random() < 0.5:
+            # the crop mirrored left-right about its window's centre, and the pose with it
+            crop = crop.flip(-1)
+            center = torch.stack([win[0, 0] + win[0, 2] - center[0], center[1]])
+            theta = math.pi - theta
+        return (crop, int(sample.labels[k]), win[0], center, theta)  # pose coded on the window
 
     def __call__(self, indices, rngs):
         items = []
@@ -752,6 +756,7 @@ def train_regressor(
             cfg.regressor_jitter_scale,
             wanted,
             net.windows,
+            cfg.regressor_hflip,
         )
         val_batch = _regressor_validation_set(maker, val_src, cfg.val_images, seed)
         batches = _StepBatches(len(train_src), cfg.regressor_batch, seed, maker)

@@ -17,8 +17,12 @@ ONNX first if it has no current export. Frames are the insertion task's evaluati
 not depend on what the frames show: the detector always scores a fixed number of proposals
 (``train.detector_test_post_nms``) and the regressor sees at most two boxes per frame.
 
+With ``--mirror-ab`` it also times the PyTorch regressor on the two best detections of
+each frame with its mirror averaging (``train.regressor_mirror_average``) on and off,
+alternating in this process on the same frames and boxes.
+
 Run: ``python benchmarks/bench_assess.py [--repeats N] [--threads T] [--model DIR]
-[--workspace WS]``.
+[--workspace WS] [--mirror-ab]``.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
     ap.add_argument("--model", type=Path, default=Path("runs/demo/models"))
     ap.add_argument("--workspace", type=Path, default=None)
+    ap.add_argument("--mirror-ab", action="store_true", help="regressor with / without mirror")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if not (args.model / "estimator.json").is_file():
@@ -123,7 +128,38 @@ def main() -> None:
                     f"{t_base / t:4.1f}x the baseline"
                 )
         results[label] = row
+    if args.mirror_ab:
+        results["mirror_ab"] = mirror_ab(args, estimators["torch"], frames)
     print(json.dumps(results))
+
+
+def mirror_ab(args, est, frames) -> dict[str, float]:
+    """Seconds per frame pair of the PyTorch regressor with mirror averaging on and off."""
+    from taskverify.models import load_regressor, predict_poses
+
+    reg = load_regressor(args.model / "regressor", est.class_names)
+    work = []
+    for img, dets in zip(frames, est.detector(frames), strict=True):
+        top = dets[:2]
+        if top:
+            work.append((img, np.stack([d["box"] for d in top]), [d["class_name"] for d in top]))
+
+    def run(_):
+        for img, boxes, classes in work:
+            predict_poses(reg, img, boxes, classes)
+
+    times = {True: [], False: []}
+    for _ in range(5):  # alternate, so a slow spell of this shared machine hits both
+        for on in (True, False):
+            reg.mirror_average = on
+            times[on].append(per_call(run, None, args.repeats))
+    on, off = (float(np.median(times[k])) for k in (True, False))
+    boxes = sum(len(b) for _, b, _ in work)
+    print(
+        f"regressor on {boxes} boxes of {len(work)} frames: mirror averaged {on * 1e3:.2f} ms, "
+        f"plain {off * 1e3:.2f} ms ({on / off:.2f}x)"
+    )
+    return {"mirror_s": on, "plain_s": off, "boxes": boxes}
 
 
 if __name__ == "__main__":

@@ -82,6 +82,26 @@ def test_save_then_load_gives_identical_outputs(trained, toy_coco):
     )
 
 
+def test_a_folder_from_before_mirror_averaging_loads_without_it(trained, tmp_path):
+    root, _, reg = trained
+    assert reg.model.mirror_average and load_regressor(root / "regressor").mirror_average
+    old = _copy(root, "regressor", tmp_path)
+    cfg = json.loads((old / CONFIG_FILE).read_text())
+    del cfg["architecture"]["regressor_mirror_average"]  # as written before the field
+    (old / CONFIG_FILE).write_text(json.dumps(cfg))
+    loaded = load_regressor(old)
+    assert not loaded.mirror_average  # it was trained and evaluated without it
+    img = np.random.default_rng(0).integers(0, 255, (64, 80, 3), dtype=np.uint8)
+    box = np.array([[10.0, 10.0, 40.0, 30.0]])
+    reg.model.mirror_average = False
+    try:
+        np.testing.assert_allclose(
+            predict_poses(loaded, img, box, [1]), predict_poses(reg.model, img, box, [1])
+        )
+    finally:
+        reg.model.mirror_average = True
+
+
 def test_missing_folder_and_files(trained, tmp_path):
     root, _, _ = trained
     with pytest.raises(InputError, match="nowhere: detector checkpoint folder not found"):

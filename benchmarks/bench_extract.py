@@ -135,30 +135,34 @@ def main(argv=None) -> int:
     if args.occluder_ab:
         for task in tasks:
             occluder_ab(ws, task, cfg, args.frames)
-        if tmp is not None:
-            tmp.cleanup()
-        return 0
-    print(
-        f"{'task':<12} {'camera-frames':>13} {'track fps':>10} {'(cpu)':>7} "
-        f"{'search fps':>11} {'(cpu)':>7} {'speed-up':>9}"
-    )
-    for task in tasks:
-        order = load_task(task).symmetry_order
-        tot = {"frames": 0, "track_wall": 0.0, "track_cpu": 0.0, "base_wall": 0.0, "base_cpu": 0.0}
-        for ep in find_episodes(ws.episodes_dir(task, "demo")):
-            r = bench_episode(ep, order, cfg, args.frames, not args.no_baseline)
-            for k in tot:
-                tot[k] += r[k]
-        fr = tot["frames"]
-        tw, tc = fr / tot["track_wall"], fr / max(tot["track_cpu"], 1e-9)
-        if args.no_baseline:
-            print(f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f}")
-        else:
-            bw, bc = fr / tot["base_wall"], fr / max(tot["base_cpu"], 1e-9)
-            print(
-                f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f} {bw:>11.1f} {bc:>7.1f} "
-                f"{tw / bw:>8.1f}x"
-            )
+    else:
+        print(
+            f"{'task':<12} {'camera-frames':>13} {'track fps':>10} {'(cpu)':>7} "
+            f"{'search fps':>11} {'(cpu)':>7} {'speed-up':>9}"
+        )
+        for task in tasks:
+            order = load_task(task).symmetry_order
+            tot = {
+                "frames": 0,
+                "track_wall": 0.0,
+                "track_cpu": 0.0,
+                "base_wall": 0.0,
+                "base_cpu": 0.0,
+            }
+            for ep in find_episodes(ws.episodes_dir(task, "demo")):
+                r = bench_episode(ep, order, cfg, args.frames, not args.no_baseline)
+                for k in tot:
+                    tot[k] += r[k]
+            fr = tot["frames"]
+            tw, tc = fr / tot["track_wall"], fr / max(tot["track_cpu"], 1e-9)
+            if args.no_baseline:
+                print(f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f}")
+            else:
+                bw, bc = fr / tot["base_wall"], fr / max(tot["base_cpu"], 1e-9)
+                print(
+                    f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f} {bw:>11.1f} {bc:>7.1f} "
+                    f"{tw / bw:>8.1f}x"
+                )
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -232,8 +232,8 @@ class TrainConfig:
     # Crops mirrored left-right at random in training (the pose mirrored with them), and
     # at inference the pose averaged over the crop and its mirror image
     # (models.regressor.PoseRegressor): the demonstrations see each part from one side
-    # only, and a regressor trained on them turned every upright peg the same way (-0.2
-    # rad, undone in its mirror image)
+    # only, and a regressor trained on them turned every upright peg the same way (by
+    # 0.16 rad, median, in the base camera; as much the other way in its mirror image)
     regressor_hflip: bool = True
     regressor_mirror_average: bool = True
     regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)

@@ -110,6 +110,9 @@ class ExtractConfig:
     search_radius_px: float = 32.0  # re-seeding window around the prediction
     prior_weight: float = 0.005  # score given up 1 motion-sigma away from the prediction
     max_reprojection_px: float = 8.0  # triangulated centres above this RMS error: rejected
+    # each camera's tracker holds the part's scale where the other cameras' triangulated
+    # depth puts it (extraction.trajectory.Anchor.scales), instead of its own last frame's
+    stereo_scale: bool = True
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score

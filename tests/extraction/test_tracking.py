@@ -124,3 +124,34 @@ def test_a_part_gone_from_beside_a_known_one_is_still_lost():
     # the part is taken away (not hidden): the slab beside it must not keep it alive
     for t in range(6, 10):
         assert tracker.update(compute_features(frame(t, part=False)), occluder).lost, t
+
+
+def test_a_scale_from_elsewhere_keeps_a_half_hidden_growing_part_in_place():
+    # a featureless bar grows (comes nearer) while ever more of one end is hidden: on its
+    # own the filter fits a smaller bar to what is in view, which slides down the bar's
+    # length; told the scale (as the other cameras' triangulation tells it), it does not
+    from .synthetic import RECTANGLE
+
+    rng = np.random.default_rng(0)
+    bg = background(rng)
+    poses = [(120 + 4 * t, 150 + t, 0.02 * t, 1.0 + 0.015 * t) for t in range(24)]
+    img0 = bg.copy()
+    model = learn_model(img0, draw_part(img0, RECTANGLE, poses[0]), 2)
+    rel = model.center - np.array(poses[0][:2])
+    result = {}
+    for told in (False, True):
+        tracker = PoseTracker(model, SearchParams(), TrackParams(), np.random.default_rng(0))
+        errors, scales = [], []
+        for t, pose in enumerate(poses):
+            img = bg.copy()
+            draw_part(img, RECTANGLE, pose)
+            if t > 0:
+                occlude(img, RECTANGLE, pose, min(0.45, 0.05 * t))
+            est = tracker.update(compute_features(img), scale=pose[3] if told and t else None)
+            assert not est.lost, (told, t)
+            errors.append(np.hypot(*(est.pose[:2] - transform(rel[None], pose)[0])))
+            scales.append(abs(est.pose[3] / pose[3] - 1.0))
+        result[told] = (np.median(errors[12:]), np.median(scales[12:]))
+    (err_own, scale_own), (err_told, scale_told) = result[False], result[True]
+    assert err_told < 1.0 and scale_told < 0.02
+    assert err_own > 2 * err_told and scale_own > 2 * scale_told

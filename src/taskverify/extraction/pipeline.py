@@ -30,6 +30,7 @@ from taskverify.extraction.model import AppearanceModel, ModelParams, edge_mask,
 from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose
 from taskverify.extraction.tracking import PoseTracker, TrackParams
 from taskverify.extraction.trajectory import (
+    Anchor,
     anchor_track,
     axis_direction,
     axis_yaw,
@@ -254,9 +255,16 @@ class PartsTracker:
             for r in ROLES
         }
 
-    def update(self, feats, explain: bool = True) -> dict[str, PoseEstimate]:
-        """Estimates of ``{"target", "object"}`` in the next frame's features."""
-        ests = {"target": self.trackers["target"].update(feats)}
+    def update(
+        self, feats, explain: bool = True, scales: dict[str, float] | None = None
+    ) -> dict[str, PoseEstimate]:
+        """Estimates of ``{"target", "object"}`` in the next frame's features.
+
+        ``scales``, optional: role -> the scale expected in this camera (see
+        :meth:`~taskverify.extraction.tracking.PoseTracker.update`).
+        """
+        scales = scales or {}
+        ests = {"target": self.trackers["target"].update(feats, scale=scales.get("target"))}
         hiding = None
         if explain and not ests["target"].lost:
             known = edge_mask(
@@ -266,7 +274,7 @@ class PartsTracker:
             if self.occlusion:
                 size = (feats.width, feats.height)
                 hiding = self.models["target"].warped_mask(ests["target"].pose, size)
-        ests["object"] = self.trackers["object"].update(feats, hiding)
+        ests["object"] = self.trackers["object"].update(feats, hiding, scales.get("object"))
         return ests
 
 
@@ -316,11 +324,13 @@ def extract_demo(
     models: dict[tuple[str, str], AppearanceModel] = {}
     all_masks = {cam: _label_masks(ep, cam, 0) for cam in cams}
     centres = labelled_centres(cameras, all_masks, cfg)
-    for ci, cam in enumerate(cams):
+    trackers: dict[str, PartsTracker] = {}
+    feats0 = {}
+    for cam in cams:
         image0 = ep.image(0, cam)
         masks = all_masks[cam]
         t0 = time.perf_counter()
-        f0 = compute_features(image0, fp)
+        f0 = feats0[cam] = compute_features(image0, fp)
         for role in ROLES:
             try:
                 model = learn_model(
@@ -342,12 +352,19 @@ def extract_demo(
                 cutouts.add(
                     ep.instance, cam, role, image0, masks[role], model.center, model.theta0, ep, 0
                 )
-        tracker = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
+        trackers[cam] = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
         seconds += time.perf_counter() - t0
-        for i in range(T):
-            image = image0 if i == 0 else ep.image(i, cam)
+    cam_list = [cameras[c] for c in cams]
+    anchors = {r: Anchor(cam_list, [models[(c, r)] for c in cams]) for r in ROLES}
+    hints: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+    # frame by frame, every camera: each camera's tracker is told the scales the others'
+    # triangulation expects (cfg.stereo_scale)
+    for i in range(T):
+        for ci, cam in enumerate(cams):
             t0 = time.perf_counter()
-            ests = tracker.update(f0 if i == 0 else compute_features(image, fp), explain=i > 0)
+            feats = feats0[cam] if i == 0 else compute_features(ep.image(i, cam), fp)
+            scales = {r: float(h[ci]) for r, h in hints.items() if h is not None}
+            ests = trackers[cam].update(feats, explain=i > 0, scales=scales)
             seconds += time.perf_counter() - t0
             views[i][cam] = {role: _view(e) for role, e in ests.items()}
             for role, e in ests.items():
@@ -359,6 +376,11 @@ def extract_demo(
                         confident[(cam, role)].append((i, e))
             if progress is not None:
                 progress.update(1)
+        if cfg.stereo_scale:
+            t0 = time.perf_counter()
+            for role in ROLES:
+                hints[role] = anchors[role].scales(poses[role][:, i], cfg.max_reprojection_px)
+            seconds += time.perf_counter() - t0
     if cutouts is not None:
         for (cam, role), found in confident.items():
             pick = np.linspace(0, len(found) - 1, min(cfg.cutouts_per_demo, len(found)))
@@ -369,7 +391,6 @@ def extract_demo(
                 if m is not None:
                     cutouts.add(ep.instance, cam, role, image, m, e.pose[:2], e.theta, ep, i)
 
-    cam_list = [cameras[c] for c in cams]
     pos = {}
     for role in ROLES:
         anchor = anchor_track(cam_list, [models[(c, role)] for c in cams], poses[role])

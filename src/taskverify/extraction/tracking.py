@@ -120,8 +120,20 @@ class PoseTracker:
         )
         self.particles[0] = start
 
-    def update(self, feats: ImageFeatures, occluder: np.ndarray | None = None) -> PoseEstimate:
+    def update(
+        self,
+        feats: ImageFeatures,
+        occluder: np.ndarray | None = None,
+        scale: float | None = None,
+    ) -> PoseEstimate:
         """Track into the next frame; returns its estimate (``lost`` set when unsure).
+
+        ``scale``, optional: the part's image scale expected from elsewhere (the other
+        cameras' triangulation, see :class:`~taskverify.extraction.pipeline.StereoScale`).
+        It replaces the last frame's scale as the prediction, so the motion prior holds the
+        scale there instead of letting it creep: a part partly hidden (a hand over a held
+        part's top) otherwise fits a smaller model to its visible share, which slides along
+        the part's axis.
 
         ``occluder`` (H, W) bool, optional: where a known part may hide this one. The pose
         is found by the plain score; whether it is lost is judged by its score over the
@@ -137,12 +149,16 @@ class PoseTracker:
             # Not found anywhere by its whole-image score: a part lost as it sank behind a
             # known one is looked for again around where it was last seen, and taken back
             # only by its score over the points in view.
-            back = self._step(feats, occluder, resume=True)
+            back = self._step(feats, occluder, resume=True, scale=scale)
             return est if back.lost else back
-        return self._step(feats, occluder)
+        return self._step(feats, occluder, scale=scale)
 
     def _step(
-        self, feats: ImageFeatures, occluder: np.ndarray | None, resume: bool = False
+        self,
+        feats: ImageFeatures,
+        occluder: np.ndarray | None,
+        resume: bool = False,
+        scale: float | None = None,
     ) -> PoseEstimate:
         """One frame of the filter around the last pose (``resume``: after a lost frame,
         from particles spread about the last pose tracked, accepted only on the evidence
@@ -155,6 +171,9 @@ class PoseTracker:
         pred[:2] += self.velocity
         moved = self.particles.copy()
         moved[:, :2] += self.velocity
+        if scale is not None and np.isfinite(scale) and scale > 0:
+            moved[:, 3] *= scale / pred[3]
+            pred[3] = scale
         moved = perturb(moved, self.track.motion, rng)
         moved[0] = pred
         k = round(self.track.reseed_fraction * n)

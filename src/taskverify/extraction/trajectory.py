@@ -22,7 +22,7 @@ import numpy as np
 
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.geometry.camera import PinholeCamera
-from taskverify.geometry.triangulate import triangulate
+from taskverify.geometry.triangulate import reprojection_error, triangulate, triangulate_dlt
 
 
 def anchor_point(cameras: Sequence[PinholeCamera], centres0: np.ndarray) -> np.ndarray:
@@ -58,15 +58,61 @@ def anchor_track(
     pixels : array (C, T, 2)
         The anchor's image per camera and frame (NaN where lost).
     """
-    centres = np.stack([m.center for m in models])
-    X0 = anchor_point(cameras, centres)
+    anchor = Anchor(cameras, models)
     out = np.full((*poses.shape[:2], 2), np.nan)
-    for c, (cam, model) in enumerate(zip(cameras, models, strict=True)):
-        q0 = cam.project(X0) - model.center
-        for i, pose in enumerate(poses[c]):
-            if np.all(np.isfinite(pose)):
-                out[c, i] = model.linear_map(pose) @ q0 + pose[:2]
+    for i in range(poses.shape[1]):
+        out[:, i] = anchor.pixels(poses[:, i])
     return out
+
+
+class Anchor:
+    """A part's anchor (see :func:`anchor_track`), frame by frame, and its depth.
+
+    Parameters
+    ----------
+    cameras : sequence of PinholeCamera, length C
+    models : sequence of AppearanceModel, length C
+        The part's model in each camera (learned in the same frame, the model view).
+    """
+
+    def __init__(self, cameras: Sequence[PinholeCamera], models: Sequence):
+        self.cameras = list(cameras)
+        self.models = list(models)
+        self.point = anchor_point(self.cameras, np.stack([m.center for m in self.models]))
+        self.offsets = [
+            cam.project(self.point) - m.center
+            for cam, m in zip(self.cameras, self.models, strict=True)
+        ]
+        self.depths = np.array([float(cam.to_camera(self.point)[2]) for cam in self.cameras])
+
+    def pixels(self, poses: np.ndarray) -> np.ndarray:
+        """The anchor's image (C, 2) in one frame, from its poses (C, 6) (NaN where lost)."""
+        out = np.full((len(self.cameras), 2), np.nan)
+        for c, (model, q0) in enumerate(zip(self.models, self.offsets, strict=True)):
+            if np.all(np.isfinite(poses[c])):
+                out[c] = model.linear_map(poses[c]) @ q0 + poses[c][:2]
+        return out
+
+    def scales(self, poses: np.ndarray, max_error_px: float) -> np.ndarray | None:
+        """Each camera's expected image scale (C,) of the part in this frame, or None.
+
+        The anchor is triangulated from the cameras that found the part (two at least,
+        agreeing within ``max_error_px`` RMS); under weak perspective a camera sees the
+        part at its model-view scale times the ratio of the model view's depth to this
+        frame's. That holds whatever the image shows of the part, so a part mostly hidden
+        in one camera keeps its size there.
+        """
+        px = self.pixels(poses)
+        if np.isfinite(px).all(axis=1).sum() < 2:
+            return None
+        X = triangulate_dlt(self.cameras, px)  # linear: a hint needs no refinement
+        err = float(reprojection_error(self.cameras, X[None], px[:, None])[0])
+        if not np.isfinite(err) or err > max_error_px:
+            return None
+        z = np.array([float(cam.to_camera(X)[2]) for cam in self.cameras])
+        if np.any(z <= 0):
+            return None
+        return self.depths / z
 
 
 def triangulate_track(

@@ -9,7 +9,9 @@ whose best score falls below ``lost_score`` (or, where the motion model expected
 below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, and
 from the next frame on the whole image is searched
 (:func:`taskverify.extraction.pose.estimate_pose`) until the part is found again, where
-the filter restarts.
+the filter restarts. A scale known from elsewhere (the other cameras' triangulated depth,
+:meth:`taskverify.extraction.trajectory.Anchor.scales`) can replace the last frame's as
+the prediction (:meth:`PoseTracker.update`).
 """
 
 from __future__ import annotations
@@ -129,7 +131,7 @@ class PoseTracker:
         """Track into the next frame; returns its estimate (``lost`` set when unsure).
 
         ``scale``, optional: the part's image scale expected from elsewhere (the other
-        cameras' triangulation, see :class:`~taskverify.extraction.pipeline.StereoScale`).
+        cameras' triangulation, see :meth:`~taskverify.extraction.trajectory.Anchor.scales`).
         It replaces the last frame's scale as the prediction, so the motion prior holds the
         scale there instead of letting it creep: a part partly hidden (a hand over a held
         part's top) otherwise fits a smaller model to its visible share, which slides along

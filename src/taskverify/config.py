@@ -110,9 +110,15 @@ class ExtractConfig:
     search_radius_px: float = 32.0  # re-seeding window around the prediction
     prior_weight: float = 0.005  # score given up 1 motion-sigma away from the prediction
     max_reprojection_px: float = 8.0  # triangulated centres above this RMS error: rejected
-    # each camera's tracker holds the part's scale where the other cameras' triangulated
-    # depth puts it (extraction.trajectory.Anchor.scales), instead of its own last frame's
-    stereo_scale: bool = True
+    # Each camera's tracker holds the part's scale where the cameras' triangulated depth
+    # puts it (extraction.trajectory.Anchor.scales), instead of its own last frame's. Off by
+    # default: it took insertion's object centre from 4.4 / 4.4 / 5.2 to 3.2 / 3.1 / 3.2 px
+    # and its relative position from 10.3 / 7.2 / 9.2 to 6.3 / 5.0 / 6.0 mm (three
+    # extraction seeds; README, Method), but the models trained on its trajectories judged
+    # success worse: mean F1 over three tasks and three evaluation sets 0.639 / 0.567 /
+    # 0.600 against 0.674 / 0.642 / 0.640 (training seeds 0 / 1 / 2), most of it on the
+    # `background` set (README, Results)
+    stereo_scale: bool = False
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score

@@ -319,14 +319,16 @@ def extract_demo(
     pixels = {r: np.full((len(cams), T, 2), np.nan) for r in ROLES}
     poses = {r: np.full((len(cams), T, 6), np.nan) for r in ROLES}
     thetas = {r: np.full((len(cams), T), np.nan) for r in ROLES}
-    seconds = 0.0
     confident: dict[tuple[str, str], list[tuple[int, PoseEstimate]]] = defaultdict(list)
     models: dict[tuple[str, str], AppearanceModel] = {}
     all_masks = {cam: _label_masks(ep, cam, 0) for cam in cams}
     centres = labelled_centres(cameras, all_masks, cfg)
     trackers: dict[str, PartsTracker] = {}
     feats0 = {}
-    for cam in cams:
+    clock = [0.0]  # seconds of tracking, features included
+
+    def start(cam: str) -> None:
+        """Learn the camera's models in its model view; its tracker."""
         image0 = ep.image(0, cam)
         masks = all_masks[cam]
         t0 = time.perf_counter()
@@ -353,34 +355,48 @@ def extract_demo(
                     ep.instance, cam, role, image0, masks[role], model.center, model.theta0, ep, 0
                 )
         trackers[cam] = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
-        seconds += time.perf_counter() - t0
+        clock[0] += time.perf_counter() - t0
+
+    def track(i: int, ci: int, cam: str, scales: dict[str, float]) -> None:
+        """Frame ``i`` in camera ``cam`` (index ``ci``)."""
+        t0 = time.perf_counter()
+        feats = feats0[cam] if i == 0 else compute_features(ep.image(i, cam), fp)
+        ests = trackers[cam].update(feats, explain=i > 0, scales=scales)
+        clock[0] += time.perf_counter() - t0
+        views[i][cam] = {role: _view(e) for role, e in ests.items()}
+        for role, e in ests.items():
+            if not e.lost:
+                pixels[role][ci, i] = e.pose[:2]
+                poses[role][ci, i] = e.pose
+                thetas[role][ci, i] = e.theta
+                if i > 0 and e.score >= cfg.cutout_min_score:
+                    confident[(cam, role)].append((i, e))
+        if progress is not None:
+            progress.update(1)
+
     cam_list = [cameras[c] for c in cams]
-    anchors = {r: Anchor(cam_list, [models[(c, r)] for c in cams]) for r in ROLES}
-    hints: dict[str, np.ndarray | None] = {r: None for r in ROLES}
-    # frame by frame, every camera: each camera's tracker is told the scales the others'
-    # triangulation expects (cfg.stereo_scale)
-    for i in range(T):
-        for ci, cam in enumerate(cams):
-            t0 = time.perf_counter()
-            feats = feats0[cam] if i == 0 else compute_features(ep.image(i, cam), fp)
-            scales = {r: float(h[ci]) for r, h in hints.items() if h is not None}
-            ests = trackers[cam].update(feats, explain=i > 0, scales=scales)
-            seconds += time.perf_counter() - t0
-            views[i][cam] = {role: _view(e) for role, e in ests.items()}
-            for role, e in ests.items():
-                if not e.lost:
-                    pixels[role][ci, i] = e.pose[:2]
-                    poses[role][ci, i] = e.pose
-                    thetas[role][ci, i] = e.theta
-                    if i > 0 and e.score >= cfg.cutout_min_score:
-                        confident[(cam, role)].append((i, e))
-            if progress is not None:
-                progress.update(1)
-        if cfg.stereo_scale:
+    if cfg.stereo_scale:
+        # frame by frame, every camera: each camera's tracker is told the scale the
+        # cameras' triangulation of the last frame expects
+        for cam in cams:
+            start(cam)
+        anchors = {r: Anchor(cam_list, [models[(c, r)] for c in cams]) for r in ROLES}
+        hints: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+        for i in range(T):
+            for ci, cam in enumerate(cams):
+                track(i, ci, cam, {r: float(h[ci]) for r, h in hints.items() if h is not None})
             t0 = time.perf_counter()
             for role in ROLES:
                 hints[role] = anchors[role].scales(poses[role][:, i], cfg.max_reprojection_px)
-            seconds += time.perf_counter() - t0
+            clock[0] += time.perf_counter() - t0
+    else:
+        # each camera on its own, one after the other (the random draws in the order of
+        # the releases before the stereo scale, so their trajectories come out the same)
+        for ci, cam in enumerate(cams):
+            start(cam)
+            for i in range(T):
+                track(i, ci, cam, {})
+    seconds = clock[0]
     if cutouts is not None:
         for (cam, role), found in confident.items():
             pick = np.linspace(0, len(found) - 1, min(cfg.cutouts_per_demo, len(found)))

@@ -117,7 +117,7 @@ class ExtractConfig:
     # extraction seeds; README, Method), but the models trained on its trajectories judged
     # success worse: mean F1 over three tasks and three evaluation sets 0.639 / 0.567 /
     # 0.600 against 0.674 / 0.642 / 0.640 (training seeds 0 / 1 / 2), most of it on the
-    # `background` set (README, Results)
+    # `background` set (README, Method)
     stereo_scale: bool = False
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames

@@ -154,7 +154,7 @@ def test_stereo_scale_tells_each_tracker_the_depth_ratio(tmp_path, monkeypatch, 
     update = tracking.PoseTracker.update
 
     def spy(self, feats, occluder=None, scale=None):
-        told.append((self.model, scale))
+        told.append(scale)
         return update(self, feats, occluder, scale)
 
     monkeypatch.setattr(tracking.PoseTracker, "update", spy)
@@ -164,7 +164,7 @@ def test_stereo_scale_tells_each_tracker_the_depth_ratio(tmp_path, monkeypatch, 
     acc = extract_task(tmp_path, "insertion", cfg)["accuracy"]
     assert acc["position_px"] < 1.5 and acc["relative_position_mm"] < 3.0
     assert acc["lost_fraction"] == 0.0
-    scales = [s for _, s in told]
+    scales = told
     if not stereo:
         assert all(s is None for s in scales)
         return

@@ -325,10 +325,11 @@ def extract_demo(
     centres = labelled_centres(cameras, all_masks, cfg)
     trackers: dict[str, PartsTracker] = {}
     feats0 = {}
-    clock = [0.0]  # seconds of tracking, features included
+    seconds = 0.0  # of tracking, features included
 
     def start(cam: str) -> None:
         """Learn the camera's models in its model view; its tracker."""
+        nonlocal seconds
         image0 = ep.image(0, cam)
         masks = all_masks[cam]
         t0 = time.perf_counter()
@@ -355,14 +356,15 @@ def extract_demo(
                     ep.instance, cam, role, image0, masks[role], model.center, model.theta0, ep, 0
                 )
         trackers[cam] = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
-        clock[0] += time.perf_counter() - t0
+        seconds += time.perf_counter() - t0
 
     def track(i: int, ci: int, cam: str, scales: dict[str, float]) -> None:
         """Frame ``i`` in camera ``cam`` (index ``ci``)."""
+        nonlocal seconds
         t0 = time.perf_counter()
         feats = feats0[cam] if i == 0 else compute_features(ep.image(i, cam), fp)
         ests = trackers[cam].update(feats, explain=i > 0, scales=scales)
-        clock[0] += time.perf_counter() - t0
+        seconds += time.perf_counter() - t0
         views[i][cam] = {role: _view(e) for role, e in ests.items()}
         for role, e in ests.items():
             if not e.lost:
@@ -388,7 +390,7 @@ def extract_demo(
             t0 = time.perf_counter()
             for role in ROLES:
                 hints[role] = anchors[role].scales(poses[role][:, i], cfg.max_reprojection_px)
-            clock[0] += time.perf_counter() - t0
+            seconds += time.perf_counter() - t0
     else:
         # each camera on its own, one after the other (the random draws in the order of
         # the releases before the stereo scale, so their trajectories come out the same)
@@ -396,7 +398,6 @@ def extract_demo(
             start(cam)
             for i in range(T):
                 track(i, ci, cam, {})
-    seconds = clock[0]
     if cutouts is not None:
         for (cam, role), found in confident.items():
             pick = np.linspace(0, len(found) - 1, min(cfg.cutouts_per_demo, len(found)))

@@ -170,6 +170,9 @@ class SynthConfig:
     # 0.64 against 0.88 / 0.65; toolbox 0 in all four) and worse positions (toolbox box
     # centre 15.7 / 47.6 px against 10.8 / 20.8)
     recolor_probability: float = 0.0
+    # Labelled parts painted with a random texture under their own shading (plain, stripes,
+    # checker, speckle; synth.compose.retextured)
+    retexture_probability: float = 0.0
     # Object-and-target images whose object is a near miss (see synth.generator); off: at
     # 0.3 (one training, the same recordings) success F1 over all frames insertion 0.77,
     # plier_strip 0.63 (35 of 50 near misses still called success, 40 without), toolbox 0.44,

@@ -237,6 +237,56 @@ def test_recolored_turns_the_hue_and_keeps_the_rest():
     assert cut.rgba[6, 20, 0] == 200  # the original is not changed
 
 
+def _two_faced_cut():
+    """A 40 x 60 box seen as two faces: the left lit (200), the right in shade (100)."""
+    from taskverify.synth.compose import Cutout
+
+    rgba = np.zeros((40, 60, 4), np.uint8)
+    rgba[:, :30, :3] = 200
+    rgba[:, 30:, :3] = 100
+    rgba[..., 3] = 255
+    rgba[:5, :, 3] = 0  # a transparent top band
+    return Cutout(rgba, (30.0, 22.0), 0.3, role="object")
+
+
+def test_retextured_keeps_the_mask_and_the_shading_and_changes_the_surface():
+    from taskverify.synth.compose import TEXTURES, retextured
+
+    cut = _two_faced_cut()
+    for k, kind in enumerate(TEXTURES):
+        out = retextured(cut, np.random.default_rng(k), kind)
+        assert out.center == cut.center and out.theta == cut.theta and out.role == cut.role
+        np.testing.assert_array_equal(out.rgba[..., 3], cut.rgba[..., 3])
+        lit = np.unique(out.rgba[5:, :30, :3].reshape(-1, 3), axis=0).astype(float)
+        shade = np.unique(out.rgba[5:, 30:, :3].reshape(-1, 3), axis=0).astype(float)
+        # one surface colour, or two, on each face
+        assert len(lit) == len(shade) == (1 if kind == "plain" else 2), (kind, lit, shade)
+        # the shaded face shows the same colours at half the brightness, as before
+        for c in shade:
+            assert np.abs(lit * 0.5 - c).max(axis=1).min() <= 1.5, (kind, c, lit)
+    assert (cut.rgba[5:, :30, :3] == 200).all()  # the original is not changed
+    surfaces = [retextured(cut, np.random.default_rng(s)).rgba[20, 10, :3] for s in range(6)]
+    assert len({tuple(c) for c in surfaces}) > 3  # random colours
+    with pytest.raises(ValueError, match="unknown texture"):
+        retextured(cut, np.random.default_rng(0), "marble")
+
+
+def test_generator_retextures_labelled_parts_only_when_asked():
+    plain = make_gen(distractors=0)
+    off = make_gen(distractors=0, retexture_probability=0.0)
+    on = make_gen(distractors=0, retexture_probability=1.0)
+    changed = 0
+    for i in range(8):
+        a, b, c = plain.sample(i, with_masks=True), off.sample(i), on.sample(i, with_masks=True)
+        np.testing.assert_array_equal(a.image, b.image)  # off: the same images as before
+        # textures draw from their own stream: the same layout and labels
+        assert [lab["box"] for lab in a.labels] == [lab["box"] for lab in c.labels]
+        for la in a.labels:
+            m = la["mask"]
+            changed += int(np.abs(a.image[m].astype(int) - c.image[m].astype(int)).mean() > 10)
+    assert changed >= 6
+
+
 def test_near_misses_sit_off_where_the_demonstrations_finished():
     """With near_miss_fraction 1 every object is pasted at a finished pose (phase > 0.9) of
     the toy track, moved 10-40 px off it; the target and the object share the shift."""

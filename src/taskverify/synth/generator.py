@@ -17,7 +17,9 @@ written to disk with the same results. What goes into an image (DESIGN 1 "synth"
   arm-like bars (unlabelled); a hand-like occluder over the object; truncation at the borders;
 * a blend per paste (:data:`taskverify.synth.compose.BLENDS`), labelled parts recoloured
   with probability ``recolor_probability`` (a random turn of the hue circle, saturation
-  x 0.6-1.4) and photometric jitter (albumentations).
+  x 0.6-1.4), with probability ``retexture_probability`` painted with a random texture under
+  their own shading (:func:`taskverify.synth.compose.retextured`), and photometric jitter
+  (albumentations).
 
 Labels per part: category, role, instance, box of the *visible* mask, the true centre and
 theta (also when partly hidden), phase, visible fraction. A part whose visible fraction is
@@ -36,7 +38,7 @@ import numpy as np
 from taskverify.config import SynthConfig
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.synth.backgrounds import fit_to_size, procedural_background
-from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste, recolored
+from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste, recolored, retextured
 from taskverify.synth.sources import TaskSources
 
 MIN_VISIBLE = 0.3
@@ -165,6 +167,8 @@ class SynthGenerator:
         """
         cfg = self.cfg
         rng = np.random.default_rng([self.seed, int(index)])
+        # textures draw from their own stream: the same layouts with and without them
+        tex_rng = np.random.default_rng([self.seed, int(index), 1])
         src = self.sources[rng.integers(len(self.sources))]
         cams = sorted(src.tracks)
         cam = cams[rng.integers(len(cams))]
@@ -182,6 +186,11 @@ class SynthGenerator:
                 # another colour for the part: the detector must learn its shape too, as
                 # novel instances of a task come in other colours
                 cut = recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
+            q = cfg.retexture_probability
+            if label is not None and q > 0 and tex_rng.random() < q:
+                # another surface under the part's shading: novel instances also come
+                # striped or speckled (compose.retextured)
+                cut = retextured(cut, tex_rng)
             res = paste(
                 image,
                 cut,

@@ -170,8 +170,16 @@ class SynthConfig:
     # 0.64 against 0.88 / 0.65; toolbox 0 in all four) and worse positions (toolbox box
     # centre 15.7 / 47.6 px against 10.8 / 20.8)
     recolor_probability: float = 0.0
-    # Labelled parts painted with a random texture under their own shading (plain, stripes,
-    # checker, speckle; synth.compose.retextured)
+    # Labelled parts other than the completed task painted with a random texture under their
+    # own shading (plain, stripes, checker, speckle; synth.compose.retextured); off: at 0.3
+    # (two trainings, seeds 0 and 1, the same recordings and trajectories) the novel
+    # instances' objects were localised in more of their frames (insertion 0.94 / 0.86 /
+    # 0.74 and 0.83 / 0.98 / 0.60, toolbox 0.55 / 0.67 / 0.87 and 0.59 / 0.67 / 0.65 on the
+    # three evaluation sets above, against 0.53 / 0.69 / 0.62 and 0.00 / 0.04 / 0.20 without
+    # at seed 0), but the success F1 did not rise (mean over tasks and sets 0.644 and 0.637
+    # against 0.674 and 0.642 without; the novel toolbox's success still never seen) and the
+    # learned toolbox's box centre moved further off (29.3 and 25.1 px against 11.0 and 22.8
+    # on make demo's set)
     retexture_probability: float = 0.0
     # Object-and-target images whose object is a near miss (see synth.generator); off: at
     # 0.3 (one training, the same recordings) success F1 over all frames insertion 0.77,
@@ -199,6 +207,12 @@ class TrainConfig:
     # steps they reached a synth-val recall of 0.39 (the wider ones 0.32, measured on the
     # earlier synthetic-only set, so not a like-for-like comparison)
     detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
+    # Internal resolution. At 320 / 400 (the full image; the same images, seed and 3000
+    # steps) the detector took 1238 s instead of 408 and the success F1 over all frames
+    # came out no better: insertion / plier_strip / toolbox 0.76 / 0.69 / 0.57 against
+    # 0.83 / 0.72 / 0.58 on make demo's evaluation set, 0.82 / 0.71 / 0.67 against 0.91 /
+    # 0.75 / 0.60 on a second (record --seed 1), 0.56 / 0.50 / 0.10 against 0.63 / 0.63 /
+    # 0.42 on a background one (--seed 2 --condition background)
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
     # 1500 -> 3000 steps (RoI max-pooling): insertion F1 0.18 -> 0.54 (quick eval set); with

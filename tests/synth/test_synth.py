@@ -275,16 +275,24 @@ def test_generator_retextures_labelled_parts_only_when_asked():
     plain = make_gen(distractors=0)
     off = make_gen(distractors=0, retexture_probability=0.0)
     on = make_gen(distractors=0, retexture_probability=1.0)
-    changed = 0
-    for i in range(8):
+    changed, parts, finished = 0, 0, 0
+    for i in range(16):
         a, b, c = plain.sample(i, with_masks=True), off.sample(i), on.sample(i, with_masks=True)
         np.testing.assert_array_equal(a.image, b.image)  # off: the same images as before
         # textures draw from their own stream: the same layout and labels
         assert [lab["box"] for lab in a.labels] == [lab["box"] for lab in c.labels]
         for la in a.labels:
             m = la["mask"]
-            changed += int(np.abs(a.image[m].astype(int) - c.image[m].astype(int)).mean() > 10)
-    assert changed >= 6
+            diff = np.abs(a.image[m].astype(int) - c.image[m].astype(int)).mean()
+            if la["role"] == "success":
+                # the completed task keeps its look (photometric jitter aside)
+                finished += 1
+                assert diff < 10, (i, diff)
+            else:
+                parts += 1
+                changed += int(diff > 10)
+    assert finished >= 2 and parts >= 8
+    assert changed >= 0.75 * parts, (changed, parts)
 
 
 def test_near_misses_sit_off_where_the_demonstrations_finished():

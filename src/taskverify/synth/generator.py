@@ -17,9 +17,9 @@ written to disk with the same results. What goes into an image (DESIGN 1 "synth"
   arm-like bars (unlabelled); a hand-like occluder over the object; truncation at the borders;
 * a blend per paste (:data:`taskverify.synth.compose.BLENDS`), labelled parts recoloured
   with probability ``recolor_probability`` (a random turn of the hue circle, saturation
-  x 0.6-1.4), with probability ``retexture_probability`` painted with a random texture under
-  their own shading (:func:`taskverify.synth.compose.retextured`), and photometric jitter
-  (albumentations).
+  x 0.6-1.4), parts other than the completed task with probability
+  ``retexture_probability`` painted with a random texture under their own shading
+  (:func:`taskverify.synth.compose.retextured`), and photometric jitter (albumentations).
 
 Labels per part: category, role, instance, box of the *visible* mask, the true centre and
 theta (also when partly hidden), phase, visible fraction. A part whose visible fraction is
@@ -187,9 +187,11 @@ class SynthGenerator:
                 # novel instances of a task come in other colours
                 cut = recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
             q = cfg.retexture_probability
-            if label is not None and q > 0 and tex_rng.random() < q:
+            if label is not None and label["role"] != "success" and q > 0 and tex_rng.random() < q:
                 # another surface under the part's shading: novel instances also come
-                # striped or speckled (compose.retextured)
+                # striped or speckled (compose.retextured); not the completed task, whose
+                # look the success class learns (painted too, one of two trainings found
+                # no toolbox success at all on two of three evaluation sets)
                 cut = retextured(cut, tex_rng)
             res = paste(
                 image,

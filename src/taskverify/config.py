@@ -40,6 +40,7 @@ STR_CHOICES = {
     "labelled_centre": ("hull", "mask"),
     "target_point": ("regression", "box"),
 }  # text fields with fixed values
+UNIT_SUFFIXES = ("_probability", "_fraction")  # number fields that must lie in [0, 1]
 INT_MINIMUM = {
     "frames_of_trial": -1,
     **dict.fromkeys(
@@ -485,6 +486,8 @@ class Config:
             low = INT_MINIMUM.get(name, 0)
             if hint is int and value < low:
                 raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)
+            if name.endswith(UNIT_SUFFIXES) and not 0.0 <= value <= 1.0:
+                raise InputError(None, f"expected a number from 0 to 1, got {value}", dotted)
             sub = dataclasses.replace(sub, **{name: value})
             cfg = dataclasses.replace(cfg, **{section: sub})
         return cfg

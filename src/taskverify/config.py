@@ -173,14 +173,13 @@ class SynthConfig:
     recolor_probability: float = 0.0
     # Labelled parts other than the completed task painted with a random texture under their
     # own shading (plain, stripes, checker, speckle; synth.compose.retextured); off: at 0.3
-    # (two trainings, seeds 0 and 1, the same recordings and trajectories) the novel
-    # instances' objects were localised in more of their frames (insertion 0.94 / 0.86 /
-    # 0.74 and 0.83 / 0.98 / 0.60, toolbox 0.55 / 0.67 / 0.87 and 0.59 / 0.67 / 0.65 on the
-    # three evaluation sets above, against 0.53 / 0.69 / 0.62 and 0.00 / 0.04 / 0.20 without
-    # at seed 0), but the success F1 did not rise (mean over tasks and sets 0.644 and 0.637
-    # against 0.674 and 0.642 without; the novel toolbox's success still never seen) and the
-    # learned toolbox's box centre moved further off (29.3 and 25.1 px against 11.0 and 22.8
-    # on make demo's set)
+    # (three trainings, seeds 0-2, the same recordings and trajectories; means over the
+    # three evaluation sets above and the seeds) the novel instances' objects were
+    # localised in more of their frames (insertion 0.81 against 0.57, toolbox 0.69 against
+    # 0.17, plier_strip 0.54 against 0.53), but the success F1 stayed (mean over tasks and
+    # sets 0.647 against 0.652; the novel toolbox's success still never seen) and the
+    # learned toolbox's box centre moved further off (24.3 px against 18.1 on make demo's
+    # set)
     retexture_probability: float = 0.0
     # Object-and-target images whose object is a near miss (see synth.generator); off: at
     # 0.3 (one training, the same recordings) success F1 over all frames insertion 0.77,

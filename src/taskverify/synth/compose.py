@@ -77,7 +77,7 @@ TEXTURES = ("plain", "stripes", "checker", "speckle")
 
 
 def retextured(cut: Cutout, rng: np.random.Generator, kind: str | None = None) -> Cutout:
-    """``cut`` painted with a random two-colour texture under its own shading.
+    """``cut`` painted with a random texture (one colour or two) under its own shading.
 
     Domain randomisation of the parts' surfaces (Tobin et al., IROS 2017): the shading
     (grey level over the part, normalised by its 90th percentile, so faces keep their
@@ -109,17 +109,16 @@ def retextured(cut: Cutout, rng: np.random.Generator, kind: str | None = None) -
     ref = float(np.percentile(grey[inside], 90)) if inside.any() else 255.0
     shading = np.clip(grey / max(ref, 1.0), 0.2, 1.25)[..., None]
     colors = rng.uniform(0, 255, (2, 3)).astype(np.float32)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
     if kind == "plain":
         second = np.zeros((h, w), bool)
     elif kind == "stripes":
         a = rng.uniform(0, np.pi)
         period = rng.uniform(4, 20)
-        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
         phase = (u * np.cos(a) + v * np.sin(a)) / period
         second = (phase - np.floor(phase)) < rng.uniform(0.3, 0.7)
     elif kind == "checker":
         cell = rng.uniform(4, 16)
-        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
         second = ((np.floor(u / cell) + np.floor(v / cell)) % 2).astype(bool)
     else:  # speckle
         noise = rng.standard_normal((h, w)).astype(np.float32)

@@ -220,7 +220,14 @@ class TrainConfig:
     # 3000 and took the insertion box-centre error from 10.6 to 5.7 px (F1 alike). With
     # RoI-align's faster backward (models.detector.FastTrainRoIAlign) 3000 steps cost less
     # than 2250 did: on the same images, validation recall 0.60 -> 0.65, success F1
-    # (insertion / plier_strip / toolbox) 0.38 / 0.65 / 0.00 -> 0.50 / 0.64 / 0.44
+    # (insertion / plier_strip / toolbox) 0.38 / 0.65 / 0.00 -> 0.50 / 0.64 / 0.44.
+    # 9000 steps (996 s against 408, past the quick profile's 10 minutes; the same images
+    # and seed): validation recall 0.65 -> 0.76; success F1 over all frames 0.79 / 0.71 /
+    # 0.70 against 0.83 / 0.72 / 0.58 on make demo's evaluation set, 0.78 / 0.73 / 0.72
+    # against 0.91 / 0.75 / 0.60 on a second (record --seed 1), 0.49 / 0.71 / 0.62 against
+    # 0.63 / 0.63 / 0.42 on a background one: toolbox better, insertion worse (on the
+    # second set 29 true successes refused against 0, 21 of them because its object class
+    # now fires on a peg in its hole), the novel toolbox still never a success
     detector_iterations: int = 3000
     detector_batch: int = 4
     detector_lr: float = 0.02

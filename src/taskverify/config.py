@@ -257,6 +257,10 @@ class TrainConfig:
     regressor_square_crop: bool = True
     regressor_crop_context: float = 0.1  # on the quick eval set 0.1 and 0.25 came out alike
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
+    # 1200 steps (167 s; on the 9000-step detector, against 400 steps on it): regression
+    # error (px) insertion / plier_strip / toolbox 9.5 / 7.6 / 23.8 against 10.0 / 9.8 /
+    # 19.9 on make demo's evaluation set, 8.5 / 9.7 / 21.6 against 8.0 / 10.0 / 17.8 on a
+    # second (record --seed 1): the regression's error is not a matter of its steps
     regressor_iterations: int = 400
     regressor_batch: int = 32
     regressor_lr: float = 0.01

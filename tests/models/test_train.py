@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -101,18 +102,15 @@ def test_other_settings_start_over(toy_coco, tiny_cfg, tmp_path):
 def test_a_moved_training_set_keeps_the_checkpoint_and_new_labels_do_not(
     toy_coco, tiny_cfg, tmp_path
 ):
-    import shutil
-
     first = train_detector(toy_coco, tmp_path / "det", tiny_cfg, seed=0)
-    moved = tmp_path / "moved"
-    shutil.copytree(Path(toy_coco).parent, moved)
-    again = train_detector(moved / Path(toy_coco).name, tmp_path / "det", tiny_cfg, seed=0)
+    shutil.copytree(Path(toy_coco).parent, tmp_path / "moved")
+    moved = tmp_path / "moved" / Path(toy_coco).name
+    again = train_detector(moved, tmp_path / "det", tiny_cfg, seed=0)
     assert again.seconds == 0.0 and _same_weights(again.model, first.model)
-    doc = json.loads((moved / Path(toy_coco).name).read_text())
+    doc = json.loads(moved.read_text())
     doc["annotations"] = doc["annotations"][1:]  # one label fewer: another training set
-    (moved / Path(toy_coco).name).write_text(json.dumps(doc))
-    other = train_detector(moved / Path(toy_coco).name, tmp_path / "det", tiny_cfg, seed=0)
-    assert other.seconds > 0
+    moved.write_text(json.dumps(doc))
+    assert train_detector(moved, tmp_path / "det", tiny_cfg, seed=0).seconds > 0
 
 
 def test_settings_of_the_other_network_keep_a_checkpoint(toy_coco, tiny_cfg, tmp_path):

@@ -154,8 +154,11 @@ class CocoSamples:
         """The annotation file's content hash (images are taken to follow it) and where the
         images are relative to it: a workspace moved or copied elsewhere keeps its trained
         networks (the absolute folder was part of it, so a copy trained from scratch)."""
-        rel = os.path.relpath(self.image_dir.resolve(), self.path.parent.resolve())
-        return f"coco:{self._digest}:{Path(rel).as_posix()}"
+        try:
+            where = Path(os.path.relpath(self.image_dir.resolve(), self.path.parent.resolve()))
+        except ValueError:  # another drive (Windows): no relative path
+            where = self.image_dir.resolve()
+        return f"coco:{self._digest}:{where.as_posix()}"
 
     def labels(self, index: int) -> np.ndarray:
         """Class labels of image ``index``, shape (N,), without reading the image."""

@@ -276,7 +276,15 @@ class TrainConfig:
     regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)
     regressor_jitter_scale: float = 0.2  # box scale factor in exp(+-log(1 + this))
     angle_weight: float = 1.0  # lambda of eq. (1), see taskverify.models.losses
-    optimizer: str = "sgd"  # "sgd" (momentum, the paper's) or "adamw" (see models.train)
+    # "sgd" (momentum, the paper's) or "adamw" (see models.train). AdamW at learning rate
+    # 1e-3 for both networks (make demo's images, 3000 detector steps): validation recall
+    # 0.66, success F1 mean over 3 tasks x 3 evaluation sets 0.641 (SGD: 0.640-0.674 over
+    # three seeds). Its regressor on SGD's detector, seeds 0 / 1 / 2: insertion position
+    # 5.3 / 5.2 / 4.6 px against 5.8 (SGD, seed 0) on make demo's evaluation set, and 5.5 /
+    # 5.4 / 5.0 against 6.5 on a second (record --seed 1); but toolbox 13.8 / 15.6 / 19.0
+    # against 14.8 and 16.1 / 16.6 / 20.2 against 17.0, plier_strip orientation 0.06 /
+    # 0.30 / 0.07 rad against 0.10: not a gain over seeds
+    optimizer: str = "sgd"
     momentum: float = 0.9
     weight_decay: float = 5e-4
     init_std: float = 0.01  # N(0, 0.01) for new layers

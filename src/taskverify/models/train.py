@@ -209,8 +209,9 @@ def make_optimizer(cfg: TrainConfig, decay: list, no_decay: list, lr: float):
 
     ``"sgd"``: momentum ``cfg.momentum`` and L2 weight decay ``cfg.weight_decay``, as in the
     paper. ``"adamw"``: Adam with decoupled weight decay ``cfg.weight_decay`` (betas 0.9,
-    0.999); networks trained from scratch in a few thousand steps (the quick profile, no
-    pretrained weights) converge several times faster with it, see ``TrainConfig.profile``.
+    0.999). Neither profile uses it: measured on the quick profile's images (learning
+    rate 1e-3), the detector came out as SGD's and the regressor better for one seed but
+    not for two others (see the comment at ``TrainConfig.optimizer``).
     """
     groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay}]
     if cfg.optimizer == "sgd":

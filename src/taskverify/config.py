@@ -39,6 +39,7 @@ STR_CHOICES = {
     "object_source": ("vision", "robot"),
     "labelled_centre": ("hull", "mask"),
     "target_point": ("regression", "box"),
+    "success_source": ("verifier", "detector"),
 }  # text fields with fixed values
 UNIT_SUFFIXES = ("_probability", "_fraction")  # number fields that must lie in [0, 1]
 INT_MINIMUM = {
@@ -59,6 +60,8 @@ INT_MINIMUM = {
             "regressor_crop",
             "regressor_batch",
             "regressor_head_dim",
+            "verifier_steps",
+            "verifier_batch",
             "val_every",
             "checkpoint_every",
             "goal_window",
@@ -284,6 +287,11 @@ class TrainConfig:
     # 5.4 / 5.0 against 6.5 on a second (record --seed 1); but toolbox 13.8 / 15.6 / 19.0
     # against 14.8 and 16.1 / 16.6 / 20.2 against 17.0, plier_strip orientation 0.06 /
     # 0.30 / 0.07 rad against 0.10: not a gain over seeds
+    # the success verifier (models.verifier; its crops: synth.verdicts)
+    verifier_steps: int = 1500
+    verifier_batch: int = 64  # crops per step, half done and half not, of one task
+    verifier_lr: float = 2e-3  # AdamW, cosine decay
+    verifier_recolor_probability: float = 0.5  # a crop's hue turned at random
     optimizer: str = "sgd"
     momentum: float = 0.9
     weight_decay: float = 5e-4
@@ -303,6 +311,7 @@ class TrainConfig:
 class StatusConfig:
     """Runtime status estimation."""
 
+    success_source: str = "verifier"  # "verifier" or "detector" (the paper's success class)
     success_threshold: float = 0.5  # more likely than not (0.7 before, see README)
     detection_threshold: float = 0.3
 

@@ -254,6 +254,10 @@ class TaskStatus:
         it (the target alone too: a controller that knows where it holds the object needs
         only the target). Absolute positions carry the cameras' calibration error, which
         ``relative_position`` largely cancels.
+    success_probability : float or None
+        In [0, 1]: how likely the task is done, as the success judgment scored it (the
+        verifier's calibrated probability, or the paper's success-class score), whatever
+        the status; None where nothing was judged (no target seen).
     """
 
     status: Status
@@ -266,6 +270,7 @@ class TaskStatus:
     detections: dict[str, list[Detection]] = field(default_factory=dict)
     object_position: np.ndarray | None = None
     target_position: np.ndarray | None = None
+    success_probability: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", Status(self.status))
@@ -278,6 +283,9 @@ class TaskStatus:
                 object.__setattr__(self, name, check_finite(value, f"TaskStatus.{name}", (3,)))
         if self.phase is not None:
             object.__setattr__(self, "phase", check_probability(self.phase, "TaskStatus.phase"))
+        if self.success_probability is not None:
+            p = check_probability(self.success_probability, "TaskStatus.success_probability")
+            object.__setattr__(self, "success_probability", p)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (what ``taskverify assess`` prints)."""
@@ -292,6 +300,9 @@ class TaskStatus:
             "detections": {c: [d.to_dict() for d in ds] for c, ds in self.detections.items()},
             "object_position": _vector(self.object_position),
             "target_position": _vector(self.target_position),
+            "success_probability": (
+                None if self.success_probability is None else float(self.success_probability)
+            ),
         }
 
 

@@ -16,17 +16,48 @@ def register(sub) -> None:
         "evaluate", help="evaluate the trained estimator (Tables I-III)", description=__doc__
     )
     p.add_argument("dir", metavar="DIR", help="workspace folder")
-    p.add_argument("--task", action="append", dest="tasks", metavar="NAME")
+    p.add_argument(
+        "--task", action="append", dest="tasks", metavar="NAME", help="evaluate only this task"
+    )
+    p.add_argument(
+        "--model",
+        action="append",
+        dest="models",
+        metavar="MODEL_DIR",
+        help="model folder to evaluate (default DIR/models); given several times (say, one "
+        "per training seed), each is evaluated and metrics.json adds their mean and spread",
+    )
+    p.add_argument(
+        "--success",
+        choices=("verifier", "detector"),
+        default=None,
+        help="what judges success: the success verifier or the paper's success class "
+        "(default: what the model folder names)",
+    )
+    p.add_argument(
+        "--no-approach-gate",
+        action="store_true",
+        help="believe success claims short of the learned goal (the gate off)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from taskverify.evaluation import evaluate_workspace
 
+    from taskverify.status import TaskStatusEstimator
+
     ws = Workspace(Path(args.dir))
     ws.check()
     specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
-    doc = evaluate_workspace(ws, specs, progress=sys.stderr.isatty())
+    folders = [Path(m) for m in (args.models or [ws.models])]
+    kw = {"approach_gate": False} if args.no_approach_gate else {}
+    estimators = [
+        TaskStatusEstimator.load(f, success_source=args.success, **kw) for f in folders
+    ]  # every folder loads before any evaluation is written
+    doc = evaluate_workspace(
+        ws, specs, estimators=estimators, models=folders, progress=sys.stderr.isatty()
+    )
     for spec in specs:
         f1 = doc["success_f1"].get(spec.name, {})
         pe = doc["position_error_px"].get(spec.name, {}).get("all", {})

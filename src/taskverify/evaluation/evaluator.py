@@ -19,10 +19,12 @@ from typing import Any
 import numpy as np
 
 from taskverify.evaluation.metrics import (
+    calibration_error,
     confusion,
     f1_score,
     mean_angular_error,
     mean_position_error,
+    roc_auc,
 )
 from taskverify.tasks import TaskSpec
 from taskverify.types import Status, TaskStatus
@@ -43,11 +45,23 @@ class StatusEvaluator:
         self._pos: dict[tuple[str, str], list[tuple]] = defaultdict(list)
         self._missed: dict[tuple[str, str], int] = defaultdict(int)
         self._status: dict[tuple[str, str], list[tuple[str, bool]]] = defaultdict(list)
+        # (success probability or None, truth, judged success, segment or None)
+        self._prob: dict[tuple[str, str], list[tuple]] = defaultdict(list)
 
-    def process(self, task: str, split: str, truth: dict[str, Any], status: TaskStatus) -> None:
-        """Add one frame: its ground truth (episode.json ``truth``) and the estimate."""
+    def process(
+        self,
+        task: str,
+        split: str,
+        truth: dict[str, Any],
+        status: TaskStatus,
+        segment: str | None = None,
+    ) -> None:
+        """Add one frame: its ground truth (episode.json ``truth``), the estimate and,
+        where the recording names it, the frame's segment (``hover``, ``hold``, ...)."""
         true_success = bool(truth["success"])
         predicted = status.status is Status.SUCCESS
+        prob = getattr(status, "success_probability", None)
+        self._prob[(task, split)].append((prob, true_success, predicted, segment))
         self._succ[(task, split)].append((predicted, true_success))
         self._status[(task, split)].append((str(status.status), true_success))
         if true_success:
@@ -102,7 +116,9 @@ class StatusEvaluator:
                         [r[2] for r in rows], [r[4] for r in rows], order
                     )
                 statuses = [s for k in keys for s in self._status.get(k, [])]
+                probs = [p for k in keys for p in self._prob.get(k, [])]
                 details[task][split] = {
+                    **_judgment(probs),
                     "frames": len(pairs),
                     "true_success_fraction": float(np.mean(tr)),
                     "confusion": confusion(pr, tr),
@@ -116,6 +132,29 @@ class StatusEvaluator:
             "orientation_error_rad": ori,
             "details": details,
         }
+
+
+def _judgment(rows: list[tuple]) -> dict[str, Any]:
+    """ROC AUC and calibration error of the success probability (a frame judged nothing
+    counts as 0), and per segment the frames and the fraction judged success."""
+    if not rows:
+        return {}
+    p = np.array([0.0 if r[0] is None else r[0] for r in rows], float)
+    t = np.array([r[1] for r in rows], bool)
+    segments: dict[str, list[bool]] = defaultdict(list)
+    for _, truth, judged, seg in rows:
+        if seg is not None:
+            segments[f"{seg} ({'success' if truth else 'not'})"].append(judged)
+    auc = roc_auc(p, t)
+    return {
+        "success_auc": None if np.isnan(auc) else auc,
+        "calibration_error": calibration_error(p, t),
+        "unjudged_fraction": float(np.mean([r[0] is None for r in rows])),
+        "segments": {
+            s: {"frames": len(v), "judged_success": float(np.mean(v))}
+            for s, v in sorted(segments.items())
+        },
+    }
 
 
 def _status_matrix(rows: list[tuple[str, bool]]) -> dict[str, dict[str, int]]:

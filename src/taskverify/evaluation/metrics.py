@@ -50,3 +50,40 @@ def mean_angular_error(predicted, truth, order: int = 1) -> float:
     if len(p) != len(t):
         raise ValueError(f"{len(p)} predictions but {len(t)} truths")
     return float(np.mean(angular_distance(p, t, order))) if len(p) else float("nan")
+
+
+def roc_auc(scores, truth) -> float:
+    """Area under the ROC curve of ``scores`` for boolean ``truth``; NaN with one class.
+
+    The Mann-Whitney statistic with ties counted half (average ranks), which equals
+    ``sklearn.metrics.roc_auc_score``.
+    """
+    from scipy.stats import rankdata
+
+    s = np.asarray(scores, float).ravel()
+    t = np.asarray(truth, bool).ravel()
+    if s.shape != t.shape:
+        raise ValueError(f"scores {s.shape} and truth {t.shape} differ in length")
+    n_pos, n_neg = int(t.sum()), int((~t).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    r = rankdata(s)
+    return float((r[t].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def calibration_error(probabilities, truth, bins: int = 10) -> float:
+    """Expected calibration error: the frame-weighted mean, over ``bins`` equal-width
+    bins of the probability, of |mean probability - fraction true|; NaN for no frames."""
+    p = np.asarray(probabilities, float).ravel()
+    t = np.asarray(truth, bool).ravel()
+    if p.shape != t.shape:
+        raise ValueError(f"probabilities {p.shape} and truth {t.shape} differ in length")
+    if p.size == 0:
+        return float("nan")
+    idx = np.minimum((np.clip(p, 0.0, 1.0) * bins).astype(int), bins - 1)
+    err = 0.0
+    for b in range(bins):
+        m = idx == b
+        if m.any():
+            err += m.sum() * abs(float(p[m].mean()) - float(t[m].mean()))
+    return float(err / p.size)

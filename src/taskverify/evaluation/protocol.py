@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from taskverify.dataset import Workspace, find_episodes, read_json, write_json
 from taskverify.errors import InputError
@@ -41,35 +42,110 @@ def evaluate_workspace(
     estimator=None,
     progress: bool = False,
     profile: str | None = None,
+    estimators: Sequence[Any] | None = None,
+    models: Sequence[Path] | None = None,
 ) -> dict:
-    """Run the estimator on all evaluation episodes of ``specs``; write metrics.json."""
+    """Run the estimator on all evaluation episodes of ``specs``; write metrics.json.
+
+    With several ``estimators`` (say, one per training seed; ``models`` their folders, for
+    the record), each is evaluated on the same frames: the tables and ``predictions.json``
+    are the first one's, and ``over_models`` gives, per task and split, the mean, standard
+    deviation and values of the success F1, its ROC AUC and calibration error, and the
+    fraction judged success per segment.
+    """
     from taskverify.status import TaskStatusEstimator
 
     read_metrics(ws.metrics_json)  # a malformed one is refused before any work
-    est = estimator or TaskStatusEstimator.load(ws.models)
-    missing = [s.name for s in specs if s.name not in getattr(est, "specs", {s.name: s})]
-    if missing:
-        raise InputError(
-            ws.models / "estimator.json",
-            f"the model was trained for {sorted(est.specs)}, not {missing} "
-            f"(run `taskverify train {ws.root}` with these tasks)",
-        )
-    ev = StatusEvaluator({s.name: s for s in specs})
-    n_frames, t0 = 0, time.perf_counter()
-    predictions = []
+    ests = list(estimators or [estimator or TaskStatusEstimator.load(ws.models)])
+    for est in ests:
+        missing = [s.name for s in specs if s.name not in getattr(est, "specs", {s.name: s})]
+        if missing:
+            raise InputError(
+                ws.models / "estimator.json",
+                f"the model was trained for {sorted(est.specs)}, not {missing} "
+                f"(run `taskverify train {ws.root}` with these tasks)",
+            )
+    episodes = {}
     for spec in specs:
-        episodes = find_episodes(ws.episodes_dir(spec.name, "eval"))
-        if not episodes:
+        episodes[spec.name] = find_episodes(ws.episodes_dir(spec.name, "eval"))
+        if not episodes[spec.name]:
             raise InputError(
                 ws.episodes_dir(spec.name, "eval"),
                 f"no evaluation episodes: run `taskverify record {ws.root} --task "
                 f"{spec.name}` first",
             )
-        it = [(ep, i) for ep in episodes for i in range(len(ep))]
+    results, predictions, seconds = [], [], 0.0
+    for m, est in enumerate(ests):
+        result, preds, elapsed = _evaluate_one(est, ws, specs, episodes, progress)
+        results.append(result)
+        if m == 0:
+            predictions, seconds = preds, elapsed
+    n_frames = max(1, len(predictions))
+    result = results[0]
+    sections = {
+        "profile": profile or ws.check().get("profile", "quick"),
+        "success_f1": result["success_f1"],
+        "position_error_px": result["position_error_px"],
+        "orientation_error_rad": result["orientation_error_rad"],
+        "evaluation_details": result["details"],
+        "assess_s_per_frame": {"all": seconds / n_frames},
+    }
+    if len(results) > 1:
+        sections["over_models"] = {
+            "models": [str(p) for p in (models or [])],
+            **spread(results),
+        }
+    write_json(ws.evaluation / "predictions.json", predictions, indent=None)
+    return update_metrics(ws.metrics_json, **sections)
+
+
+def spread(results: Sequence[dict]) -> dict:
+    """Mean, standard deviation (population) and values over several evaluations' success
+    F1, ROC AUC, calibration error and per-segment judged-success fractions."""
+    import numpy as np
+
+    def stat(values):
+        v = [x for x in values if x is not None]
+        if not v:
+            return None
+        return {"mean": float(np.mean(v)), "std": float(np.std(v)), "values": v}
+
+    out: dict[str, dict] = {"success_f1": {}, "success_auc": {}, "calibration_error": {}}
+    out["segments"] = {}
+    first = results[0]
+    for task, splits in first["success_f1"].items():
+        for key in ("success_f1", "success_auc", "calibration_error", "segments"):
+            out[key][task] = {}
+        for split in splits:
+            out["success_f1"][task][split] = stat(
+                [r["success_f1"].get(task, {}).get(split) for r in results]
+            )
+            det = [r["details"].get(task, {}).get(split, {}) for r in results]
+            for key in ("success_auc", "calibration_error"):
+                out[key][task][split] = stat([d.get(key) for d in det])
+            segs = sorted({s for d in det for s in d.get("segments", {})})
+            out["segments"][task][split] = {
+                s: stat([d.get("segments", {}).get(s, {}).get("judged_success") for d in det])
+                for s in segs
+            }
+    return out
+
+
+def _evaluate_one(est, ws: Workspace, specs, episodes, progress: bool):
+    """One estimator over every evaluation frame: (result, predictions, seconds)."""
+    ev = StatusEvaluator({s.name: s for s in specs})
+    t0 = time.perf_counter()
+    predictions = []
+    for spec in specs:
+        eps = episodes[spec.name]
+        it = [(ep, i) for ep in eps for i in range(len(ep))]
+        segments = {id(ep): _segments(ep) for ep in eps}
         if progress:
             from tqdm import tqdm
 
             it = tqdm(it, desc=f"evaluate {spec.name}", unit="frame")
+        if hasattr(est, "reset"):
+            est.reset()
         for ep, i in it:
             truth = ep.truth(i)
             if truth is None:
@@ -78,30 +154,28 @@ def evaluate_workspace(
                 )
             _check_truth(truth, ep.path, f"frames[{i}].truth")
             status = est.assess(ep.images(i), task=spec.name)
-            ev.process(spec.name, ep.split, truth, status)
+            seg = segments[id(ep)]
+            ev.process(spec.name, ep.split, truth, status, seg[i] if seg else None)
             predictions.append(
                 {
                     "episode": str(ep.root.relative_to(ws.root)),
                     "frame": i,
                     "split": ep.split,
                     "truth_success": bool(truth["success"]),
+                    "segment": seg[i] if seg else None,
                     **status.to_dict(),
                 }
             )
-            n_frames += 1
-    elapsed = time.perf_counter() - t0
-    result = ev.evaluate()
-    write_json(ws.evaluation / "predictions.json", predictions, indent=None)
-    doc = update_metrics(
-        ws.metrics_json,
-        profile=profile or ws.check().get("profile", "quick"),
-        success_f1=result["success_f1"],
-        position_error_px=result["position_error_px"],
-        orientation_error_rad=result["orientation_error_rad"],
-        evaluation_details=result["details"],
-        assess_s_per_frame={"all": elapsed / max(1, n_frames)},
-    )
-    return doc
+    return ev.evaluate(), predictions, time.perf_counter() - t0
+
+
+def _segments(ep) -> list[str] | None:
+    """The episode's per-frame segment names (the simulator's ``segments``), if it has
+    one string per frame; None otherwise (a user's own recording)."""
+    seg = ep.meta.get("segments")
+    if isinstance(seg, list) and len(seg) == len(ep) and all(isinstance(s, str) for s in seg):
+        return seg
+    return None
 
 
 def _check_truth(truth: dict, path: Path, where: str) -> None:

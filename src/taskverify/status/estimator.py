@@ -83,6 +83,7 @@ from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
 BACKENDS = ("auto", "torch", "onnx")
+SUCCESS_SOURCES = ("verifier", "detector")
 APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' final approach
 
 
@@ -108,6 +109,10 @@ class TaskStatusEstimator:
         Tasks whose finished state hides the object (see the module docstring).
     approach_gate : bool
         Disbelieve a success claim whose object is short of the goal (module docstring).
+    verifier : VerifierModel, optional
+        The success verifier (:mod:`taskverify.models.verifier`): when given, it judges
+        success from crops around the detected target, in place of the detector's success
+        class and the hidden-object rule.
     """
 
     def __init__(
@@ -122,6 +127,7 @@ class TaskStatusEstimator:
         static_target: bool = False,
         hides_object: Mapping[str, bool] | None = None,
         approach_gate: bool = True,
+        verifier=None,
     ):
         self.detector = detector
         self.regressor = regressor
@@ -133,6 +139,7 @@ class TaskStatusEstimator:
         self.static_target = bool(static_target)
         self.hides_object = {t: bool(v) for t, v in (hides_object or {}).items()}
         self.approach_gate = bool(approach_gate)
+        self.verifier = verifier
         self._approach = {t: approach_axis(p) for t, p in self.promps.items()}
         self._targets: dict[str, list[Pose2D]] = {}
 
@@ -147,6 +154,7 @@ class TaskStatusEstimator:
         model_dir: str | os.PathLike,
         device: str = "cpu",
         backend: str = "auto",
+        success_source: str | None = None,
         **overrides: Any,
     ) -> TaskStatusEstimator:
         """Load a model folder written by ``taskverify train`` (see :mod:`.bundle`).
@@ -214,7 +222,21 @@ class TaskStatusEstimator:
             def regressor(image, boxes, classes):
                 return predict_poses(reg, image, boxes, classes)
 
+        verifier = None
+        source = success_source or man.get("success_source", "detector")
+        if source not in SUCCESS_SOURCES:
+            raise InputError(
+                None, f"unknown success source {source!r}; known: {SUCCESS_SOURCES}", "success"
+            )
+        if source == "verifier":
+            from taskverify.models.verifier import VerifierModel
+
+            verifier = VerifierModel.load(root / "verifier", device=device)
+            missing = [t for t in man["tasks"] if t not in verifier.tasks]
+            if missing:
+                raise InputError(root / "verifier", f"has no output for tasks {missing}")
         kw = {
+            "verifier": verifier,
             "success_threshold": man["success_threshold"],
             "detection_threshold": man["detection_threshold"],
             "hides_object": man["success_hides_object"],
@@ -246,12 +268,21 @@ class TaskStatusEstimator:
         rel = self._relative_position(task, obj, tgt) if obj and tgt else None
         where = {"object_position": o3, "target_position": t3}
         gate = self.approach_gate
-        # A hidden-object task's object seen at its goal is what sticks out of the target
-        # (a peg's top above its hole), not evidence against the success (module docstring).
-        success = self._success_score(per_cam, hides and not (gate and self.at_goal(task, rel)))
-        if success >= self.success_threshold and not (
-            gate and not hides and self.short_of_goal(task, rel)
-        ):
+        if self.verifier is not None:
+            imgs = dict(zip(names, images, strict=True))
+            verdict = self._verify(spec, per_cam, imgs)
+            success = 0.0 if verdict is None else verdict
+            believed = not (gate and self.short_of_goal(task, rel))
+        else:
+            # A hidden-object task's object seen at its goal is what sticks out of the
+            # target (a peg's top above its hole), not evidence against the success.
+            success = self._success_score(
+                per_cam, hides and not (gate and self.at_goal(task, rel))
+            )
+            verdict = success
+            believed = not (gate and not hides and self.short_of_goal(task, rel))
+        where["success_probability"] = verdict
+        if success >= self.success_threshold and believed:
             # The poses, where the object and target are also detected, go along: a
             # controller that has not yet reached its goal may want to check the claim.
             return TaskStatus(Status.SUCCESS, success, task, obj, tgt, rel, 1.0, per_cam, **where)
@@ -259,6 +290,35 @@ class TaskStatusEstimator:
             return TaskStatus(Status.UNKNOWN, 0.0, task, obj, tgt, detections=per_cam, **where)
         phase = self._phase(task, rel)
         return TaskStatus(Status.IN_PROGRESS, conf, task, obj, tgt, rel, phase, per_cam, **where)
+
+    def _verify(self, spec: TaskSpec, per_cam, images) -> float | None:
+        """The verifier's probability from a crop around the target in every camera that
+        detects it (None when none does: nothing to judge)."""
+        from taskverify.models.verifier import crop, target_window
+
+        crops = []
+        for cam, dets in per_cam.items():
+            box = self._target_box(spec, dets)
+            if box is None:
+                continue
+            window = target_window(box, self.verifier.context)
+            crops.append(crop(images[cam], window, self.verifier.crop_size))
+        return self.verifier.probability(spec.name, crops)
+
+    def _target_box(self, spec: TaskSpec, dets: list[Detection]) -> np.ndarray | None:
+        """The box the verifier's window is made around: the best target detection (of a
+        merged task's two best part detections, the lower one: the object is held above),
+        else the best success detection; None when neither is seen."""
+        if spec.merged:
+            parts = sorted((d for d in dets if d.label == "object"), key=lambda d: -d.score)
+            if parts:
+                return max(parts[:2], key=lambda d: d.center[1]).box
+        else:
+            tgts = [d for d in dets if d.label == "target"]
+            if tgts:
+                return max(tgts, key=lambda d: d.score).box
+        succ = [d for d in dets if d.label == "success" and d.score >= self.detection_threshold]
+        return max(succ, key=lambda d: d.score).box if succ else None
 
     # ------------------------------------------------------------------ steps
     def _check_frames(self, frames, task) -> tuple[list[str], list[np.ndarray]]:

@@ -140,6 +140,53 @@ def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
     return ProMP(3, n_basis=n_basis).fit([trajs[i] for i in keep], [phases[i] for i in keep])
 
 
+def verifier_holdout(specs: Sequence[TaskSpec], seed: int) -> dict[str, str]:
+    """Per task, the learned instance the verifier is calibrated on instead of trained on:
+    the ``seed``-th of its learned instances by name (none for a task with one)."""
+    out = {}
+    for spec in specs:
+        names = sorted(i.name for i in spec.instances_in("learned"))
+        if len(names) > 1:
+            out[spec.name] = names[seed % len(names)]
+    return out
+
+
+def train_success_verifier(
+    ws: Workspace, specs: Sequence[TaskSpec], cfg: Config, folder: Path, progress=None
+) -> dict:
+    """Build the verifier's crop sources from the workspace, train it and save it to
+    ``folder`` (see :mod:`taskverify.models.verifier`, :mod:`taskverify.synth.verdicts`)."""
+    from taskverify.models.train import _torch_settings, resolve_device
+    from taskverify.models.verifier import train_verifier as _train_verifier
+    from taskverify.synth.sources import load_task_sources
+    from taskverify.synth.verdicts import CropRenderer, crop_sources
+
+    sources = []
+    for spec in specs:
+        sources += crop_sources(ws, spec, load_task_sources(ws, spec))
+    tc = cfg.train
+    renderer = CropRenderer(
+        {s.name: s for s in specs}, recolor=tc.verifier_recolor_probability, seed=cfg.seed
+    )
+    device = str(resolve_device(tc.device))
+    with _torch_settings(tc.threads, deterministic=device == "cpu"):
+        model, stats = _train_verifier(
+            sources,
+            renderer.render,
+            [s.name for s in specs],
+            steps=tc.verifier_steps,
+            batch=tc.verifier_batch,
+            lr=tc.verifier_lr,
+            seed=cfg.seed,
+            holdout=verifier_holdout(specs, cfg.seed),
+            device=device,
+            progress=progress,
+        )
+    model.net.to("cpu")
+    model.save(folder, extra={"seed": cfg.seed, "stats": stats})
+    return stats
+
+
 def train_stage(
     ws: Workspace, specs: Sequence[TaskSpec], cfg: Config, progress: bool | None = None
 ) -> dict:
@@ -177,6 +224,8 @@ def train_stage(
         progress=progress,
     )
     t2 = time.perf_counter()
+    verifier_stats = train_success_verifier(ws, specs, cfg, ws.models / "verifier", progress)
+    t2v = time.perf_counter()
     hidden = success_object_scores(det.model, ws, specs)
     promps = {s.name: fit_task_promp(ws, s) for s in specs}
     cameras = {s.name: read_cameras(ws.cameras_json(s.name)) for s in specs}
@@ -193,6 +242,7 @@ def train_stage(
             "seed": cfg.seed,
             "success_object_score": hidden,
             "success_hides_object": {t: v < HIDDEN_OBJECT_SCORE for t, v in hidden.items()},
+            "success_source": cfg.status.success_source,
         },
     )
     t3 = time.perf_counter()
@@ -205,6 +255,8 @@ def train_stage(
     stats = {
         "detector_s": t1 - t0,
         "regressor_s": t2 - t1,
+        "verifier_s": t2v - t2,
+        "verifier": {k: v for k, v in verifier_stats.items() if k != "sources"},
         "export_s": export_s,
         "success_object_score": hidden,
         "detector": _last(det),

@@ -1,0 +1,385 @@
+"""The success verifier: a small CNN that judges, from a full-resolution crop around the
+target in every camera, whether the task is done.
+
+The paper decides success with a Faster R-CNN class of its own ("the successful outcome"),
+scored at the detector's internal resolution on the whole frame. That class fires on what
+*looks like* the finished assembly: an object held at, over or beside its target. The
+verifier looks only at the target's neighbourhood, at the camera's own resolution, and is
+trained on exactly those near misses (see :mod:`taskverify.models.verifier_data`), so it
+learns the few pixels that tell a peg in its hole from a peg on the hole's rim.
+
+Contract:
+
+* a *window* is ``(cx, cy, side)`` in image pixels: a square of ``side`` around the target;
+  :func:`target_window` makes it from a box (``CONTEXT`` times the box's longer side);
+* :func:`crop` resamples a window to ``crop x crop`` pixels (``uint8``, RGB);
+* :class:`SuccessVerifier` maps crops ``(N, 3, crop, crop)`` in [0, 1] and task indices
+  ``(N,)`` to logits ``(N,)``; the cameras of one frame are fused by the mean of their
+  logits, then calibrated per task by ``sigmoid(a * mean + b)`` (Platt scaling, fitted on
+  held-out demonstrations by :func:`fit_platt`);
+* :class:`VerifierModel` is the loaded folder: weights (safetensors), ``verifier.json``
+  (tasks, crop size, context, calibration), and ``probability(task, crops)``.
+
+See ``docs/method.md`` (*Success verification*) for how the training set is made.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from taskverify.dataset.io import read_json, write_bytes, write_json
+from taskverify.errors import InputError
+
+FORMAT = "taskverify-verifier"
+VERSION = 1
+WEIGHTS = "model.safetensors"
+CONFIG = "verifier.json"
+CROP = 96  # crop side in pixels fed to the network
+CONTEXT = 2.4  # window side / the target box's longer side: the target and what stands on it
+MIN_WINDOW_PX = 16.0  # a window smaller than this says nothing; it is not cropped
+
+
+def target_window(box: Sequence[float], context: float = CONTEXT) -> tuple[float, float, float]:
+    """The square window ``(cx, cy, side)`` around a box ``(x0, y0, x1, y1)``, pixels."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    side = context * max(x1 - x0, y1 - y0, 1.0)
+    return (x0 + x1) / 2.0, (y0 + y1) / 2.0, side
+
+
+def crop(image: np.ndarray, window: Sequence[float], size: int = CROP) -> np.ndarray:
+    """Resample ``window`` of ``image`` (H, W, 3) uint8 to (size, size, 3) uint8.
+
+    The window is rounded to whole pixels (half a pixel of shift, well under what the
+    training's window jitter varies); pixels outside the image repeat its border, so a
+    target near the edge keeps its look. Area interpolation when shrinking (no aliasing).
+    """
+    cx, cy, side = (float(v) for v in window)
+    half = max(side, 2.0) / 2.0
+    x0, y0 = int(round(cx - half)), int(round(cy - half))
+    n = max(2, int(round(2 * half)))
+    h, w = image.shape[:2]
+    pad = max(0, -x0, -y0, x0 + n - w, y0 + n - h)
+    src = image
+    if pad:
+        src = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    patch = src[y0 + pad : y0 + pad + n, x0 + pad : x0 + pad + n]
+    interp = cv2.INTER_AREA if n > size else cv2.INTER_LINEAR
+    return cv2.resize(patch, (size, size), interpolation=interp)
+
+
+def to_tensor(crops: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
+    """(N, S, S, 3) uint8 -> (N, 3, S, S) float in [0, 1]."""
+    arr = np.ascontiguousarray(np.stack(list(crops)) if not isinstance(crops, np.ndarray) else crops)
+    return torch.from_numpy(arr).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+class SuccessVerifier(nn.Module):
+    """A small CNN over target crops with one logit per task.
+
+    Four stride-2 convolutions (each 3x3 but the first 5x5, batch norm, ReLU) take a
+    ``crop``-pixel crop to a ``crop / 16`` grid, which a 1x1 convolution thins and a linear
+    layer reads *whole*: where the object stands on the target is the answer, so the
+    features are not pooled away. One shared trunk learns from every task; each task has
+    its own output.
+
+    Parameters
+    ----------
+    tasks : sequence of str
+        Task names, in the order of the output logits.
+    crop : int
+        Input side in pixels (a multiple of 16).
+    widths : four ints
+        Channels of the four convolutions.
+    """
+
+    def __init__(self, tasks: Sequence[str], crop: int = CROP, widths=(32, 48, 64, 96)):
+        super().__init__()
+        if crop % 16:
+            raise ValueError(f"crop must be a multiple of 16, got {crop}")
+        self.tasks = list(tasks)
+        self.crop = int(crop)
+        layers: list[nn.Module] = []
+        c_in = 3
+        for i, c in enumerate(widths):
+            k = 5 if i == 0 else 3
+            layers += [
+                nn.Conv2d(c_in, c, k, stride=2, padding=k // 2, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(inplace=True),
+            ]
+            c_in = c
+        layers += [nn.Conv2d(c_in, 32, 1), nn.ReLU(inplace=True)]
+        self.features = nn.Sequential(*layers)
+        grid = crop // 16
+        self.head = nn.Sequential(
+            nn.Flatten(),
+            nn.Dropout(0.3),
+            nn.Linear(32 * grid * grid, 128),
+            nn.ReLU(inplace=True),
+            nn.Linear(128, len(self.tasks)),
+        )
+
+    def forward(self, crops: torch.Tensor, task_index: torch.Tensor) -> torch.Tensor:
+        """Logits (N,) of crops (N, 3, crop, crop) in [0, 1] for their tasks (N,) int."""
+        x = (crops - 0.5) / 0.25
+        out = self.head(self.features(x))
+        return out.gather(1, task_index.long().view(-1, 1)).squeeze(1)
+
+
+def fit_platt(logits: np.ndarray, labels: np.ndarray, iters: int = 200) -> tuple[float, float]:
+    """Platt scaling: ``(a, b)`` minimising the log loss of ``sigmoid(a * logit + b)``.
+
+    Where one class is absent, or the fit would invert the ranking (``a <= 0``), the
+    identity ``(1, 0)`` is returned: the network's own probability is kept.
+    """
+    z = np.asarray(logits, float)
+    y = np.asarray(labels, float)
+    if z.size == 0 or y.min() == y.max():
+        return 1.0, 0.0
+    # Platt's smoothed targets keep a separable set from driving a to infinity
+    n_pos, n_neg = float(y.sum()), float((1 - y).sum())
+    t = np.where(y > 0.5, (n_pos + 1) / (n_pos + 2), 1.0 / (n_neg + 2))
+    from scipy.optimize import minimize
+
+    def loss(p):
+        s = p[0] * z + p[1]
+        return float(np.mean(np.logaddexp(0.0, s) - t * s))
+
+    res = minimize(loss, np.array([1.0, 0.0]), method="L-BFGS-B", options={"maxiter": iters})
+    a, b = (float(v) for v in res.x)
+    if not (np.isfinite(a) and np.isfinite(b)) or a <= 0:
+        return 1.0, 0.0
+    return a, b
+
+
+class VerifierModel:
+    """A trained verifier: the network, its crop settings and per-task calibration."""
+
+    def __init__(
+        self,
+        net: SuccessVerifier,
+        calibration: Mapping[str, tuple[float, float]],
+        context: float = CONTEXT,
+        device: str | torch.device = "cpu",
+    ):
+        self.net = net.eval().to(device)
+        self.device = torch.device(device)
+        self.tasks = list(net.tasks)
+        self.crop_size = net.crop
+        self.context = float(context)
+        self.calibration = {t: (float(a), float(b)) for t, (a, b) in calibration.items()}
+
+    def logits(self, task: str, crops: Sequence[np.ndarray]) -> np.ndarray:
+        """Raw logits (N,) of N crops (S, S, 3) uint8 of one task."""
+        if not len(crops):
+            return np.zeros(0)
+        idx = torch.full((len(crops),), self.tasks.index(task), dtype=torch.long)
+        with torch.no_grad():
+            out = self.net(to_tensor(crops).to(self.device), idx.to(self.device))
+        return out.cpu().numpy().astype(float)
+
+    def probability(self, task: str, crops: Sequence[np.ndarray]) -> float | None:
+        """The calibrated probability that ``task`` is done, from one crop per camera; None
+        without any crop (nothing to judge)."""
+        if task not in self.tasks:
+            raise InputError(None, f"the verifier knows {self.tasks}, not {task!r}", "task")
+        if not len(crops):
+            return None
+        z = float(np.mean(self.logits(task, crops)))
+        a, b = self.calibration.get(task, (1.0, 0.0))
+        return float(1.0 / (1.0 + np.exp(-(a * z + b))))
+
+    # ------------------------------------------------------------------ files
+    def save(self, folder: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> None:
+        """Write ``model.safetensors`` then ``verifier.json`` (the commit point)."""
+        from safetensors.torch import save
+
+        root = Path(folder)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.net.state_dict().items()}
+        write_bytes(root / WEIGHTS, save(state))
+        write_json(
+            root / CONFIG,
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "tasks": self.tasks,
+                "crop": self.crop_size,
+                "context": self.context,
+                "calibration": {t: list(ab) for t, ab in self.calibration.items()},
+                **dict(extra or {}),
+            },
+        )
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike, device: str = "cpu") -> VerifierModel:
+        """Load a folder :meth:`save` wrote; InputError naming the file on anything else."""
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+
+        root = Path(folder)
+        cfg_path, w_path = root / CONFIG, root / WEIGHTS
+        for p in (cfg_path, w_path):
+            if not p.is_file():
+                raise InputError(p, "missing: not a trained verifier (run `taskverify train`)")
+        cfg = read_json(cfg_path)
+        if not isinstance(cfg, dict) or cfg.get("format") != FORMAT:
+            raise InputError(cfg_path, f"not a {FORMAT} file", "format")
+        if cfg.get("version") != VERSION:
+            raise InputError(cfg_path, f"unsupported version {cfg.get('version')!r}", "version")
+        tasks = cfg.get("tasks")
+        if not (isinstance(tasks, list) and tasks and all(isinstance(t, str) for t in tasks)):
+            raise InputError(cfg_path, "expected a list of task names", "tasks")
+        size, context = cfg.get("crop"), cfg.get("context")
+        if not (isinstance(size, int) and 16 <= size <= 512 and size % 16 == 0):
+            raise InputError(cfg_path, f"expected a multiple of 16 in [16, 512], got {size!r}", "crop")
+        if not (isinstance(context, int | float) and 1.0 <= context <= 10.0):
+            raise InputError(cfg_path, f"expected a number in [1, 10], got {context!r}", "context")
+        cal = cfg.get("calibration", {})
+        ok = isinstance(cal, dict) and all(
+            t in tasks
+            and isinstance(v, list)
+            and len(v) == 2
+            and all(isinstance(x, int | float) and np.isfinite(x) for x in v)
+            for t, v in cal.items()
+        )
+        if not ok:
+            raise InputError(cfg_path, "expected task -> [a, b]", "calibration")
+        net = SuccessVerifier(tasks, crop=size)
+        try:
+            state = load_file(str(w_path))
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise InputError(w_path, f"unreadable weights: {exc}") from exc
+        expected = net.state_dict()
+        if set(state) != set(expected) or any(
+            tuple(state[k].shape) != tuple(v.shape) for k, v in expected.items()
+        ):
+            raise InputError(w_path, "weights do not fit the verifier its config describes")
+        net.load_state_dict(state)
+        return cls(net, {t: tuple(v) for t, v in cal.items()}, float(context), device)
+
+
+# ------------------------------------------------------------------------------ training
+def train_verifier(
+    sources: Sequence[Any],
+    render,
+    tasks: Sequence[str],
+    steps: int = 1500,
+    batch: int = 64,
+    lr: float = 2e-3,
+    seed: int = 0,
+    holdout: Mapping[str, str] | None = None,
+    device: str = "cpu",
+    progress: bool | None = None,
+    crop: int = CROP,
+) -> tuple[VerifierModel, dict[str, Any]]:
+    """Train a verifier on crop sources and calibrate it on held-out instances.
+
+    Parameters
+    ----------
+    sources : sequence of objects with ``label`` (0 or 1), ``task``, ``instance``
+        (:class:`taskverify.synth.verdicts.CropSource`).
+    render : callable ``(source, rng) -> (S, S, 3) uint8``
+        Draws one augmented crop (:meth:`taskverify.synth.verdicts.CropRenderer.render`).
+    tasks : task names, the network's outputs in this order.
+    steps, batch, lr : the AdamW schedule (cosine decay to 5 % of ``lr``); each batch
+        holds done and not-done crops of one task in equal numbers.
+    seed : int
+    holdout : dict task -> instance, optional
+        Sources of these instances are not trained on; the per-task Platt calibration is
+        fitted on their crops (one camera each, unaugmented windows but for the photometric
+        noise), so the probability is calibrated on parts the network never saw. A task
+        without a held-out instance keeps the identity calibration.
+    crop : int
+        The crops' side (what ``render`` draws), a multiple of 16.
+
+    Returns
+    -------
+    (VerifierModel, stats)
+        ``stats``: ``seconds``, ``steps``, ``loss`` (the mean of the last 100 steps),
+        ``sources`` per task and label, ``calibration``.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    holdout = dict(holdout or {})
+    tasks = list(tasks)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 4242])
+    train = [s for s in sources if holdout.get(s.task) != s.instance]
+    pools: dict[tuple[int, int], list] = {}
+    for s in train:
+        pools.setdefault((tasks.index(s.task), int(s.label)), []).append(s)
+    usable = sorted({t for t, _ in pools if (t, 0) in pools and (t, 1) in pools})
+    if not usable:
+        raise InputError(None, "no task has both done and not-done crops to learn from")
+    net = SuccessVerifier(tasks, crop=crop).to(device)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, steps) / steps))
+    )
+    losses: list[float] = []
+    bar = None
+    if progress or (progress is None and _tty()):
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc="train verifier", unit="step")
+    net.train()
+    for _ in range(steps):
+        t = usable[int(rng.integers(len(usable)))]
+        half = batch // 2
+        picks = [
+            (s, lab)
+            for lab in (0, 1)
+            for s in (pools[(t, lab)][i] for i in rng.integers(len(pools[(t, lab)]), size=half))
+        ]
+        x = to_tensor([render(s, rng) for s, _ in picks]).to(device)
+        y = torch.tensor([lab for _, lab in picks], dtype=torch.float32, device=device)
+        idx = torch.full((len(picks),), t, dtype=torch.long, device=device)
+        loss = nn.functional.binary_cross_entropy_with_logits(net(x, idx), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    model = VerifierModel(net, {}, device=device)
+    calibration = {}
+    for task, inst in holdout.items():
+        held = [s for s in sources if s.task == task and s.instance == inst]
+        if not held:
+            continue
+        crng = np.random.default_rng([seed, 777])
+        z = model.logits(task, [render(s, crng) for s in held])
+        calibration[task] = fit_platt(z, np.array([s.label for s in held]))
+    model.calibration = calibration
+    counts: dict[str, dict[str, int]] = {}
+    for s in train:
+        c = counts.setdefault(s.task, {})
+        c[s.kind] = c.get(s.kind, 0) + 1
+    stats = {
+        "seconds": time.perf_counter() - t0,
+        "steps": steps,
+        "loss": float(np.mean(losses[-100:])) if losses else None,
+        "sources": counts,
+        "holdout": holdout,
+        "calibration": {t: list(v) for t, v in calibration.items()},
+    }
+    return model, stats
+
+
+def _tty() -> bool:
+    import sys
+
+    return sys.stderr.isatty()

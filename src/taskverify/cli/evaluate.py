@@ -44,7 +44,6 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from taskverify.evaluation import evaluate_workspace
-
     from taskverify.status import TaskStatusEstimator
 
     ws = Workspace(Path(args.dir))

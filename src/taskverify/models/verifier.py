@@ -78,7 +78,8 @@ def crop(image: np.ndarray, window: Sequence[float], size: int = CROP) -> np.nda
 
 def to_tensor(crops: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:
     """(N, S, S, 3) uint8 -> (N, 3, S, S) float in [0, 1]."""
-    arr = np.ascontiguousarray(np.stack(list(crops)) if not isinstance(crops, np.ndarray) else crops)
+    arr = crops if isinstance(crops, np.ndarray) else np.stack(list(crops))
+    arr = np.ascontiguousarray(arr)
     return torch.from_numpy(arr).permute(0, 3, 1, 2).float().div_(255.0)
 
 
@@ -240,7 +241,9 @@ class VerifierModel:
             raise InputError(cfg_path, "expected a list of task names", "tasks")
         size, context = cfg.get("crop"), cfg.get("context")
         if not (isinstance(size, int) and 16 <= size <= 512 and size % 16 == 0):
-            raise InputError(cfg_path, f"expected a multiple of 16 in [16, 512], got {size!r}", "crop")
+            raise InputError(
+                cfg_path, f"expected a multiple of 16 in [16, 512], got {size!r}", "crop"
+            )
         if not (isinstance(context, int | float) and 1.0 <= context <= 10.0):
             raise InputError(cfg_path, f"expected a number in [1, 10], got {context!r}", "context")
         cal = cfg.get("calibration", {})

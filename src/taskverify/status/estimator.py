@@ -276,9 +276,7 @@ class TaskStatusEstimator:
         else:
             # A hidden-object task's object seen at its goal is what sticks out of the
             # target (a peg's top above its hole), not evidence against the success.
-            success = self._success_score(
-                per_cam, hides and not (gate and self.at_goal(task, rel))
-            )
+            success = self._success_score(per_cam, hides and not (gate and self.at_goal(task, rel)))
             verdict = success
             believed = not (gate and not hides and self.short_of_goal(task, rel))
         where["success_probability"] = verdict

@@ -62,6 +62,7 @@ INT_MINIMUM = {
             "regressor_head_dim",
             "verifier_steps",
             "verifier_batch",
+            "verifier_bank",
             "val_every",
             "checkpoint_every",
             "goal_window",
@@ -292,6 +293,11 @@ class TrainConfig:
     verifier_batch: int = 64  # crops per step, half done and half not, of one task
     verifier_lr: float = 2e-3  # AdamW, cosine decay
     verifier_recolor_probability: float = 0.5  # a crop's hue turned at random
+    verifier_restyle_probability: float = 0.0  # a pasted part recoloured or retextured
+    verifier_holdout: bool = True  # calibrate on one learned instance, not trained on
+    verifier_bank: int = 2000  # crops rendered per task and label, drawn from at each step
+    verifier_widths: tuple[int, ...] = (32, 48, 64, 96)
+    verifier_context: float = 2.4  # window side / the target box's longer side
     optimizer: str = "sgd"
     momentum: float = 0.9
     weight_decay: float = 5e-4

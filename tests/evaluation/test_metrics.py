@@ -71,3 +71,49 @@ def test_evaluator_tables():
     assert out["orientation_error_rad"]["insertion"]["learned"] == pytest.approx(0.05)
     d = out["details"]["insertion"]["learned"]
     assert d["localised_fraction"] == pytest.approx(0.5)  # the false success localised nothing
+
+
+def test_the_judgment_per_segment_auc_calibration_and_the_spread_over_models():
+    from sklearn.metrics import roc_auc_score
+
+    from taskverify.evaluation.protocol import spread
+
+    spec = load_task("insertion")
+    rng = np.random.default_rng(3)
+    results = []
+    for shift in (0.0, 0.1):
+        ev = StatusEvaluator({"insertion": spec})
+        ps, ts = [], []
+        for i in range(40):
+            done = i % 2 == 0
+            p = float(np.clip(rng.normal(0.7 if done else 0.3, 0.2) + shift, 0, 1))
+            seg = "hold" if done else ("hover" if i % 4 == 1 else "transit")
+            kind = "success" if p >= 0.5 else "in_progress"
+            status = TaskStatus(kind, p, "insertion", success_probability=p)
+            ev.process("insertion", "learned", {"success": done, "views": {}}, status, seg)
+            ps.append(p)
+            ts.append(done)
+        ev.process(  # nothing judged: counts as probability 0
+            "insertion", "learned", {"success": False, "views": {}},
+            TaskStatus("unknown", 0.0, "insertion"), "transit",
+        )  # fmt: skip
+        ps.append(0.0)
+        ts.append(False)
+        out = ev.evaluate()
+        d = out["details"]["insertion"]["learned"]
+        assert d["success_auc"] == pytest.approx(roc_auc_score(ts, ps))
+        assert d["unjudged_fraction"] == pytest.approx(1 / 41)
+        hover = d["segments"]["hover (not)"]
+        assert hover["frames"] == 10
+        assert hover["judged_success"] == pytest.approx(
+            np.mean([p >= 0.5 for i, p in enumerate(ps[:40]) if i % 4 == 1])
+        )
+        results.append(out)
+    s = spread(results)
+    f1s = [r["success_f1"]["insertion"]["learned"] for r in results]
+    cell = s["success_f1"]["insertion"]["learned"]
+    assert cell["mean"] == pytest.approx(np.mean(f1s)) and cell["std"] == pytest.approx(np.std(f1s))
+    assert s["segments"]["insertion"]["learned"]["hold (success)"]["values"] == [
+        r["details"]["insertion"]["learned"]["segments"]["hold (success)"]["judged_success"]
+        for r in results
+    ]

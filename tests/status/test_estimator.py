@@ -338,3 +338,46 @@ def test_static_target_median_rejects_one_bad_target_detection():
     current["base"] = wrong
     s = est.assess(frames(), task="insertion")
     np.testing.assert_allclose(s.relative_position, OBJ - TGT, atol=1e-6)
+
+
+class FakeVerifier:
+    """Answers ``p`` and records the crops it was given."""
+
+    context, crop_size = 2.4, 32
+
+    def __init__(self, p):
+        self.p, self.seen = p, []
+
+    def probability(self, task, crops):
+        self.seen.append(len(crops))
+        return None if not crops else self.p
+
+
+def test_the_verifier_judges_success_from_a_crop_per_camera_that_sees_the_target():
+    v = FakeVerifier(0.9)
+    est = make(
+        {c: scene_detections(c, success=0.95) for c in CAMS}, verifier=v, approach_gate=False
+    )
+    s = est.assess(frames())
+    assert s.status is Status.SUCCESS and s.success_probability == 0.9
+    assert v.seen == [2]
+    # the success class alone no longer decides: a confident one is overruled
+    v.p = 0.2
+    s = est.assess(frames())
+    assert s.status is Status.IN_PROGRESS and s.success_probability == 0.2
+    # one camera without the target: judged from the other one's crop
+    per_cam = {
+        "base": scene_detections("base", with_target=False),
+        "side": scene_detections("side"),
+    }
+    est = make(per_cam, verifier=v, approach_gate=False)
+    est.assess(frames())
+    assert v.seen[-1] == 1
+
+
+def test_an_undetected_target_is_unknown_never_a_confident_answer():
+    v = FakeVerifier(0.99)
+    per_cam = {c: scene_detections(c, with_target=False) for c in CAMS}
+    s = make(per_cam, verifier=v).assess(frames())
+    assert s.status is Status.UNKNOWN and s.success_probability is None and s.confidence == 0.0
+    assert v.seen == [0]

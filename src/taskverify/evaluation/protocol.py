@@ -90,6 +90,21 @@ def evaluate_workspace(
         "evaluation_details": result["details"],
         "assess_s_per_frame": {"all": seconds / n_frames},
     }
+    other = _other_source(ests[0])
+    if other is not None:
+        # the other success judgment on the same frames, side by side (first model only)
+        res, _, _ = _evaluate_one(other, ws, specs, episodes, progress)
+        mine = "verifier" if getattr(ests[0], "verifier", None) is not None else "detector"
+        sections["by_success_source"] = {
+            src: {
+                "success_f1": r["success_f1"],
+                "judgment": {
+                    t: {sp: _judgment_of(d) for sp, d in splits.items()}
+                    for t, splits in r["details"].items()
+                },
+            }
+            for src, r in ((mine, result), ("detector" if mine == "verifier" else "verifier", res))
+        }
     if len(results) > 1:
         sections["over_models"] = {
             "models": [str(p) for p in (models or [])],
@@ -97,6 +112,32 @@ def evaluate_workspace(
         }
     write_json(ws.evaluation / "predictions.json", predictions, indent=None)
     return update_metrics(ws.metrics_json, **sections)
+
+
+def _judgment_of(details: dict) -> dict:
+    keys = ("confusion", "success_auc", "calibration_error", "segments")
+    return {k: details[k] for k in keys if k in details}
+
+
+def _other_source(est):
+    """The same estimator judging success the other way (the verifier <-> the paper's
+    success class), where its model folder has both; None otherwise."""
+    import copy
+
+    verifier = getattr(est, "verifier", None)
+    if verifier is None:
+        folder = getattr(est, "model_dir", None)
+        if folder is None or not (Path(folder) / "verifier" / "verifier.json").is_file():
+            return None
+        from taskverify.models.verifier import VerifierModel
+
+        verifier = VerifierModel.load(Path(folder) / "verifier")
+        other = copy.copy(est)
+        other.verifier = verifier
+        return other
+    other = copy.copy(est)
+    other.verifier = None
+    return other
 
 
 def spread(results: Sequence[dict]) -> dict:

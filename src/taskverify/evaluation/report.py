@@ -111,12 +111,99 @@ def tables(metrics: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]
                 rows,
             )
         )
+    out += verdict_tables(metrics)
     timing = metrics.get("timing_s", {})
     if timing:
         out.append(
             ("Time per stage (seconds)", list(timing), [[f"{v:.0f}" for v in timing.values()]])
         )
     return out
+
+
+def verdict_tables(metrics: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The success judgment per task and split: confusion counts, precision, recall, F1,
+    ROC AUC and calibration error; then the fraction judged success per segment."""
+    details = metrics.get("evaluation_details", {})
+    rows, seg_rows = [], []
+    for task, splits in sorted(details.items()):
+        for split in ("learned", "novel", "all"):
+            d = splits.get(split)
+            if not isinstance(d, dict):
+                continue
+            c = d.get("confusion", {})
+            tp, fp, fn, tn = (int(c.get(k, 0)) for k in ("tp", "fp", "fn", "tn"))
+            prec = tp / (tp + fp) if tp + fp else None
+            rec = tp / (tp + fn) if tp + fn else None
+            f1 = metrics.get("success_f1", {}).get(task, {}).get(split)
+            rows.append(
+                [task, split, str(tp + fp + fn + tn), str(tp), str(fp), str(fn), str(tn)]
+                + [_fmt(v, 2) for v in (prec, rec, f1)]
+                + [_fmt(d.get("success_auc"), 3), _fmt(d.get("calibration_error"), 3)]
+            )
+            if split == "all":
+                for seg, v in sorted(d.get("segments", {}).items()):
+                    seg_rows.append(
+                        [task, seg, str(v.get("frames")), f"{v.get('judged_success', 0):.0%}"]
+                    )
+    out = []
+    if rows:
+        header = ["task", "split", "frames", "tp", "fp", "fn", "tn", "precision", "recall"]
+        header += ["F1", "ROC AUC", "calibration error"]
+        out.append(("Success judgment per frame", header, rows))
+    if seg_rows:
+        out.append(
+            (
+                "Frames judged success, per segment of the evaluation episodes (truth in brackets)",
+                ["task", "segment", "frames", "judged success"],
+                seg_rows,
+            )
+        )
+    return out
+
+
+def worst_verdicts(
+    ws: Workspace, predictions: list[dict], task: str, n: int = 3
+) -> np.ndarray | None:
+    """Rows of (base, side) overlays: the ``n`` most confident false successes, then the
+    ``n`` most confident false refusals (lowest success probability on a done frame)."""
+    import cv2
+
+    def prob(p):
+        v = p.get("success_probability")
+        return 0.0 if v is None else float(v)
+
+    mine = [p for p in predictions if p["task"] == task]
+    false_ok = sorted(
+        (p for p in mine if p["status"] == "success" and not p["truth_success"]), key=prob
+    )[::-1][:n]
+    false_no = sorted(
+        (p for p in mine if p["status"] != "success" and p["truth_success"]), key=prob
+    )[:n]
+    rows = []
+    for kind, picks in (("false success", false_ok), ("false refusal", false_no)):
+        for p in picks:
+            ep = Episode.load(
+                safe_relpath(ws.root, p["episode"], ws.evaluation / "predictions.json")
+            )
+            truth = ep.truth(p["frame"])
+            row = np.hstack([overlay(ep.image(p["frame"], c), p, c, truth) for c in ep.cameras])
+            text = (
+                f"{kind}: p = {prob(p):.2f}, {p.get('segment') or '?'}, "
+                f"{ep.instance} frame {p['frame']}"
+            )
+            cv2.rectangle(row, (0, row.shape[0] - 18), (row.shape[1], row.shape[0]), (0, 0, 0), -1)
+            cv2.putText(
+                row,
+                text,
+                (4, row.shape[0] - 5),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                (255, 255, 255),
+                1,
+                cv2.LINE_AA,
+            )
+            rows.append(row)
+    return np.vstack(rows) if rows else None
 
 
 def overlay(
@@ -430,6 +517,16 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
                     f"overlays_{task}.png",
                 )
             )
+        worst = worst_verdicts(ws, predictions, task)
+        if worst is not None:
+            write_image(out / f"verdicts_{task}.png", worst)
+            figures.append(
+                (
+                    f"{task}: the most confident false successes, then the most confident "
+                    "false refusals",
+                    f"verdicts_{task}.png",
+                )
+            )
         if trajectory_figure(ws, task, out / f"trajectories_{task}.png"):
             figures.append((f"{task}: trajectories and ProMP", f"trajectories_{task}.png"))
         shown = plan_updates_figure(ws, task, out / f"plan_{task}.png")
@@ -472,9 +569,48 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
             )
         )
     title = f"taskverify report ({metrics.get('profile', '?')} profile)"
+    tabs.insert(0, ("Run", ["what", "value"], _run_rows(ws, metrics)))
     write_text(out / "report.md", _markdown(title, tabs, figures))
     write_text(out / "index.html", _html(title, tabs, figures))
     return out / "index.html"
+
+
+def _run_rows(ws: Workspace, metrics: dict[str, Any]) -> list[list[str]]:
+    """Date, code version, profile and the model's thresholds, for the report's head."""
+    import datetime
+    import subprocess
+
+    rows = [["date", datetime.date.today().isoformat()]]
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            timeout=10,
+            check=False,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("taskverify")
+    except PackageNotFoundError:
+        ver = "?"
+    rows.append(["taskverify", f"{ver} ({commit})" if commit else ver])
+    rows.append(["profile", str(metrics.get("profile", "?"))])
+    man = ws.models / "estimator.json"
+    if man.is_file():
+        try:
+            doc = read_json(man)
+        except InputError:
+            doc = {}
+        if isinstance(doc, dict):
+            for key in ("success_source", "success_threshold", "detection_threshold"):
+                if key in doc:
+                    rows.append([key.replace("_", " "), str(doc[key])])
+    return rows
 
 
 def _markdown(title, tabs, figures) -> str:

@@ -108,6 +108,7 @@ class SuccessVerifier(nn.Module):
             raise ValueError(f"crop must be a multiple of 16, got {crop}")
         self.tasks = list(tasks)
         self.crop = int(crop)
+        self.widths = tuple(int(w) for w in widths)
         layers: list[nn.Module] = []
         c_in = 3
         for i, c in enumerate(widths):
@@ -214,6 +215,7 @@ class VerifierModel:
                 "version": VERSION,
                 "tasks": self.tasks,
                 "crop": self.crop_size,
+                "widths": list(self.net.widths),
                 "context": self.context,
                 "calibration": {t: list(ab) for t, ab in self.calibration.items()},
                 **dict(extra or {}),
@@ -256,7 +258,14 @@ class VerifierModel:
         )
         if not ok:
             raise InputError(cfg_path, "expected task -> [a, b]", "calibration")
-        net = SuccessVerifier(tasks, crop=size)
+        widths = cfg.get("widths")
+        if not (
+            isinstance(widths, list)
+            and len(widths) == 4
+            and all(isinstance(w, int) and 1 <= w <= 1024 for w in widths)
+        ):
+            raise InputError(cfg_path, f"expected four channel counts, got {widths!r}", "widths")
+        net = SuccessVerifier(tasks, crop=size, widths=widths)
         try:
             state = load_file(str(w_path))
         except (SafetensorError, OSError, ValueError) as exc:
@@ -283,6 +292,9 @@ def train_verifier(
     device: str = "cpu",
     progress: bool | None = None,
     crop: int = CROP,
+    bank: int = 2000,
+    widths: Sequence[int] = (32, 48, 64, 96),
+    context: float = CONTEXT,
 ) -> tuple[VerifierModel, dict[str, Any]]:
     """Train a verifier on crop sources and calibrate it on held-out instances.
 
@@ -303,6 +315,13 @@ def train_verifier(
         without a held-out instance keeps the identity calibration.
     crop : int
         The crops' side (what ``render`` draws), a multiple of 16.
+    bank : int
+        Crops rendered per task and label before training, drawn from at every step.
+    widths : four ints
+        The network's channels (:class:`SuccessVerifier`).
+    context : float
+        The windows' size relative to the target box (what the sources were made with);
+        saved with the model, so that the estimator crops alike.
 
     Returns
     -------
@@ -324,7 +343,7 @@ def train_verifier(
     usable = sorted({t for t, _ in pools if (t, 0) in pools and (t, 1) in pools})
     if not usable:
         raise InputError(None, "no task has both done and not-done crops to learn from")
-    net = SuccessVerifier(tasks, crop=crop).to(device)
+    net = SuccessVerifier(tasks, crop=crop, widths=widths).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, steps) / steps))
@@ -335,18 +354,26 @@ def train_verifier(
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc="train verifier", unit="step")
+    # A bank of rendered crops per task and label, drawn from at every step: rendering
+    # (pastes, photometric noise) costs as much as a training step, and each crop is seen
+    # a few times, mirrored at random.
+    banks = {
+        key: np.stack([render(pool[i], rng) for i in rng.integers(len(pool), size=bank)])
+        for key, pool in sorted(pools.items())
+        if key[0] in usable
+    }
     net.train()
+    half = batch // 2
     for _ in range(steps):
         t = usable[int(rng.integers(len(usable)))]
-        half = batch // 2
-        picks = [
-            (s, lab)
-            for lab in (0, 1)
-            for s in (pools[(t, lab)][i] for i in rng.integers(len(pools[(t, lab)]), size=half))
-        ]
-        x = to_tensor([render(s, rng) for s, _ in picks]).to(device)
-        y = torch.tensor([lab for _, lab in picks], dtype=torch.float32, device=device)
-        idx = torch.full((len(picks),), t, dtype=torch.long, device=device)
+        crops = np.concatenate(
+            [banks[(t, lab)][rng.integers(len(banks[(t, lab)]), size=half)] for lab in (0, 1)]
+        )
+        flip = rng.random(len(crops)) < 0.5
+        crops[flip] = crops[flip, :, ::-1]
+        x = to_tensor(crops).to(device)
+        y = torch.tensor([0.0] * half + [1.0] * half, device=device)
+        idx = torch.full((2 * half,), t, dtype=torch.long, device=device)
         loss = nn.functional.binary_cross_entropy_with_logits(net(x, idx), y)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -357,7 +384,7 @@ def train_verifier(
             bar.update(1)
     if bar is not None:
         bar.close()
-    model = VerifierModel(net, {}, device=device)
+    model = VerifierModel(net, {}, context=context, device=device)
     calibration = {}
     for task, inst in holdout.items():
         held = [s for s in sources if s.task == task and s.instance == inst]

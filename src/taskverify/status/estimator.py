@@ -245,6 +245,7 @@ class TaskStatusEstimator:
         est = cls(detector, regressor, specs, cams, promps, **kw)
         est.class_names = names
         est.backend = backend
+        est.model_dir = root
         return est
 
     # ------------------------------------------------------------------ assess

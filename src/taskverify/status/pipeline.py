@@ -161,12 +161,15 @@ def train_success_verifier(
     from taskverify.synth.sources import load_task_sources
     from taskverify.synth.verdicts import CropRenderer, crop_sources
 
+    tc = cfg.train
     sources = []
     for spec in specs:
-        sources += crop_sources(ws, spec, load_task_sources(ws, spec))
-    tc = cfg.train
+        sources += crop_sources(ws, spec, load_task_sources(ws, spec), tc.verifier_context)
     renderer = CropRenderer(
-        {s.name: s for s in specs}, recolor=tc.verifier_recolor_probability, seed=cfg.seed
+        {s.name: s for s in specs},
+        recolor=tc.verifier_recolor_probability,
+        seed=cfg.seed,
+        restyle=tc.verifier_restyle_probability,
     )
     device = str(resolve_device(tc.device))
     with _torch_settings(tc.threads, deterministic=device == "cpu"):
@@ -178,9 +181,12 @@ def train_success_verifier(
             batch=tc.verifier_batch,
             lr=tc.verifier_lr,
             seed=cfg.seed,
-            holdout=verifier_holdout(specs, cfg.seed),
+            holdout=verifier_holdout(specs, cfg.seed) if tc.verifier_holdout else None,
             device=device,
             progress=progress,
+            bank=tc.verifier_bank,
+            widths=tc.verifier_widths,
+            context=tc.verifier_context,
         )
     model.net.to("cpu")
     model.save(folder, extra={"seed": cfg.seed, "stats": stats})

@@ -36,7 +36,7 @@ import numpy as np
 from taskverify.dataset import Episode, Workspace, read_cameras, read_json, safe_relpath
 from taskverify.geometry import triangulate
 from taskverify.models.verifier import CONTEXT, CROP, MIN_WINDOW_PX, crop, target_window
-from taskverify.synth.compose import Cutout, paste
+from taskverify.synth.compose import Cutout, paste, recolored, retextured
 from taskverify.synth.real import _frame0_cutouts, pose_box
 from taskverify.synth.sources import TaskSources
 from taskverify.tasks import TaskSpec
@@ -74,16 +74,22 @@ class CropSource:
     label: int
     task: str
     instance: str
-    kind: str  # "hold", "capture", "approach", "near_miss", "alone"
+    kind: str  # "hold", "capture", "approach", "near_miss", "alone" (+ "_composite")
     target_xy: tuple[float, float] | None = None
     miss: NearMiss | None = None
+    camera: str = ""
+    target_pose: tuple[float, float, float, float] | None = None  # x, y, theta, scale
+    # cut-outs pasted first, (cut, x, y, rotation, scale): a composite on an empty scene
+    pastes: tuple = ()
 
 
-def _box_window(cut: Cutout, pose: dict, size) -> tuple[float, float, float] | None:
+def _box_window(
+    cut: Cutout, pose: dict, size, context: float = CONTEXT
+) -> tuple[float, float, float] | None:
     box = pose_box(cut, pose["x"], pose["y"], pose["theta"], pose.get("scale", 1.0), size)
     if box is None:
         return None
-    w = target_window(box, CONTEXT)
+    w = target_window(box, context)
     return w if w[2] >= MIN_WINDOW_PX else None
 
 
@@ -113,8 +119,11 @@ def _metric_axes(camera, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uv[0] / d, uv[1:] / d
 
 
-def crop_sources(ws: Workspace, spec: TaskSpec, src: TaskSources) -> list[CropSource]:
-    """Every done / not-done source of one task's learned instances (module docstring)."""
+def crop_sources(
+    ws: Workspace, spec: TaskSpec, src: TaskSources, context: float = CONTEXT
+) -> list[CropSource]:
+    """Every done / not-done source of one task's learned instances (module docstring);
+    windows ``context`` times the target box's longer side."""
     root = ws.extraction(spec.name)
     traj_path = root / "trajectories.json"
     traj = read_json(traj_path)
@@ -122,6 +131,8 @@ def crop_sources(ws: Workspace, spec: TaskSpec, src: TaskSources) -> list[CropSo
     cams = read_cameras(ws.cameras_json(spec.name))
     cuts = _frame0_cutouts(src)
     out: list[CropSource] = []
+    misses: dict[tuple[str, str], NearMiss] = {}  # (episode, camera)
+    scenes = _empty_scenes(ws, spec)
     for demo in traj.get("demos", []):
         inst = demo.get("instance")
         if inst not in learned:
@@ -130,6 +141,7 @@ def crop_sources(ws: Workspace, spec: TaskSpec, src: TaskSources) -> list[CropSo
         ep = Episode.load(safe_relpath(ws.root, rel, traj_path))
         frames = demo.get("frames", [])
         target_3d = _target_position(frames, cams)
+        descent = _descent_labels(frames, cams, target_3d, spec)
         for cam in ep.cameras:
             co, ct = cuts.get((rel, cam, "object")), cuts.get((rel, cam, "target"))
             if ct is None:
@@ -147,27 +159,43 @@ def crop_sources(ws: Workspace, spec: TaskSpec, src: TaskSources) -> list[CropSo
                     up,
                     side,
                 )
+                misses[(rel, cam)] = miss
             for fr in frames:
                 phase = fr.get("phase")
                 t = fr.get("views", {}).get(cam, {}).get("target")
                 if phase is None or not _tracked(t):
                     continue
+                label = None
                 if APPROACH_PHASE < phase < HOLD_PHASE:
-                    continue
+                    label = descent.get(int(fr["index"]))
+                    if label is None:
+                        continue
                 image = ep.image(int(fr["index"]), cam)
                 size = (image.shape[1], image.shape[0])
-                win = _box_window(ct, t, size)
+                win = _box_window(ct, t, size, context)
                 if win is None:
                     continue
                 txy = (float(t["x"]), float(t["y"]))
-                if phase >= HOLD_PHASE:
-                    out.append(CropSource(image, win, 1, spec.name, inst, "hold", txy))
+                pose = (txy[0], txy[1], float(t["theta"]), float(t.get("scale", 1.0)))
+                common = {"camera": cam, "target_pose": pose}
+                if label is not None:
+                    kind = "descent_done" if label else "descent"
+                    out.append(CropSource(image, win, label, spec.name, inst, kind, txy, **common))
                     continue
-                out.append(CropSource(image, win, 0, spec.name, inst, "approach", txy))
+                if phase >= HOLD_PHASE:
+                    out.append(CropSource(image, win, 1, spec.name, inst, "hold", txy, **common))
+                    continue
+                out.append(CropSource(image, win, 0, spec.name, inst, "approach", txy, **common))
                 o = fr["views"][cam].get("object")
                 if phase <= ALONE_PHASE and miss is not None and _clear_of(o, co, win, size):
-                    out.append(CropSource(image, win, 0, spec.name, inst, "alone", txy))
-                    out.append(CropSource(image, win, 0, spec.name, inst, "near_miss", txy, miss))
+                    out.append(CropSource(image, win, 0, spec.name, inst, "alone", txy, **common))
+                    out.append(
+                        CropSource(image, win, 0, spec.name, inst, "near_miss", txy, miss, **common)
+                    )
+        import os  # EXPERIMENT-ONLY
+
+        if not os.environ.get("TV_NO_COMPOSITES"):
+            out += _composites(spec, scenes, cuts, src, rel, inst, misses, out, context)
     for cap in traj.get("success", []):
         inst = cap.get("instance")
         if inst not in learned:
@@ -177,11 +205,131 @@ def crop_sources(ws: Workspace, spec: TaskSpec, src: TaskSources) -> list[CropSo
             for cam, v in fr.get("views", {}).items():
                 if not _tracked(v) or "box" not in v:
                     continue
-                win = target_window([float(b) for b in v["box"]], CONTEXT)
+                win = target_window([float(b) for b in v["box"]], context)
                 if win[2] < MIN_WINDOW_PX:
                     continue
                 image = ep.image(int(fr["index"]), cam)
-                out.append(CropSource(image, win, 1, spec.name, inst, "capture"))
+                out.append(CropSource(image, win, 1, spec.name, inst, "capture", camera=cam))
+    return out
+
+
+def _empty_scenes(ws: Workspace, spec: TaskSpec) -> dict[str, list[np.ndarray]]:
+    """Camera -> frames of the task's empty-scene captures (``recordings/<task>/background``)."""
+    from taskverify.dataset import find_episodes
+
+    out: dict[str, list[np.ndarray]] = {}
+    for ep in find_episodes(ws.episodes_dir(spec.name, "background")):
+        for i in range(len(ep)):
+            for cam in ep.cameras:
+                out.setdefault(cam, []).append(ep.image(i, cam))
+    return out
+
+
+COMPOSITES_PER_DEMO = 8  # target poses of a demonstration, per camera, composited
+
+
+def _composites(
+    spec: TaskSpec,
+    scenes: dict[str, list[np.ndarray]],
+    cuts: dict,
+    src: TaskSources,
+    episode: str,
+    inst: str,
+    misses: dict,
+    real: list[CropSource],
+    context: float = CONTEXT,
+) -> list[CropSource]:
+    """Composites on the empty-scene captures for one demonstration, per camera: the
+    target alone and with a near miss where the demonstration had it (its frame-0 cut-out
+    at a tracked pose), and the instance's success cut-outs at the same spots.
+
+    Where the object never leaves the target's neighbourhood (a large part, a short
+    approach), these are the only views of the target alone; done composites keep the
+    pasting itself from becoming a cue for "not done"."""
+    out: list[CropSource] = []
+    for cam, bgs in sorted(scenes.items()):
+        ct = cuts.get((episode, cam, "target"))
+        if ct is None or not bgs:
+            continue
+        miss = misses.get((episode, cam))
+        succ = [c for c in src.cutouts.get(("success", cam), []) if c.instance == inst]
+        poses = [
+            s
+            for s in real
+            if s.kind == "approach" and s.instance == inst and s.camera == cam and s.target_pose
+        ]
+        step = max(1, len(poses) // COMPOSITES_PER_DEMO)
+        for k, s in enumerate(poses[::step][:COMPOSITES_PER_DEMO]):
+            bg = bgs[k % len(bgs)]
+            x, y, theta, scale = s.target_pose
+            put = ((ct, x, y, theta - ct.theta, scale / max(ct.scale, 1e-6)),)
+            common = {"camera": cam, "target_pose": s.target_pose, "pastes": put}
+            kind = "alone_composite"
+            out.append(CropSource(bg, s.window, 0, spec.name, inst, kind, (x, y), **common))
+            if miss is not None:
+                kind = "near_miss_composite"
+                out.append(
+                    CropSource(bg, s.window, 0, spec.name, inst, kind, (x, y), miss, **common)
+                )
+            for c in succ:
+                box = pose_box(c, x, y, c.theta, c.scale, (bg.shape[1], bg.shape[0]))
+                if box is None:
+                    continue
+                win = target_window(box, context)
+                put_s = ((c, x, y, 0.0, 1.0),)
+                kind = "capture_composite"
+                out.append(CropSource(bg, win, 1, spec.name, inst, kind, camera=cam, pastes=put_s))
+    return out
+
+
+DESCENT_FAR = 1.5  # a descent frame this many depth tolerances from the hold: not done
+DESCENT_NEAR = 0.5  # and within this many (in every camera that sees it): done
+
+
+def _descent_labels(frames: list[dict], cams, target_3d, spec: TaskSpec) -> dict[int, int]:
+    """Frame index -> label for the demonstration's final descent (phase between
+    ``APPROACH_PHASE`` and ``HOLD_PHASE``), where the task finishes.
+
+    Per camera, the object's tracked centre is compared with its median over the hold
+    (phase >= ``HOLD_PHASE``), in units of the depth tolerance as that camera sees it at
+    the target (pixels per metre along the world's up): a frame farther than
+    ``DESCENT_FAR`` in any camera is not done (a peg entering its hole, a plier just over
+    its strip: the near misses a demonstration does show); one within ``DESCENT_NEAR`` in
+    every camera that tracks the object is done; the rest are left out. The comparison
+    is within one demonstration, so the parts' tracking offsets cancel.
+    """
+    if target_3d is None:
+        return {}
+    tol = spec.success.depth
+    hold: dict[str, np.ndarray] = {}
+    scale: dict[str, float] = {}
+    for cam in cams:
+        xy = [
+            (fr["views"][cam]["object"]["x"], fr["views"][cam]["object"]["y"])
+            for fr in frames
+            if (fr.get("phase") or 0.0) >= HOLD_PHASE
+            and _tracked(fr.get("views", {}).get(cam, {}).get("object"))
+        ]
+        if xy:
+            hold[cam] = np.median(np.asarray(xy, float), axis=0)
+            up, _ = _metric_axes(cams[cam], target_3d)
+            scale[cam] = max(float(np.linalg.norm(up)) * tol, 1.0)
+    out = {}
+    for fr in frames:
+        phase = fr.get("phase")
+        if phase is None or not APPROACH_PHASE < phase < HOLD_PHASE:
+            continue
+        ratios = []
+        for cam, ref in hold.items():
+            o = fr.get("views", {}).get(cam, {}).get("object")
+            if _tracked(o):
+                ratios.append(float(np.hypot(o["x"] - ref[0], o["y"] - ref[1])) / scale[cam])
+        if not ratios:
+            continue
+        if max(ratios) > DESCENT_FAR:
+            out[int(fr["index"])] = 0
+        elif max(ratios) < DESCENT_NEAR and len(ratios) == len(hold):
+            out[int(fr["index"])] = 1
     return out
 
 
@@ -244,17 +392,28 @@ class CropRenderer:
     seed : int
     """
 
-    def __init__(self, spec_of: dict, size: int = CROP, recolor: float = 0.5, seed: int = 0):
+    def __init__(
+        self,
+        spec_of: dict,
+        size: int = CROP,
+        recolor: float = 0.5,
+        seed: int = 0,
+        restyle: float = 0.0,
+    ):
         self.spec_of = spec_of
         self.size = int(size)
         self.recolor = float(recolor)
+        self.restyle = float(restyle)
         self._aug = _photometric(seed)
 
     def render(self, s: CropSource, rng: np.random.Generator) -> np.ndarray:
         """One (size, size, 3) uint8 crop of ``s``."""
         image = s.image
-        if s.miss is not None and s.target_xy is not None:
+        if s.pastes or s.miss is not None:
             image = image.copy()
+        for cut, x, y, rotation, scale in s.pastes:
+            paste(image, self._restyled(cut, rng), x, y, rotation, scale, "gaussian", rng)
+        if s.miss is not None and s.target_xy is not None:
             self._place_miss(image, s, rng)
         cx, cy, side = s.window
         jitter = rng.uniform(-0.08, 0.08, 2) * side
@@ -292,4 +451,14 @@ class CropRenderer:
         x = s.target_xy[0] + m.offset[0] + delta[0]
         y = s.target_xy[1] + m.offset[1] + delta[1]
         scale = m.scale / max(m.cut.scale, 1e-6)
-        paste(image, m.cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)
+        cut = self._restyled(m.cut, rng)
+        paste(image, cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)
+
+    def _restyled(self, cut: Cutout, rng: np.random.Generator) -> Cutout:
+        """A pasted part in another colour or on another surface, now and then: novel
+        instances come in other colours and textures."""
+        if self.restyle and rng.random() < self.restyle:
+            if rng.random() < 0.5:
+                return recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
+            return retextured(cut, rng)
+        return cut

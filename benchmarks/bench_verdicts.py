@@ -1,0 +1,174 @@
+"""The success-judgment protocol: several training seeds on a validation set and test sets.
+
+Records (once; skipped when already there) evaluation-only workspaces beside each other:
+
+* ``val``: seed 101, ``same``, 3 episodes per instance: every choice is made here;
+* ``test_same``: seed 202, ``same``, 5 episodes per instance;
+* ``test_background``: seed 303, ``background`` (other cloth, clutter, light), 3;
+* ``test_camera``: seed 404, ``camera`` (the camera turned 2-4 degrees), 3.
+
+Then, for each training seed, copies the trained model folder of ``WS`` (``make demo``'s
+``runs/demo``) and trains again what ``--retrain`` names on ``WS``'s data with that seed:
+``verifier`` (the success verifier alone, on the same detector) or ``all`` (detector,
+regressor and verifier: ``taskverify train`` with ``--seed``). Every set is evaluated with
+every seed's model, judging success both ways (the verifier and the paper's success class);
+the table gives per set, task, split and judgment the success F1 (mean and standard
+deviation over the seeds), the ROC AUC, the calibration error, and the fraction of near
+misses (hover, touch, insert-not-at-depth frames) judged not success and of hold frames
+judged success.
+
+Writes ``OUT/verdicts.json`` and ``OUT/verdicts.md``. Run:
+``python benchmarks/bench_verdicts.py runs/demo --out runs/verdicts [--seeds 0,1,2]
+[--sets val,test_same,...] [--retrain verifier|all]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+SETS = {
+    "val": (101, 3, "same"),
+    "test_same": (202, 5, "same"),
+    "test_background": (303, 3, "background"),
+    "test_camera": (404, 3, "camera"),
+}
+TASKS = ("insertion", "plier_strip", "toolbox")
+NEAR_MISS = ("hover (not)", "touch (not)", "insert (not)")
+
+
+def taskverify(*args: str) -> None:
+    exe = Path(sys.executable).with_name("taskverify")
+    subprocess.run([str(exe), *args], check=True)
+
+
+def record(folder: Path, seed: int, episodes: int, condition: str) -> None:
+    """An evaluation-only workspace: no demonstrations, captures or empty scenes."""
+    for task in TASKS:
+        taskverify(
+            "record", str(folder), "--task", task, "--seed", str(seed), "--episodes",
+            str(episodes), "--condition", condition, "--set", "record.demos_per_instance=0",
+            "--set", "record.success_captures=0", "--set", "record.background_episodes=0",
+        )  # fmt: skip
+
+
+def seed_model(ws: Path, out: Path, seed: int, retrain: str) -> Path:
+    """A model folder for ``seed``: ``ws``'s, with the verifier (or everything) retrained."""
+    from taskverify.config import Config
+    from taskverify.dataset import Workspace
+    from taskverify.status.pipeline import train_success_verifier
+    from taskverify.tasks import load_task
+
+    folder = out / f"models_seed{seed}"
+    if (folder / "estimator.json").is_file():
+        return folder
+    if retrain == "all":
+        copy = out / f"workspace_seed{seed}"
+        if not copy.exists():
+            shutil.copytree(ws, copy, ignore=shutil.ignore_patterns("models", "evaluation"))
+        taskverify("train", str(copy), "--seed", str(seed))
+        shutil.copytree(copy / "models", folder)
+        return folder
+    tmp = out / f"models_seed{seed}.partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(ws / "models", tmp)
+    cfg = Config.profile("quick", seed=seed)
+    specs = [load_task(t) for t in TASKS]
+    shutil.rmtree(tmp / "verifier", ignore_errors=True)
+    train_success_verifier(Workspace(ws), specs, cfg, tmp / "verifier", progress=False)
+    man = json.loads((tmp / "estimator.json").read_text())
+    man["success_source"] = "verifier"
+    (tmp / "estimator.json").write_text(json.dumps(man, indent=1))
+    tmp.rename(folder)
+    return folder
+
+
+def evaluate(set_dir: Path, models: list[Path], source: str) -> dict:
+    from taskverify.dataset import Workspace
+    from taskverify.evaluation.protocol import evaluate_workspace
+    from taskverify.status import TaskStatusEstimator
+    from taskverify.tasks import load_task
+
+    ests = [TaskStatusEstimator.load(m, success_source=source) for m in models]
+    doc = evaluate_workspace(
+        Workspace(set_dir), [load_task(t) for t in TASKS], estimators=ests, models=models
+    )
+    return doc.get("over_models") or {}
+
+
+def summary(over: dict, task: str, split: str) -> dict:
+    def cell(key):
+        v = over.get(key, {}).get(task, {}).get(split)
+        return None if v is None else (v["mean"], v["std"])
+
+    segs = over.get("segments", {}).get(task, {}).get(split, {})
+    near = [segs[s]["mean"] for s in NEAR_MISS if segs.get(s)]
+    hold = segs.get("hold (success)")
+    return {
+        "f1": cell("success_f1"),
+        "auc": cell("success_auc"),
+        "calibration_error": cell("calibration_error"),
+        "near_miss_refused": None if not near else float(1 - np.mean(near)),
+        "hold_judged_success": None if not hold else hold["mean"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("ws", type=Path, help="a trained workspace (make demo's runs/demo)")
+    ap.add_argument("--out", type=Path, default=Path("runs/verdicts"))
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--sets", default=",".join(SETS))
+    ap.add_argument("--retrain", choices=("verifier", "all"), default="verifier")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    sets = args.sets.split(",")
+    for name in sets:
+        seed, episodes, condition = SETS[name]
+        if not (args.out / name / "recordings").is_dir():
+            record(args.out / name, seed, episodes, condition)
+    models = [seed_model(args.ws, args.out, s, args.retrain) for s in seeds]
+    table = {}
+    for name in sets:
+        for source in ("verifier", "detector"):
+            over = evaluate(args.out / name, models, source)
+            for task in TASKS:
+                for split in ("learned", "novel", "all"):
+                    table[f"{name}/{task}/{split}/{source}"] = summary(over, task, split)
+    (args.out / "verdicts.json").write_text(json.dumps(table, indent=1))
+
+    def fmt(v, pct=False):
+        if v is None:
+            return "–"
+        if isinstance(v, tuple):
+            return f"{v[0]:.3f} ± {v[1]:.3f}"
+        return f"{v:.0%}" if pct else f"{v:.3f}"
+
+    lines = [
+        f"Seeds {seeds}, retrained: {args.retrain}.",
+        "",
+        "| set | task | split | judged by | F1 | ROC AUC | calibration error | near misses "
+        "refused | holds judged success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key, r in table.items():
+        name, task, split, source = key.split("/")
+        lines.append(
+            f"| {name} | {task} | {split} | {source} | {fmt(r['f1'])} | {fmt(r['auc'])} | "
+            f"{fmt(r['calibration_error'])} | {fmt(r['near_miss_refused'], True)} | "
+            f"{fmt(r['hold_judged_success'], True)} |"
+        )
+    (args.out / "verdicts.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

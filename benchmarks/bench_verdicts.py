@@ -13,9 +13,10 @@ Then, for each training seed, copies the trained model folder of ``WS`` (``make 
 regressor and verifier: ``taskverify train`` with ``--seed``). Every set is evaluated with
 every seed's model, judging success both ways (the verifier and the paper's success class);
 the table gives per set, task, split and judgment the success F1 (mean and standard
-deviation over the seeds), the ROC AUC, the calibration error, and the fraction of near
-misses (hover, touch, insert-not-at-depth frames) judged not success and of hold frames
-judged success.
+deviation over the seeds; with ``--retrain verifier`` the seeds share one detector, whose
+success class is then judged once, standard deviation 0), the ROC AUC, the calibration
+error, and the fraction of near misses (hover, touch, insert-not-at-depth frames) judged
+not success and of hold frames judged success.
 
 Writes ``OUT/verdicts.json`` and ``OUT/verdicts.md``. Run:
 ``python benchmarks/bench_verdicts.py runs/demo --out runs/verdicts [--seeds 0,1,2]
@@ -99,7 +100,54 @@ def evaluate(set_dir: Path, models: list[Path], source: str) -> dict:
     doc = evaluate_workspace(
         Workspace(set_dir), [load_task(t) for t in TASKS], estimators=ests, models=models
     )
-    return doc.get("over_models") or {}
+    return doc.get("over_models") or {}, doc
+
+
+def stream(set_dir: Path, switch: float) -> dict:
+    """Per task, frame-by-frame against the stream filter on the first model's predictions
+    (``predictions.json`` of the last evaluation): F1, delay, misses, false calls."""
+    from collections import defaultdict
+
+    from taskverify.status.stream import SuccessFilter, stream_metrics
+
+    preds = json.loads((set_dir / "evaluation" / "predictions.json").read_text())
+    episodes = defaultdict(list)
+    for p in preds:
+        episodes[(p["task"], p["episode"])].append(p)
+    out = {}
+    for task in TASKS:
+        eps = [
+            (
+                [r["success_probability"] for r in sorted(rows, key=lambda r: r["frame"])],
+                [r["truth_success"] for r in sorted(rows, key=lambda r: r["frame"])],
+            )
+            for (t, _), rows in episodes.items()
+            if t == task
+        ]
+        filt = SuccessFilter(switch=switch)
+        out[task] = {
+            "frames": stream_metrics(eps),
+            "filter": stream_metrics(eps, claim=filt.run),
+        }
+    return out
+
+
+def single(by_source: dict, task: str, split: str) -> dict:
+    """:func:`summary`'s cells for one evaluation (``by_success_source`` of metrics.json)."""
+    f1 = by_source.get("success_f1", {}).get(task, {}).get(split)
+    j = by_source.get("judgment", {}).get(task, {}).get(split, {})
+    segs = j.get("segments", {})
+    near = [segs[s]["judged_success"] for s in NEAR_MISS if segs.get(s)]
+    hold = segs.get("hold (success)")
+    return {
+        "f1": None if f1 is None else (f1, 0.0),
+        "auc": None if j.get("success_auc") is None else (j["success_auc"], 0.0),
+        "calibration_error": None
+        if j.get("calibration_error") is None
+        else (j["calibration_error"], 0.0),
+        "near_miss_refused": None if not near else float(1 - np.mean(near)),
+        "hold_judged_success": None if not hold else hold["judged_success"],
+    }
 
 
 def summary(over: dict, task: str, split: str) -> dict:
@@ -126,6 +174,9 @@ def main() -> int:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--retrain", choices=("verifier", "all"), default="verifier")
+    ap.add_argument(
+        "--switch", type=float, default=0.1, help="the stream filter's switch probability"
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -135,14 +186,24 @@ def main() -> int:
         if not (args.out / name / "recordings").is_dir():
             record(args.out / name, seed, episodes, condition)
     models = [seed_model(args.ws, args.out, s, args.retrain) for s in seeds]
-    table = {}
+    table, streams = {}, {}
     for name in sets:
-        for source in ("verifier", "detector"):
-            over = evaluate(args.out / name, models, source)
+        sources = ("verifier", "detector") if args.retrain == "all" else ("verifier",)
+        for source in sources:
+            over, doc = evaluate(args.out / name, models, source)
+            streams[f"{name}/{source}"] = stream(args.out / name, args.switch)
             for task in TASKS:
                 for split in ("learned", "novel", "all"):
                     table[f"{name}/{task}/{split}/{source}"] = summary(over, task, split)
-    (args.out / "verdicts.json").write_text(json.dumps(table, indent=1))
+        if args.retrain == "verifier":
+            # every seed shares the detector: its success class, judged once, beside
+            det = doc.get("by_success_source", {}).get("detector", {})
+            for task in TASKS:
+                for split in ("learned", "novel", "all"):
+                    table[f"{name}/{task}/{split}/detector"] = single(det, task, split)
+    (args.out / "verdicts.json").write_text(
+        json.dumps({"table": table, "stream": streams}, indent=1)
+    )
 
     def fmt(v, pct=False):
         if v is None:
@@ -165,6 +226,24 @@ def main() -> int:
             f"{fmt(r['calibration_error'])} | {fmt(r['near_miss_refused'], True)} | "
             f"{fmt(r['hold_judged_success'], True)} |"
         )
+    lines += [
+        "",
+        f"Streams (first seed; filter switch probability {args.switch}): frame F1, delay "
+        "from the first done frame to the first claim (frames), episodes never claimed, "
+        "false claims per episode.",
+        "",
+        "| set | judged by | task | per frame: F1 / delay / missed / false | filtered |",
+        "|---|---|---|---|---|",
+    ]
+    for key, per_task in streams.items():
+        name, source = key.split("/")
+        for task, m in per_task.items():
+            cells = [
+                f"{fmt(v['f1'])} / {fmt(v['delay_frames'])} / {fmt(v['missed_fraction'], True)}"
+                f" / {fmt(v['false_calls_per_episode'])}"
+                for v in (m["frames"], m["filter"])
+            ]
+            lines.append(f"| {name} | {source} | {task} | {cells[0]} | {cells[1]} |")
     (args.out / "verdicts.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -20,6 +20,9 @@ TINY = [
     "train.val_images=4",
     "train.detector_batch=2",
     "train.regressor_batch=8",
+    "train.verifier_steps=4",
+    "train.verifier_bank=16",
+    "train.verifier_batch=8",
 ]
 
 

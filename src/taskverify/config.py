@@ -42,6 +42,7 @@ STR_CHOICES = {
     "success_source": ("verifier", "detector"),
 }  # text fields with fixed values
 UNIT_SUFFIXES = ("_probability", "_fraction")  # number fields that must lie in [0, 1]
+NUMBER_RANGE = {"verifier_context": (1.0, 10.0), "verifier_lr": (1e-8, 1.0)}  # inclusive
 INT_MINIMUM = {
     "frames_of_trial": -1,
     **dict.fromkeys(
@@ -292,12 +293,9 @@ class TrainConfig:
     verifier_steps: int = 1500
     verifier_batch: int = 64  # crops per step, half done and half not, of one task
     verifier_lr: float = 2e-3  # AdamW, cosine decay
-    verifier_recolor_probability: float = 0.5  # a crop's hue turned at random
-    verifier_restyle_probability: float = 0.0  # a pasted part recoloured or retextured
-    verifier_holdout: bool = True  # calibrate on one learned instance, not trained on
     verifier_bank: int = 2000  # crops rendered per task and label, drawn from at each step
-    verifier_widths: tuple[int, ...] = (32, 48, 64, 96)
-    verifier_context: float = 2.4  # window side / the target box's longer side
+    verifier_widths: tuple[int, ...] = (16, 32, 48, 64)
+    verifier_context: float = 1.8  # window side / the target box's longer side
     optimizer: str = "sgd"
     momentum: float = 0.9
     weight_decay: float = 5e-4
@@ -521,6 +519,13 @@ class Config:
                 raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)
             if name.endswith(UNIT_SUFFIXES) and not 0.0 <= value <= 1.0:
                 raise InputError(None, f"expected a number from 0 to 1, got {value}", dotted)
+            lo, hi = NUMBER_RANGE.get(name, (0.0, 0.0))
+            if name in NUMBER_RANGE and not lo <= value <= hi:
+                raise InputError(None, f"expected a number from {lo} to {hi}, got {value}", dotted)
+            if name == "verifier_widths" and not (
+                len(value) == 4 and all(isinstance(w, int) and 1 <= w <= 1024 for w in value)
+            ):
+                raise InputError(None, f"expected four channel counts, got {value}", dotted)
             sub = dataclasses.replace(sub, **{name: value})
             cfg = dataclasses.replace(cfg, **{section: sub})
         return cfg

@@ -102,7 +102,10 @@ def _train(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) ->
     return (
         "up to date"
         if s.get("skipped")
-        else (f"detector {s['detector_s']:.0f} s, regressor {s['regressor_s']:.0f} s")
+        else (
+            f"detector {s['detector_s']:.0f} s, regressor {s['regressor_s']:.0f} s, "
+            f"verifier {s['verifier_s']:.0f} s"
+        )
     )
 
 

@@ -14,7 +14,6 @@ from taskverify.models.verifier import (
     SuccessVerifier,
     VerifierModel,
     crop,
-    fit_platt,
     target_window,
     train_verifier,
 )
@@ -66,10 +65,8 @@ AXES = [k * np.pi / 2 for k in range(4)]
 @pytest.fixture(scope="module")
 def toy_model():
     rng = np.random.default_rng(0)
-    train = toy_set(rng, 400, DIAGONALS) + toy_set(rng, 200, DIAGONALS, instance="held")
-    model, stats = train_verifier(
-        train, draw, ["toy"], steps=300, batch=32, seed=0, holdout={"toy": "held"}, crop=SIZE
-    )
+    train = toy_set(rng, 600, DIAGONALS)
+    model, stats = train_verifier(train, draw, ["toy"], steps=300, batch=32, seed=0, crop=SIZE)
     return model, stats
 
 
@@ -93,7 +90,7 @@ def test_the_verifier_tells_a_few_pixels_apart_and_refuses_an_unseen_near_miss(t
 
 def test_its_probability_is_calibrated_on_held_out_data(toy_model):
     model, stats = toy_model
-    assert "toy" in stats["calibration"]  # fitted on the held-out instance
+    assert stats["sources"]["toy"] == {"": 600}
     rng = np.random.default_rng(9)
     items = toy_set(rng, 300, DIAGONALS + AXES, magnitude=(3, 8))
     p = _scores(model, items, seed=3)
@@ -101,18 +98,8 @@ def test_its_probability_is_calibrated_on_held_out_data(toy_model):
     assert calibration_error(p, truth) < 0.1
 
 
-def test_platt_scaling_recovers_a_known_slope_and_keeps_the_identity_when_it_cannot():
-    rng = np.random.default_rng(0)
-    z = rng.normal(0, 2, 5000)
-    y = rng.random(5000) < 1 / (1 + np.exp(-(0.5 * z - 1.0)))
-    a, b = fit_platt(z, y)
-    assert a == pytest.approx(0.5, abs=0.08) and b == pytest.approx(-1.0, abs=0.12)
-    assert fit_platt(z, np.ones(5000)) == (1.0, 0.0)
-    assert fit_platt(-z, y) == (1.0, 0.0)  # an inverted ranking is not "calibrated"
-
-
 def test_no_crop_means_nothing_judged():
-    model = VerifierModel(SuccessVerifier(["toy"], crop=SIZE), {})
+    model = VerifierModel(SuccessVerifier(["toy"], crop=SIZE))
     assert model.probability("toy", []) is None
     with pytest.raises(InputError, match="not 'other'"):
         model.probability("other", [np.zeros((SIZE, SIZE, 3), np.uint8)])
@@ -126,7 +113,7 @@ def test_a_saved_verifier_loads_with_the_same_answers_and_foreign_files_are_refu
     again = VerifierModel.load(tmp_path / "v")
     rng = np.random.default_rng(2)
     crops = [draw(Toy(1, (0, 0)), rng), draw(Toy(0, (5, 0)), rng)]
-    assert again.calibration == model.calibration
+    assert again.context == model.context and again.net.widths == model.net.widths
     np.testing.assert_allclose(again.logits("toy", crops), model.logits("toy", crops), atol=1e-5)
     (tmp_path / "v" / "model.safetensors").write_bytes(b"not weights")
     with pytest.raises(InputError, match="model.safetensors"):

@@ -17,7 +17,14 @@ def register(sub) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR")
     p.add_argument("images", nargs="+", metavar="IMAGE", help="FILE or CAMERA=FILE")
     p.add_argument("--task", default=None, help="assess this task (default: the most likely)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument(
+        "--success",
+        choices=("verifier", "detector"),
+        default=None,
+        help="what judges success: the success verifier or the paper's success class "
+        "(default: what the model folder names)",
+    )
     p.add_argument(
         "--backend",
         choices=("auto", "torch", "onnx"),
@@ -31,7 +38,9 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from taskverify.status import TaskStatusEstimator
 
-    est = TaskStatusEstimator.load(args.model_dir, device=args.device, backend=args.backend)
+    est = TaskStatusEstimator.load(
+        args.model_dir, device=args.device, backend=args.backend, success_source=args.success
+    )
     cams = sorted({c for t in est.cameras.values() for c in t})
     task = args.task
     if task is not None and task not in est.specs:

@@ -41,6 +41,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(
             f"train: detector {stats['detector_s']:.0f} s, regressor "
-            f"{stats['regressor_s']:.0f} s -> {ws.models}"
+            f"{stats['regressor_s']:.0f} s, verifier {stats['verifier_s']:.0f} s -> {ws.models}"
         )
     return 0

@@ -15,10 +15,10 @@ Contract:
 * :func:`crop` resamples a window to ``crop x crop`` pixels (``uint8``, RGB);
 * :class:`SuccessVerifier` maps crops ``(N, 3, crop, crop)`` in [0, 1] and task indices
   ``(N,)`` to logits ``(N,)``; the cameras of one frame are fused by the mean of their
-  logits, then calibrated per task by ``sigmoid(a * mean + b)`` (Platt scaling, fitted on
-  held-out demonstrations by :func:`fit_platt`);
+  logits, whose sigmoid is the probability that the task is done (a Platt scaling on a
+  held-out instance was measured and dropped: ``docs/experiments/``);
 * :class:`VerifierModel` is the loaded folder: weights (safetensors), ``verifier.json``
-  (tasks, crop size, context, calibration), and ``probability(task, crops)``.
+  (tasks, crop size, widths, context), and ``probability(task, crops)``.
 
 See ``docs/method.md`` (*Success verification*) for how the training set is made.
 """
@@ -44,7 +44,7 @@ VERSION = 1
 WEIGHTS = "model.safetensors"
 CONFIG = "verifier.json"
 CROP = 96  # crop side in pixels fed to the network
-CONTEXT = 2.4  # window side / the target box's longer side: the target and what stands on it
+CONTEXT = 1.8  # window side / the target box's longer side: the target and what stands on it
 MIN_WINDOW_PX = 16.0  # a window smaller than this says nothing; it is not cropped
 
 
@@ -137,39 +137,12 @@ class SuccessVerifier(nn.Module):
         return out.gather(1, task_index.long().view(-1, 1)).squeeze(1)
 
 
-def fit_platt(logits: np.ndarray, labels: np.ndarray, iters: int = 200) -> tuple[float, float]:
-    """Platt scaling: ``(a, b)`` minimising the log loss of ``sigmoid(a * logit + b)``.
-
-    Where one class is absent, or the fit would invert the ranking (``a <= 0``), the
-    identity ``(1, 0)`` is returned: the network's own probability is kept.
-    """
-    z = np.asarray(logits, float)
-    y = np.asarray(labels, float)
-    if z.size == 0 or y.min() == y.max():
-        return 1.0, 0.0
-    # Platt's smoothed targets keep a separable set from driving a to infinity
-    n_pos, n_neg = float(y.sum()), float((1 - y).sum())
-    t = np.where(y > 0.5, (n_pos + 1) / (n_pos + 2), 1.0 / (n_neg + 2))
-    from scipy.optimize import minimize
-
-    def loss(p):
-        s = p[0] * z + p[1]
-        return float(np.mean(np.logaddexp(0.0, s) - t * s))
-
-    res = minimize(loss, np.array([1.0, 0.0]), method="L-BFGS-B", options={"maxiter": iters})
-    a, b = (float(v) for v in res.x)
-    if not (np.isfinite(a) and np.isfinite(b)) or a <= 0:
-        return 1.0, 0.0
-    return a, b
-
-
 class VerifierModel:
-    """A trained verifier: the network, its crop settings and per-task calibration."""
+    """A trained verifier: the network and its crop settings."""
 
     def __init__(
         self,
         net: SuccessVerifier,
-        calibration: Mapping[str, tuple[float, float]],
         context: float = CONTEXT,
         device: str | torch.device = "cpu",
     ):
@@ -178,7 +151,6 @@ class VerifierModel:
         self.tasks = list(net.tasks)
         self.crop_size = net.crop
         self.context = float(context)
-        self.calibration = {t: (float(a), float(b)) for t, (a, b) in calibration.items()}
 
     def logits(self, task: str, crops: Sequence[np.ndarray]) -> np.ndarray:
         """Raw logits (N,) of N crops (S, S, 3) uint8 of one task."""
@@ -190,15 +162,14 @@ class VerifierModel:
         return out.cpu().numpy().astype(float)
 
     def probability(self, task: str, crops: Sequence[np.ndarray]) -> float | None:
-        """The calibrated probability that ``task`` is done, from one crop per camera; None
-        without any crop (nothing to judge)."""
+        """The probability that ``task`` is done, from one crop per camera (the sigmoid of
+        the mean logit); None without any crop (nothing to judge)."""
         if task not in self.tasks:
             raise InputError(None, f"the verifier knows {self.tasks}, not {task!r}", "task")
         if not len(crops):
             return None
         z = float(np.mean(self.logits(task, crops)))
-        a, b = self.calibration.get(task, (1.0, 0.0))
-        return float(1.0 / (1.0 + np.exp(-(a * z + b))))
+        return float(1.0 / (1.0 + np.exp(-z)))
 
     # ------------------------------------------------------------------ files
     def save(self, folder: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> None:
@@ -217,7 +188,6 @@ class VerifierModel:
                 "crop": self.crop_size,
                 "widths": list(self.net.widths),
                 "context": self.context,
-                "calibration": {t: list(ab) for t, ab in self.calibration.items()},
                 **dict(extra or {}),
             },
         )
@@ -248,16 +218,6 @@ class VerifierModel:
             )
         if not (isinstance(context, int | float) and 1.0 <= context <= 10.0):
             raise InputError(cfg_path, f"expected a number in [1, 10], got {context!r}", "context")
-        cal = cfg.get("calibration", {})
-        ok = isinstance(cal, dict) and all(
-            t in tasks
-            and isinstance(v, list)
-            and len(v) == 2
-            and all(isinstance(x, int | float) and np.isfinite(x) for x in v)
-            for t, v in cal.items()
-        )
-        if not ok:
-            raise InputError(cfg_path, "expected task -> [a, b]", "calibration")
         widths = cfg.get("widths")
         if not (
             isinstance(widths, list)
@@ -276,7 +236,7 @@ class VerifierModel:
         ):
             raise InputError(w_path, "weights do not fit the verifier its config describes")
         net.load_state_dict(state)
-        return cls(net, {t: tuple(v) for t, v in cal.items()}, float(context), device)
+        return cls(net, float(context), device)
 
 
 # ------------------------------------------------------------------------------ training
@@ -288,7 +248,6 @@ def train_verifier(
     batch: int = 64,
     lr: float = 2e-3,
     seed: int = 0,
-    holdout: Mapping[str, str] | None = None,
     device: str = "cpu",
     progress: bool | None = None,
     crop: int = CROP,
@@ -296,7 +255,7 @@ def train_verifier(
     widths: Sequence[int] = (32, 48, 64, 96),
     context: float = CONTEXT,
 ) -> tuple[VerifierModel, dict[str, Any]]:
-    """Train a verifier on crop sources and calibrate it on held-out instances.
+    """Train a verifier on crop sources.
 
     Parameters
     ----------
@@ -308,11 +267,6 @@ def train_verifier(
     steps, batch, lr : the AdamW schedule (cosine decay to 5 % of ``lr``); each batch
         holds done and not-done crops of one task in equal numbers.
     seed : int
-    holdout : dict task -> instance, optional
-        Sources of these instances are not trained on; the per-task Platt calibration is
-        fitted on their crops (one camera each, unaugmented windows but for the photometric
-        noise), so the probability is calibrated on parts the network never saw. A task
-        without a held-out instance keeps the identity calibration.
     crop : int
         The crops' side (what ``render`` draws), a multiple of 16.
     bank : int
@@ -327,16 +281,15 @@ def train_verifier(
     -------
     (VerifierModel, stats)
         ``stats``: ``seconds``, ``steps``, ``loss`` (the mean of the last 100 steps),
-        ``sources`` per task and label, ``calibration``.
+        ``sources``: per task, how many of each kind.
     """
     import time
 
     t0 = time.perf_counter()
-    holdout = dict(holdout or {})
     tasks = list(tasks)
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 4242])
-    train = [s for s in sources if holdout.get(s.task) != s.instance]
+    train = list(sources)
     pools: dict[tuple[int, int], list] = {}
     for s in train:
         pools.setdefault((tasks.index(s.task), int(s.label)), []).append(s)
@@ -384,16 +337,7 @@ def train_verifier(
             bar.update(1)
     if bar is not None:
         bar.close()
-    model = VerifierModel(net, {}, context=context, device=device)
-    calibration = {}
-    for task, inst in holdout.items():
-        held = [s for s in sources if s.task == task and s.instance == inst]
-        if not held:
-            continue
-        crng = np.random.default_rng([seed, 777])
-        z = model.logits(task, [render(s, crng) for s in held])
-        calibration[task] = fit_platt(z, np.array([s.label for s in held]))
-    model.calibration = calibration
+    model = VerifierModel(net, context=context, device=device)
     counts: dict[str, dict[str, int]] = {}
     for s in train:
         c = counts.setdefault(s.task, {})
@@ -403,8 +347,6 @@ def train_verifier(
         "steps": steps,
         "loss": float(np.mean(losses[-100:])) if losses else None,
         "sources": counts,
-        "holdout": holdout,
-        "calibration": {t: list(v) for t, v in calibration.items()},
     }
     return model, stats
 

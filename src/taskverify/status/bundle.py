@@ -3,9 +3,11 @@
 ::
 
     MODEL_DIR/estimator.json        version, tasks, classes, thresholds, which tasks'
-                                    success hides the object
+                                    success hides the object, what judges success
+                                    (``success_source``: "detector" or "verifier")
     MODEL_DIR/detector/             Faster R-CNN checkpoint (safetensors + config.json)
     MODEL_DIR/regressor/            pose regressor checkpoint
+    MODEL_DIR/verifier/             success verifier (model.safetensors + verifier.json)
     MODEL_DIR/tasks/<task>.toml     the task specs it was trained for
     MODEL_DIR/cameras/<task>.json   the calibration of the cameras (cameras.json format)
     MODEL_DIR/promp/<task>.npz      the ProMP of the object's position relative to the target

@@ -3,6 +3,7 @@ the extracted trajectories, bundled into ``Workspace(DIR).models`` for the estim
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -140,17 +141,6 @@ def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
     return ProMP(3, n_basis=n_basis).fit([trajs[i] for i in keep], [phases[i] for i in keep])
 
 
-def verifier_holdout(specs: Sequence[TaskSpec], seed: int) -> dict[str, str]:
-    """Per task, the learned instance the verifier is calibrated on instead of trained on:
-    the ``seed``-th of its learned instances by name (none for a task with one)."""
-    out = {}
-    for spec in specs:
-        names = sorted(i.name for i in spec.instances_in("learned"))
-        if len(names) > 1:
-            out[spec.name] = names[seed % len(names)]
-    return out
-
-
 def train_success_verifier(
     ws: Workspace, specs: Sequence[TaskSpec], cfg: Config, folder: Path, progress=None
 ) -> dict:
@@ -165,12 +155,7 @@ def train_success_verifier(
     sources = []
     for spec in specs:
         sources += crop_sources(ws, spec, load_task_sources(ws, spec), tc.verifier_context)
-    renderer = CropRenderer(
-        {s.name: s for s in specs},
-        recolor=tc.verifier_recolor_probability,
-        seed=cfg.seed,
-        restyle=tc.verifier_restyle_probability,
-    )
+    renderer = CropRenderer({s.name: s for s in specs}, seed=cfg.seed)
     device = str(resolve_device(tc.device))
     with _torch_settings(tc.threads, deterministic=device == "cpu"):
         model, stats = _train_verifier(
@@ -181,7 +166,6 @@ def train_success_verifier(
             batch=tc.verifier_batch,
             lr=tc.verifier_lr,
             seed=cfg.seed,
-            holdout=verifier_holdout(specs, cfg.seed) if tc.verifier_holdout else None,
             device=device,
             progress=progress,
             bank=tc.verifier_bank,
@@ -189,7 +173,16 @@ def train_success_verifier(
             context=tc.verifier_context,
         )
     model.net.to("cpu")
-    model.save(folder, extra={"seed": cfg.seed, "stats": stats})
+    # written beside the old one and swapped in whole: a run killed here keeps the old
+    partial = folder.with_name(folder.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    model.save(partial, extra={"seed": cfg.seed, "stats": stats})
+    old = folder.with_name(folder.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if folder.exists():
+        folder.rename(old)
+    partial.rename(folder)
+    shutil.rmtree(old, ignore_errors=True)
     return stats
 
 

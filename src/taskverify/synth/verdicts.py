@@ -21,8 +21,8 @@ Windows are those of :func:`taskverify.models.verifier.target_window` around the
 box (the frame-0 cut-out's mask at the tracked pose), as the estimator makes them around
 the detected target. :func:`render` draws one augmented crop of a source: the window
 jittered in place and size, a near miss placed afresh, photometric and sensor noise, a
-horizontal flip, and with probability ``recolor`` the whole crop's hue turned (novel parts
-come in other colours).
+horizontal flip. (Turning the whole crop's hue, for colour invariance, was measured and
+dropped: ``docs/experiments/verifier-hue-rotation.md``.)
 """
 
 from __future__ import annotations
@@ -30,13 +30,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from taskverify.dataset import Episode, Workspace, read_cameras, read_json, safe_relpath
 from taskverify.geometry import triangulate
 from taskverify.models.verifier import CONTEXT, CROP, MIN_WINDOW_PX, crop, target_window
-from taskverify.synth.compose import Cutout, paste, recolored, retextured
+from taskverify.synth.compose import Cutout, paste
 from taskverify.synth.real import _frame0_cutouts, pose_box
 from taskverify.synth.sources import TaskSources
 from taskverify.tasks import TaskSpec
@@ -192,10 +191,7 @@ def crop_sources(
                     out.append(
                         CropSource(image, win, 0, spec.name, inst, "near_miss", txy, miss, **common)
                     )
-        import os  # EXPERIMENT-ONLY
-
-        if not os.environ.get("TV_NO_COMPOSITES"):
-            out += _composites(spec, scenes, cuts, src, rel, inst, misses, out, context)
+        out += _composites(spec, scenes, cuts, src, rel, inst, misses, out, context)
     for cap in traj.get("success", []):
         inst = cap.get("instance")
         if inst not in learned:
@@ -387,23 +383,12 @@ class CropRenderer:
     spec_of : dict task name -> TaskSpec (for the tolerances of near misses)
     size : int
         Crop side, pixels.
-    recolor : float
-        Probability of turning a crop's hue by a random fraction of the circle.
     seed : int
     """
 
-    def __init__(
-        self,
-        spec_of: dict,
-        size: int = CROP,
-        recolor: float = 0.5,
-        seed: int = 0,
-        restyle: float = 0.0,
-    ):
+    def __init__(self, spec_of: dict, size: int = CROP, seed: int = 0):
         self.spec_of = spec_of
         self.size = int(size)
-        self.recolor = float(recolor)
-        self.restyle = float(restyle)
         self._aug = _photometric(seed)
 
     def render(self, s: CropSource, rng: np.random.Generator) -> np.ndarray:
@@ -412,7 +397,7 @@ class CropRenderer:
         if s.pastes or s.miss is not None:
             image = image.copy()
         for cut, x, y, rotation, scale in s.pastes:
-            paste(image, self._restyled(cut, rng), x, y, rotation, scale, "gaussian", rng)
+            paste(image, cut, x, y, rotation, scale, "gaussian", rng)
         if s.miss is not None and s.target_xy is not None:
             self._place_miss(image, s, rng)
         cx, cy, side = s.window
@@ -420,12 +405,6 @@ class CropRenderer:
         window = (cx + jitter[0], cy + jitter[1], side * math.exp(rng.uniform(-0.15, 0.15)))
         out = crop(image, window, self.size)
         out = self._aug(image=out)["image"]
-        if rng.random() < self.recolor:
-            hsv = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)
-            hsv[..., 0] = ((hsv[..., 0].astype(np.int32) + int(rng.integers(180))) % 180).astype(
-                np.uint8
-            )
-            out = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
         if rng.random() < 0.5:
             out = out[:, ::-1]
         return np.ascontiguousarray(out)
@@ -451,14 +430,4 @@ class CropRenderer:
         x = s.target_xy[0] + m.offset[0] + delta[0]
         y = s.target_xy[1] + m.offset[1] + delta[1]
         scale = m.scale / max(m.cut.scale, 1e-6)
-        cut = self._restyled(m.cut, rng)
-        paste(image, cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)
-
-    def _restyled(self, cut: Cutout, rng: np.random.Generator) -> Cutout:
-        """A pasted part in another colour or on another surface, now and then: novel
-        instances come in other colours and textures."""
-        if self.restyle and rng.random() < self.restyle:
-            if rng.random() < 0.5:
-                return recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
-            return retextured(cut, rng)
-        return cut
+        paste(image, m.cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)

@@ -82,3 +82,27 @@ def test_plan_figure_leaves_out_a_malformed_record(tmp_path):
     ws = _trial_with_plans(tmp_path, steps)
     assert plan_updates_figure(ws, "insertion", tmp_path / "plan.png") is None
     assert not (tmp_path / "plan.png").exists()
+
+
+def test_the_judgment_tables_give_precision_recall_and_the_segments():
+    from taskverify.evaluation.report import verdict_tables
+
+    metrics = {
+        "success_f1": {"plier_strip": {"all": 0.6}},
+        "evaluation_details": {
+            "plier_strip": {
+                "all": {
+                    "confusion": {"tp": 3, "fp": 1, "fn": 3, "tn": 13},
+                    "success_auc": 0.9,
+                    "calibration_error": 0.12,
+                    "segments": {"hover (not)": {"frames": 4, "judged_success": 0.25}},
+                }
+            }
+        },
+    }
+    tabs = {name: rows for name, _, rows in verdict_tables(metrics)}
+    row = tabs["Success judgment per frame"][0]
+    # frames, tp, fp, fn, tn, precision 3/4, recall 3/6, F1, AUC, calibration error
+    assert row[2:] == ["20", "3", "1", "3", "13", "0.75", "0.50", "0.60", "0.900", "0.120"]
+    seg = next(rows for name, rows in tabs.items() if name.startswith("Frames judged success"))
+    assert seg == [["plier_strip", "hover (not)", "4", "25%"]]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from taskverify.cli.common import add_success_arg
 from taskverify.dataset import read_image
 from taskverify.errors import InputError
 
@@ -18,13 +19,7 @@ def register(sub) -> None:
     p.add_argument("images", nargs="+", metavar="IMAGE", help="FILE or CAMERA=FILE")
     p.add_argument("--task", default=None, help="assess this task (default: the most likely)")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.add_argument(
-        "--success",
-        choices=("verifier", "detector"),
-        default=None,
-        help="what judges success: the success verifier or the paper's success class "
-        "(default: what the model folder names)",
-    )
+    add_success_arg(p)
     p.add_argument(
         "--backend",
         choices=("auto", "torch", "onnx"),

@@ -28,6 +28,17 @@ def add_config_args(p: argparse.ArgumentParser, default_profile: str = "quick") 
     p.set_defaults(default_profile=default_profile)
 
 
+def add_success_arg(p: argparse.ArgumentParser) -> None:
+    """``--success verifier|detector``: what judges success (default: the model folder's)."""
+    p.add_argument(
+        "--success",
+        choices=("verifier", "detector"),
+        default=None,
+        help="what judges success: the success verifier or the paper's success class "
+        "(default: what the model folder names)",
+    )
+
+
 def config_from_args(args: argparse.Namespace) -> Config:
     profile = args.profile or args.default_profile
     if args.config:

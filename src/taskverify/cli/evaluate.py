@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from taskverify.cli.common import add_success_arg
 from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, load_task
 
@@ -27,13 +28,7 @@ def register(sub) -> None:
         help="model folder to evaluate (default DIR/models); given several times (say, one "
         "per training seed), each is evaluated and metrics.json adds their mean and spread",
     )
-    p.add_argument(
-        "--success",
-        choices=("verifier", "detector"),
-        default=None,
-        help="what judges success: the success verifier or the paper's success class "
-        "(default: what the model folder names)",
-    )
+    add_success_arg(p)
     p.add_argument(
         "--no-approach-gate",
         action="store_true",

@@ -506,27 +506,24 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
     out = ws.report
     out.mkdir(parents=True, exist_ok=True)
     figures: list[tuple[str, str]] = []
-    for task in tasks:
-        img = overlay_figure(ws, predictions, task)
+
+    def figure(img: np.ndarray | None, name: str, caption: str) -> None:
         if img is not None:
-            write_image(out / f"overlays_{task}.png", img)
-            figures.append(
-                (
-                    f"{task}: detections and regressed poses on evaluation frames "
-                    "(rows: learned, learned, novel, novel; white ring: true centre)",
-                    f"overlays_{task}.png",
-                )
-            )
-        worst = worst_verdicts(ws, predictions, task)
-        if worst is not None:
-            write_image(out / f"verdicts_{task}.png", worst)
-            figures.append(
-                (
-                    f"{task}: the most confident false successes, then the most confident "
-                    "false refusals",
-                    f"verdicts_{task}.png",
-                )
-            )
+            write_image(out / name, img)
+            figures.append((caption, name))
+
+    for task in tasks:
+        figure(
+            overlay_figure(ws, predictions, task),
+            f"overlays_{task}.png",
+            f"{task}: detections and regressed poses on evaluation frames "
+            "(rows: learned, learned, novel, novel; white ring: true centre)",
+        )
+        figure(
+            worst_verdicts(ws, predictions, task),
+            f"verdicts_{task}.png",
+            f"{task}: the most confident false successes, then the most confident false refusals",
+        )
         if trajectory_figure(ws, task, out / f"trajectories_{task}.png"):
             figures.append((f"{task}: trajectories and ProMP", f"trajectories_{task}.png"))
         shown = plan_updates_figure(ws, task, out / f"plan_{task}.png")

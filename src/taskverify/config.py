@@ -315,7 +315,7 @@ class TrainConfig:
 class StatusConfig:
     """Runtime status estimation."""
 
-    success_source: str = "verifier"  # "verifier" or "detector" (the paper's success class)
+    success_source: str = "detector"  # the paper's success class; "verifier": models.verifier
     success_threshold: float = 0.5  # more likely than not (0.7 before, see README)
     detection_threshold: float = 0.3
 

@@ -19,8 +19,9 @@ error, and the fraction of near misses (hover, touch, insert-not-at-depth frames
 not success and of hold frames judged success.
 
 Writes ``OUT/verdicts.json`` and ``OUT/verdicts.md``. Run:
-``python benchmarks/bench_verdicts.py runs/demo --out runs/verdicts [--seeds 0,1,2]
-[--sets val,test_same,...] [--retrain verifier|all]``.
+``python benchmarks/bench_verdicts.py [runs/demo] [--out runs/verdicts] [--seeds 0,1,2]
+[--sets val,test_same,...] [--retrain verifier|all]``: about an hour and a half on two
+CPU cores with ``--retrain verifier`` (recording the sets about 25 minutes of it).
 """
 
 from __future__ import annotations
@@ -169,7 +170,13 @@ def summary(over: dict, task: str, split: str) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("ws", type=Path, help="a trained workspace (make demo's runs/demo)")
+    ap.add_argument(
+        "ws",
+        type=Path,
+        nargs="?",
+        default=Path("runs/demo"),
+        help="a trained workspace (default: make demo's runs/demo)",
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/verdicts"))
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--sets", default=",".join(SETS))

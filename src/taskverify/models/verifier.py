@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -289,9 +290,8 @@ def train_verifier(
     tasks = list(tasks)
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 4242])
-    train = list(sources)
     pools: dict[tuple[int, int], list] = {}
-    for s in train:
+    for s in sources:
         pools.setdefault((tasks.index(s.task), int(s.label)), []).append(s)
     usable = sorted({t for t, _ in pools if (t, 0) in pools and (t, 1) in pools})
     if not usable:
@@ -302,11 +302,10 @@ def train_verifier(
         opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, steps) / steps))
     )
     losses: list[float] = []
-    bar = None
-    if progress or (progress is None and _tty()):
-        from tqdm import tqdm
+    from tqdm import tqdm
 
-        bar = tqdm(total=steps, desc="train verifier", unit="step")
+    show = progress if progress is not None else sys.stderr.isatty()
+    bar = tqdm(total=steps, desc="train verifier", unit="step", disable=not show)
     # A bank of rendered crops per task and label, drawn from at every step: rendering
     # (pastes, photometric noise) costs as much as a training step, and each crop is seen
     # a few times, mirrored at random.
@@ -333,13 +332,11 @@ def train_verifier(
         opt.step()
         sched.step()
         losses.append(float(loss.detach()))
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+    bar.close()
     model = VerifierModel(net, context=context, device=device)
     counts: dict[str, dict[str, int]] = {}
-    for s in train:
+    for s in sources:
         c = counts.setdefault(s.task, {})
         c[s.kind] = c.get(s.kind, 0) + 1
     stats = {
@@ -349,9 +346,3 @@ def train_verifier(
         "sources": counts,
     }
     return model, stats
-
-
-def _tty() -> bool:
-    import sys
-
-    return sys.stderr.isatty()

@@ -75,7 +75,7 @@ INT_MINIMUM = {
 
 @dataclass(frozen=True)
 class RecordConfig:
-    """Simulated recording (DESIGN 4)."""
+    """Simulated recording (docs/design.md §4)."""
 
     demos_per_instance: int = 1
     demo_frames: int = 30  # frames per demonstration episode

@@ -1,4 +1,4 @@
-"""Shared value types and the conventions every stage follows (DESIGN section 5).
+"""Shared value types and the conventions every stage follows (docs/design.md §5).
 
 Conventions, stated once:
 
@@ -233,7 +233,7 @@ class Status(enum.StrEnum):
 
 @dataclass(frozen=True)
 class TaskStatus:
-    """What the estimator says about one scene (DESIGN 3.3).
+    """What the estimator says about one scene (docs/design.md §3.3).
 
     Attributes
     ----------

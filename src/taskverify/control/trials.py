@@ -1,4 +1,5 @@
-"""Robot trials in the simulator: the closed loop beside the open-loop baseline (DESIGN 7).
+"""Robot trials in the simulator: the closed loop beside the open-loop baseline
+(docs/design.md §7).
 
 :func:`run_guidance` runs, for each guided task and condition (the paper's: insertion in
 ``same``, ``background`` and ``novel``; plier_strip in ``camera``), ``trials`` trials. Trial
@@ -13,7 +14,7 @@ Outputs::
 
     DIR/guidance/<task>/<condition>.jsonl          one JSON line per trial and mode
     DIR/guidance/<task>/<condition>-trialNN/       PNGs of one closed-loop trial (both cameras)
-    DIR/evaluation/metrics.json  "guidance"        DESIGN 3.2, per task and condition
+    DIR/evaluation/metrics.json  "guidance"        docs/design.md §3.2, per task and condition
 
 With the ground-truth :class:`~taskverify.control.oracle.OracleEstimator` (``oracle=True``,
 for development) everything goes under ``DIR/guidance/oracle/`` and ``"guidance_oracle"``.

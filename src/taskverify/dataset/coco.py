@@ -4,7 +4,7 @@ Standard COCO (``images``, ``annotations`` with ``bbox`` as ``[x, y, w, h]``,
 ``categories``), readable by pycocotools, plus per annotation:
 
 * ``center``: ``[x, y]`` pixels, the object's true centre (not the box centre);
-* ``theta``: in-plane angle, radians (DESIGN 5);
+* ``theta``: in-plane angle, radians (docs/design.md §5);
 * ``instance``: the task instance name; ``phase``: k in [0, 1] or null;
 * ``task`` and ``role`` (``object``, ``target``, ``success``).
 

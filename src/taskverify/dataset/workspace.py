@@ -1,4 +1,4 @@
-"""The workspace: one folder holding every stage's outputs (DESIGN 1).
+"""The workspace: one folder holding every stage's outputs (docs/design.md §1).
 
 ::
 
@@ -8,7 +8,7 @@
     DIR/extraction/<task>/                  appearance models, trajectories, accuracy.json
     DIR/synth/                              images/ + annotations.json (COCO)
     DIR/models/                             detector and regressor checkpoints + config
-    DIR/evaluation/metrics.json             DESIGN 3.2
+    DIR/evaluation/metrics.json             docs/design.md §3.2
     DIR/guidance/<task>/<condition>.jsonl   robot trials
     DIR/report/index.html, report.md
 

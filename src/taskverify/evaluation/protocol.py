@@ -1,5 +1,5 @@
-"""The evaluation protocol (DESIGN 7): the estimator on every held-out evaluation episode,
-results merged into ``Workspace(DIR).metrics_json`` (DESIGN 3.2)."""
+"""The evaluation protocol (docs/design.md §7): the estimator on every held-out evaluation
+episode, results merged into ``Workspace(DIR).metrics_json`` (docs/design.md §3.2)."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ Output coding (the network's four outputs), see :func:`encode_pose` / :func:`dec
 
 Cropping uses :func:`torchvision.ops.roi_align` with ``aligned=False``, whose sampling
 grid puts pixel i's value at coordinate i, which is taskverify's pixel-centre convention
-(DESIGN 5), so a box crops exactly the pixels it names.
+(docs/design.md §5), so a box crops exactly the pixels it names.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The compositing generator: one synthetic training image and its labels per index.
 
 Deterministic per ``(seed, index)``, so it can run on the fly inside a data loader or be
-written to disk with the same results. What goes into an image (DESIGN 1 "synth"):
+written to disk with the same results. What goes into an image (docs/design.md §1 "synth"):
 
 * a background: an empty-scene capture (the arm in varied poses, other cloths and lights),
   a procedural cloth, or a user image;

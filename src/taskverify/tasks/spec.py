@@ -180,8 +180,8 @@ class TaskSpec:
 def category_names(specs) -> list[str]:
     """Detector category names of several tasks, ``"<task>/<class>"``, in a fixed order.
 
-    One detector serves all tasks (DESIGN 6); category id ``i + 1`` is ``names[i]`` (0 is the
-    background), both in COCO files and in the detector's outputs.
+    One detector serves all tasks (docs/design.md §6); category id ``i + 1`` is
+    ``names[i]`` (0 is the background), both in COCO files and in the detector's outputs.
     """
     names: list[str] = []
     for spec in specs:

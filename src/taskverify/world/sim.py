@@ -8,7 +8,7 @@ robot base frame, which is the world frame). Scenes are kinematic: poses are set
 simulated, and contact is a closest-point query (penetration deeper than
 :data:`PENETRATION` counts), so ground truth is exact.
 
-Conditions (DESIGN 3.1), drawn at :meth:`PyBulletWorld.reset` from the seed:
+Conditions (docs/design.md §3.1), drawn at :meth:`PyBulletWorld.reset` from the seed:
 
 * ``same``: the training scene: the light-wood table top, no clutter, light from the
   usual direction (+- a little);

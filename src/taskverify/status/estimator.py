@@ -1,68 +1,13 @@
 """Runtime task status estimation: detector -> success or pose regression -> 3-D -> phase.
 
-:meth:`TaskStatusEstimator.assess` reads like the paper's Fig. 1: detect the task's
-object, target and successful outcome in every camera; if the success class is verified
-above the threshold, the task is a success; otherwise regress the object's and target's
-image-plane poses from their detected crops, triangulate both from two cameras, and place the
-object on the task's trajectory (phase k) with the ProMP.
-
-Rules (documented choices):
-
-* Success score: per camera, the best success-class detection; fused over the cameras given
-  by their mean (a camera that sees no success contributes 0), so both views must agree.
-* A finished task that hides the object (``hides_object``: a peg in its hole; measured per
-  task by ``train`` on the success captures, see
-  :func:`taskverify.status.pipeline.success_object_scores`): the success score is
-  ``min(s, 1 - o)``, with ``o`` the object class's score fused the same way: success is
-  seen *and* no separate object is. The success class alone takes an object held over or
-  against its target for the finished task (a peg standing on its block beside the hole);
-  the object class, trained never to see the hidden object as one, does not. On the quick
-  evaluation set of three models, the insertion success F1 went from 0.56 / 0.61 / 0.61
-  (the success class alone, threshold 0.5; 0.50 / 0.38 / 0.29 at 0.7) to 0.75 / 0.81 /
-  0.74 (threshold 0.5), the area under the ROC curve from 0.64 / 0.54 / 0.50 to 0.89 /
-  0.91 / 0.80; where the finished task leaves the object in view
-  (pliers on a strip, a closed toolbox) it would hurt, and is not applied. Except where
-  the object is seen in two cameras *at* the learned goal (within the allowance of the
-  gate below, in every direction; ``approach_gate`` on): what the object class sees there
-  is the part that sticks out of the target (the top of a peg in its hole fired it at 0.70
-  in the side camera), and the success score is ``s``. On the quick model of the README
-  (the same networks judged both ways), insertion success F1 learned / novel / all went
-  from 0.76 / 0.75 / 0.76 to 0.87 / 0.75 / 0.83 on the ``make demo`` evaluation set, and
-  from 0.89 / 0.87 / 0.88 to 0.92 / 0.87 / 0.91 on a second one (``record --seed 1
-  --episodes 2``): its false negatives, 7 in each, all went. On a ``background`` set it
-  changed nothing (0.63 / 0.62 / 0.63).
-* Short of the goal (``approach_gate``, on by default): a success claim is not believed
-  when the object is also detected in two cameras and its relative position is short of the
-  learned goal (the ProMP's mean at k = 1) by more than the task's depth tolerance
-  (``[success] depth``) plus the spread of that goal across the demonstrations (the ProMP's
-  standard deviation at k = 1), both along the direction the demonstrations arrived in
-  (their mean motion over the last ``APPROACH_SPAN`` of the phase; for plier_strip 17
-  degrees from straight down, see :func:`approach_axis`). The status is then in
-  progress, with that relative position. The spread is there because instances differ in
-  size (by their dimensions the novel plier's centre sits 10 mm above the learned ones'
-  mean) and the regression in accuracy: at the depth tolerance alone, a novel plier's true
-  successes, placed 22 mm short, were all refused. The success class at the detector's
-  internal resolution takes a plier held over its strip for the finished task (all 31
-  frames of the quick evaluation set with the plier 4-51 mm above where it finishes); the
-  triangulated height tells many of them apart: on two quick models the plier_strip
-  success F1 (learned / novel) went from 0.58 / 0.67 to 0.70 / 0.70 and from 0.61 / 0.67
-  to 0.71 / 0.84. The gate is at the edge of the regression's accuracy: taken straight
-  down (from where the mean was 3 cm from the goal), it raised the plier_strip F1 over
-  all frames from 0.74 to 0.75 and from 0.72 to 0.79 on the two ``same``-condition sets
-  above, but fell from 0.63 to 0.33 on a ``background`` one (``record --seed 2
-  --condition background --episodes 2``), where the regression put the finished plier
-  25 mm high and 22-34 mm aside, so the direction stays. Not applied where the finished
-  task hides the object (there a detected object is already evidence against success,
-  above): applied to insertion too, it refused a held peg 5 cm over its hole, but also
-  all eight true successes of the novel chair leg, whose visible top sits 29 mm above
-  where the learned pegs' does (F1 novel 0.87 -> 0.78 on the second set).
-* Toolbox-like tasks, where object and target share a class: of the two best detections the
-  one higher in the image (smaller y) is the object (it is held above the target).
-* ``unknown`` when, in every camera, the object or the target is not detected.
-* Static target (``static_target=True``, for guidance, where the target rests): the target's
-  regressed image pose in each camera is remembered across calls and the median of what was
-  seen is used, also in a frame where the target is hidden (the arm over it). Object and
-  target are then regressed independently. :meth:`reset` forgets (a new trial).
+:meth:`TaskStatusEstimator.assess` follows the paper's Fig. 1: detect the task's object,
+target and successful outcome in every camera; if success is verified above the threshold,
+the task is a success; otherwise regress the object's and target's image-plane poses from
+their detected crops, triangulate both from two cameras, and place the object on the task's
+trajectory (phase k) with the ProMP. Two rules keep the success class from taking a held
+object for the finished task (the hidden-object rule and the approach gate, see
+:meth:`TaskStatusEstimator.assess`); they and the optional success verifier are the
+departures from the paper described in ``docs/method.md``.
 """
 
 from __future__ import annotations
@@ -94,21 +39,30 @@ class TaskStatusEstimator:
     ----------
     detector : callable
         ``detector(images) -> list (per image) of lists of dicts`` with ``class_name``
-        (``"task/class"``), ``box`` (xyxy) and ``score``, as
+        (``"task/class"``), ``box`` (xyxy, pixels) and ``score``, as
         :func:`taskverify.models.detect` returns.
     regressor : callable
-        ``regressor(image, boxes (N, 4), class_names) -> (N, 3)`` poses ``x, y, theta``, as
-        :func:`taskverify.models.predict_poses`.
+        ``regressor(image, boxes (N, 4), class_names) -> (N, 3)`` poses ``x, y`` (pixels),
+        ``theta`` (radians), as :func:`taskverify.models.predict_poses`.
     specs : dict task name -> TaskSpec
     cameras : dict task name -> dict camera name -> PinholeCamera
-    promps : dict task name -> ProMP of the relative position (3-D), optional
+    promps : dict task name -> ProMP of the relative position (3-D, metres), optional
     success_threshold, detection_threshold : float
+        In [0, 1]. A detection of the object or target below ``detection_threshold`` is
+        ignored; success is claimed at a fused success score of ``success_threshold`` or
+        more.
     static_target : bool
-        Remember the resting target's pose across calls (see the module docstring).
+        Remember the resting target's image pose across calls (for guidance, where the
+        target rests): the per-camera median of what was seen is used, also in a frame
+        where the arm hides the target, and object and target are regressed independently.
+        :meth:`reset` forgets (a new trial).
     hides_object : dict task name -> bool, optional
-        Tasks whose finished state hides the object (see the module docstring).
+        Tasks whose finished state hides the object (a peg in its hole), as ``train``
+        measures it (:func:`taskverify.status.pipeline.success_object_scores`); see
+        :meth:`_success_score`.
     approach_gate : bool
-        Disbelieve a success claim whose object is short of the goal (module docstring).
+        Disbelieve a success claim whose object is short of the learned goal
+        (:meth:`short_of_goal`).
     verifier : VerifierModel, optional
         The success verifier (:mod:`taskverify.models.verifier`): when given, it judges
         success from crops around the detected target, in place of the detector's success
@@ -159,12 +113,36 @@ class TaskStatusEstimator:
     ) -> TaskStatusEstimator:
         """Load a model folder written by ``taskverify train`` (see :mod:`.bundle`).
 
-        ``backend``: ``"torch"`` runs the checkpoints with PyTorch on ``device``; ``"onnx"``
-        runs the graphs ``taskverify export MODEL_DIR --onnx`` wrote (``train`` writes them
-        too) with onnxruntime on the CPU, about 1.4x faster there (see
-        :mod:`taskverify.models.deploy`); ``"auto"`` (default) takes ``"onnx"`` when
-        ``device`` is the CPU and the folder holds an export of its current weights, else
-        ``"torch"``. Both give the same detections and poses within 1e-3 px.
+        Parameters
+        ----------
+        model_dir : path
+            The model folder (``docs/formats.md``).
+        device : str
+            Torch device of the ``"torch"`` backend and the verifier (``"cpu"``, ``"cuda"``).
+        backend : {"auto", "torch", "onnx"}
+            ``"torch"`` runs the checkpoints with PyTorch on ``device``; ``"onnx"`` runs the
+            graphs ``taskverify export MODEL_DIR --onnx`` wrote (``train`` writes them too)
+            with onnxruntime on the CPU, the faster path there (see
+            :mod:`taskverify.models.deploy`); ``"auto"`` takes ``"onnx"`` when ``device``
+            is the CPU and the folder holds an export of its current weights, else
+            ``"torch"``. Both give the same detections and poses within 1e-3 px.
+        success_source : {"detector", "verifier"}, optional
+            What judges success; default: the folder's ``success_source``, else
+            ``"detector"`` (the paper's success class).
+        **overrides
+            Keyword arguments of the constructor, replacing the folder's values.
+
+        Returns
+        -------
+        TaskStatusEstimator
+            With ``class_names``, ``backend`` and ``model_dir`` set.
+
+        Raises
+        ------
+        InputError
+            A missing or foreign folder, an unknown ``backend`` or ``success_source``, specs,
+            classes or an export that do not match the manifest, a verifier without an
+            output for one of the tasks.
         """
         root = Path(model_dir)
         man = read_manifest(root)
@@ -250,10 +228,47 @@ class TaskStatusEstimator:
 
     # ------------------------------------------------------------------ assess
     def assess(self, frames: Mapping[str, np.ndarray], task: str | None = None) -> TaskStatus:
-        """The status of the scene seen in ``frames`` (camera name -> H x W x 3 uint8 RGB).
+        """The status of the scene seen in ``frames``.
 
-        ``task`` restricts the answer to one task; by default the task whose classes are
-        detected most confidently is assessed.
+        Parameters
+        ----------
+        frames : mapping camera name -> array (H, W, 3) uint8 RGB
+            One frame per camera, each of its calibrated size.
+        task : str, optional
+            The task to assess; by default the one whose classes are detected most
+            confidently (summed scores).
+
+        Returns
+        -------
+        TaskStatus
+            ``success`` when the success score reaches ``success_threshold`` and the claim
+            is believed; else ``unknown`` when the object or the target has no image pose in
+            any camera; else
+            ``in_progress`` with the poses, the relative position (object minus target,
+            metres, from two cameras) and the phase on the ProMP. A success carries the
+            poses too where they were seen (a controller short of its goal may check the
+            claim). ``success_probability`` is the score judged, None where the verifier
+            saw no target.
+
+        Raises
+        ------
+        InputError
+            ``frames`` not a non-empty mapping, an unknown task or camera, or an image of
+            the wrong shape, dtype or size.
+
+        Notes
+        -----
+        The success score is the detector's (:meth:`_success_score`), or the verifier's
+        probability on crops around the target when one is given. Two rules keep a held
+        object from passing for the finished task (``docs/method.md``):
+
+        * hidden object (``hides_object``, not for merged tasks): a separately detected
+          object counts against success, except where the object is seen at the learned
+          goal (:meth:`at_goal`, with ``approach_gate``): there the object class sees what
+          sticks out of the target (a peg's top above its hole);
+        * approach gate (``approach_gate``, tasks that do not hide the object, and every
+          task with the verifier): a claim is not believed when the object is short of the
+          learned goal (:meth:`short_of_goal`); the status is then ``in_progress``.
         """
         names, images = self._check_frames(frames, task)
         detections = dict(zip(names, self.detector(images), strict=True))
@@ -370,6 +385,17 @@ class TaskStatusEstimator:
         return out
 
     def _success_score(self, per_cam: dict[str, list[Detection]], hides_object: bool) -> float:
+        """The detector's success score in [0, 1], fused over the cameras.
+
+        Per camera the best success-class detection, and their mean (a camera that sees no
+        success gives 0), so every view must agree. With ``hides_object`` the score is
+        ``min(s, 1 - o)``, ``o`` the object class's score fused the same way: success seen
+        *and* no separate object. The success class alone takes an object held over or
+        against its target for the finished task; the object class, trained never to see
+        the hidden object as one, does not. Where the finished task leaves the object in
+        view (pliers on a strip, a closed toolbox) the rule would refuse true successes, so
+        it is only applied where ``train`` found the object hidden (``docs/method.md``).
+        """
         if not per_cam:
             return 0.0
 
@@ -384,6 +410,20 @@ class TaskStatusEstimator:
         return min(success, 1.0 - fused("object")) if hides_object else success
 
     def _regress_poses(self, spec, per_cam, images):
+        """Regress the object's and target's image poses in every camera that sees both.
+
+        The best detection of each role is used; for a merged task (object and target share
+        a class, the toolbox) of the two best part detections the one higher in the image
+        (smaller y) is the object, held above its target. With ``static_target`` a camera
+        that sees only one of them regresses it alone (the target's memory fills the gap).
+        The poses found are attached to the detections used (in place in ``per_cam``).
+
+        Returns
+        -------
+        obj_pose, tgt_pose : dict camera name -> Pose2D
+        confidence : float
+            Mean over the cameras of the lower of the two detection scores (0 for none).
+        """
         obj_pose: dict[str, Pose2D] = {}
         tgt_pose: dict[str, Pose2D] = {}
         scores = []
@@ -473,9 +513,27 @@ class TaskStatusEstimator:
         return goal, direction, self.specs[task].success.depth + spread
 
     def short_of_goal(self, task: str, rel: np.ndarray | None) -> bool:
-        """Whether ``rel`` (object minus target, metres) is short of the learned goal, along
-        the final approach, by more than the allowance (module docstring); False when it
-        cannot tell (no relative position, no ProMP)."""
+        """Whether ``rel`` is short of the learned goal by more than the allowance.
+
+        The learned goal is the ProMP's mean at k = 1; "short" is measured along the
+        direction the demonstrations arrived in (:func:`approach_axis`); the allowance is the
+        task's depth tolerance (``[success] depth``) plus the goal's standard deviation
+        along that direction. The spread is there because instances differ in size and the
+        regression in accuracy: at the depth tolerance alone, true successes of a novel
+        instance would be refused (``docs/method.md``). The success class takes an object
+        held over its target for the finished task; its triangulated height tells it apart.
+
+        Parameters
+        ----------
+        task : str
+        rel : array (3,) metres or None
+            Object minus target.
+
+        Returns
+        -------
+        bool
+            False when it cannot tell (no relative position, no ProMP, no approach).
+        """
         allowed = self._allowance(task)
         if rel is None or allowed is None:
             return False
@@ -483,8 +541,9 @@ class TaskStatusEstimator:
         return float(np.dot(goal - np.asarray(rel, float), direction)) > allowance
 
     def at_goal(self, task: str, rel: np.ndarray | None) -> bool:
-        """Whether ``rel`` is within the allowance of the learned goal in every direction
-        (module docstring); False when it cannot tell."""
+        """Whether ``rel`` (object minus target, (3,) metres) is within the allowance of
+        :meth:`short_of_goal` of the learned goal in every direction; False when it cannot
+        tell."""
         allowed = self._allowance(task)
         if rel is None or allowed is None:
             return False
@@ -499,16 +558,22 @@ class TaskStatusEstimator:
 
 
 def approach_axis(promp: ProMP) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """The learned goal (mean at k = 1), the unit direction the mean arrives in over the
-    last ``APPROACH_SPAN`` of the phase, and the goal's standard deviation along it
-    (metres); None where the mean does not move there.
+    """The direction of the demonstrations' final approach, for the approach gate.
 
-    Where the demonstrations finish early and hold, that motion is the holding's drift, not
-    the approach (for insertion it points 39 degrees from straight up; the gate is not
-    applied there). The direction from where the mean was 3 cm from the goal, which is
-    within 8 degrees of straight down for all three built-in tasks, was tried and is not
-    used: it made the plier_strip gate refuse every true success of the ``background``
-    condition (module docstring)."""
+    Returns
+    -------
+    tuple (goal, direction, spread) or None
+        The learned goal (the mean at k = 1, (3,) metres), the unit direction (3,) the
+        mean arrives in over the last ``APPROACH_SPAN`` of the phase, and the goal's
+        standard deviation along it (metres); None where the mean does not move there.
+
+    Notes
+    -----
+    Where the demonstrations finish early and hold (insertion), that motion is the holding's
+    drift, not the approach; the gate is not applied to such tasks, which hide their object.
+    The mean's final motion, not the direction from farther back, keeps the gate tolerant
+    of a regression biased sideways (``docs/method.md``).
+    """
     ends = np.asarray(promp.mean([1.0 - APPROACH_SPAN, 1.0]), float)
     if ends.shape != (2, 3):
         return None

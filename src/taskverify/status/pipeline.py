@@ -34,14 +34,22 @@ def success_object_scores(
     :func:`train_stage` keeps, per task, whether this is below ``HIDDEN_OBJECT_SCORE``:
     the finished task then hides the object (a peg in its hole), and the estimator takes a
     separately detected object as evidence against success (see
-    :mod:`taskverify.status.estimator`). Measured on the quick profile's models: insertion
-    0.14-0.18, plier_strip 0.73-0.80 (four trainings, seeds 0 and 1, with and without
-    recolouring).
+    :mod:`taskverify.status.estimator`). The threshold separates the built-in tasks
+    widely (``docs/results.md``).
 
     Parameters
     ----------
     detector : FasterRCNN
         The trained detector (:func:`taskverify.models.detect` runs it).
+    ws : Workspace
+    specs : sequence of TaskSpec
+    batch : int
+        Images per detector call.
+
+    Returns
+    -------
+    dict task name -> float
+        The median score in [0, 1].
     """
     from taskverify.dataset import find_episodes
     from taskverify.models import detect
@@ -125,9 +133,14 @@ def fit_task_promp(ws: Workspace, spec: TaskSpec, n_basis: int = 12) -> ProMP:
     are used when there are any: each is fitted by its own ridge regression, and one whose
     relative positions stop early (the object lost in a camera as it goes into its hole)
     leaves the weights of the basis functions beyond its last frame all but free; their
-    extreme values then swing the mean away (measured: a mean that rose 15 cm between
-    k = 0.5 and 0.7 and led two guided insertions 30 cm off, into the arm's reach
-    limits). Without any covering demonstration, all of them are used.
+    extreme values then swing the mean far off the task (``docs/method.md``). Without any
+    covering demonstration, all of them are used.
+
+    Raises
+    ------
+    InputError
+        ``trajectories.json`` missing or malformed, or no demonstration with
+        ``MIN_DEMO_FRAMES`` triangulated frames.
     """
     path = ws.extraction(spec.name) / "trajectories.json"
     trajs, phases = relative_trajectories(path)

@@ -168,6 +168,52 @@ def summary(over: dict, task: str, split: str) -> dict:
     }
 
 
+def markdown(doc: dict) -> list[str]:
+    """The lines of ``verdicts.md`` from ``verdicts.json``'s content (also used by
+    ``benchmarks/results_page.py`` for docs/results.md)."""
+
+    def fmt(v, pct=False):
+        if v is None:
+            return "–"
+        if isinstance(v, (tuple, list)):
+            return f"{v[0]:.3f} ± {v[1]:.3f}"
+        return f"{v:.0%}" if pct else f"{v:.3f}"
+
+    lines = [
+        f"Seeds {doc['seeds']}, retrained: {doc['retrain']}.",
+        "",
+        "| set | task | split | judged by | F1 | ROC AUC | calibration error | near misses "
+        "refused | holds judged success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key, r in doc["table"].items():
+        name, task, split, source = key.split("/")
+        lines.append(
+            f"| {name} | {task} | {split} | {source} | {fmt(r['f1'])} | {fmt(r['auc'])} | "
+            f"{fmt(r['calibration_error'])} | {fmt(r['near_miss_refused'], True)} | "
+            f"{fmt(r['hold_judged_success'], True)} |"
+        )
+    lines += [
+        "",
+        f"Streams (first seed; filter switch probability {doc['switch']}): frame F1, delay "
+        "from the first done frame to the first claim (frames), episodes never claimed, "
+        "false claims per episode.",
+        "",
+        "| set | judged by | task | per frame: F1 / delay / missed / false | filtered |",
+        "|---|---|---|---|---|",
+    ]
+    for key, per_task in doc["stream"].items():
+        name, source = key.split("/")
+        for task, m in per_task.items():
+            cells = [
+                f"{fmt(v['f1'])} / {fmt(v['delay_frames'])} / {fmt(v['missed_fraction'], True)}"
+                f" / {fmt(v['false_calls_per_episode'])}"
+                for v in (m["frames"], m["filter"])
+            ]
+            lines.append(f"| {name} | {source} | {task} | {cells[0]} | {cells[1]} |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
@@ -208,49 +254,15 @@ def main() -> int:
             for task in TASKS:
                 for split in ("learned", "novel", "all"):
                     table[f"{name}/{task}/{split}/detector"] = single(det, task, split)
-    (args.out / "verdicts.json").write_text(
-        json.dumps({"table": table, "stream": streams}, indent=1)
-    )
-
-    def fmt(v, pct=False):
-        if v is None:
-            return "–"
-        if isinstance(v, tuple):
-            return f"{v[0]:.3f} ± {v[1]:.3f}"
-        return f"{v:.0%}" if pct else f"{v:.3f}"
-
-    lines = [
-        f"Seeds {seeds}, retrained: {args.retrain}.",
-        "",
-        "| set | task | split | judged by | F1 | ROC AUC | calibration error | near misses "
-        "refused | holds judged success |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for key, r in table.items():
-        name, task, split, source = key.split("/")
-        lines.append(
-            f"| {name} | {task} | {split} | {source} | {fmt(r['f1'])} | {fmt(r['auc'])} | "
-            f"{fmt(r['calibration_error'])} | {fmt(r['near_miss_refused'], True)} | "
-            f"{fmt(r['hold_judged_success'], True)} |"
-        )
-    lines += [
-        "",
-        f"Streams (first seed; filter switch probability {args.switch}): frame F1, delay "
-        "from the first done frame to the first claim (frames), episodes never claimed, "
-        "false claims per episode.",
-        "",
-        "| set | judged by | task | per frame: F1 / delay / missed / false | filtered |",
-        "|---|---|---|---|---|",
-    ]
-    for key, per_task in streams.items():
-        name, source = key.split("/")
-        for task, m in per_task.items():
-            cells = [
-                f"{fmt(v['f1'])} / {fmt(v['delay_frames'])} / {fmt(v['missed_fraction'], True)}"
-                f" / {fmt(v['false_calls_per_episode'])}"
-                for v in (m["frames"], m["filter"])
-            ]
-            lines.append(f"| {name} | {source} | {task} | {cells[0]} | {cells[1]} |")
+    doc = {
+        "seeds": seeds,
+        "retrain": args.retrain,
+        "switch": args.switch,
+        "table": table,
+        "stream": streams,
+    }
+    (args.out / "verdicts.json").write_text(json.dumps(doc, indent=1))
+    lines = markdown(doc)
     (args.out / "verdicts.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -7,10 +7,8 @@ target's edges explained away) beside the rate of a baseline that runs the globa
 (:func:`estimate_pose`, what detection without tracking costs) on every frame, measured in
 the same run on the same frames. The acceptance bar is 5 camera-frames per second.
 
-Run: ``python benchmarks/bench_extract.py [DIR] [--task NAME] [--frames N]``;
-``--occluder-ab`` instead compares tracking with and without the target as a known
-occluder. Wall-clock rates on a shared machine swing with its load; CPU seconds (process
-time) are shown too.
+Run: ``python benchmarks/bench_extract.py [DIR] [--task NAME] [--frames N]``. Wall-clock
+rates on a shared machine swing with its load; CPU seconds (process time) are shown too.
 """
 
 from __future__ import annotations
@@ -21,7 +19,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
-import dataclasses
 import sys
 import tempfile
 import time
@@ -80,40 +77,12 @@ def bench_episode(ep, order: int, cfg, frames: int | None, baseline: bool) -> di
     return out
 
 
-def occluder_ab(ws, task: str, cfg, frames: int | None) -> None:
-    """Print the tracking rate with and without the target as a known occluder, measured
-    alternately on the same frames (the order flipped on the second pass)."""
-    order = load_task(task).symmetry_order
-    tot = {on: [0, 0.0, 0.0] for on in (True, False)}
-    episodes = find_episodes(ws.episodes_dir(task, "demo"))
-    for first in (True, False):
-        for ep in episodes:
-            for on in (first, not first):
-                c = dataclasses.replace(cfg, target_occludes=on)
-                r = bench_episode(ep, order, c, frames, baseline=False)
-                tot[on][0] += r["frames"]
-                tot[on][1] += r["track_wall"]
-                tot[on][2] += r["track_cpu"]
-    rate = {on: (n / w, n / max(c, 1e-9)) for on, (n, w, c) in tot.items()}
-    print(
-        f"{task:<12} occluder {rate[True][0]:.2f} /s (cpu {rate[True][1]:.2f}), without "
-        f"{rate[False][0]:.2f} /s (cpu {rate[False][1]:.2f}): "
-        f"{rate[True][0] / rate[False][0]:.2f}x wall, {rate[True][1] / rate[False][1]:.2f}x cpu"
-    )
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", nargs="?", help="workspace with recordings (default: synthetic)")
     ap.add_argument("--task", help="only this task")
     ap.add_argument("--frames", type=int, default=None, help="at most N frames per episode")
     ap.add_argument("--no-baseline", action="store_true", help="skip the global-search rate")
-    ap.add_argument(
-        "--occluder-ab",
-        action="store_true",
-        help="instead: tracking with the target as a known occluder (extract.target_occludes) "
-        "against without, alternating per camera-episode, every demonstration twice",
-    )
     args = ap.parse_args(argv)
     cfg = Config.profile("quick").extract
     tmp = None
@@ -132,37 +101,33 @@ def main(argv=None) -> int:
         if args.task
         else sorted(p.name for p in (root / "recordings").iterdir() if (p / "demo").is_dir())
     )
-    if args.occluder_ab:
-        for task in tasks:
-            occluder_ab(ws, task, cfg, args.frames)
-    else:
-        print(
-            f"{'task':<12} {'camera-frames':>13} {'track fps':>10} {'(cpu)':>7} "
-            f"{'search fps':>11} {'(cpu)':>7} {'speed-up':>9}"
-        )
-        for task in tasks:
-            order = load_task(task).symmetry_order
-            tot = {
-                "frames": 0,
-                "track_wall": 0.0,
-                "track_cpu": 0.0,
-                "base_wall": 0.0,
-                "base_cpu": 0.0,
-            }
-            for ep in find_episodes(ws.episodes_dir(task, "demo")):
-                r = bench_episode(ep, order, cfg, args.frames, not args.no_baseline)
-                for k in tot:
-                    tot[k] += r[k]
-            fr = tot["frames"]
-            tw, tc = fr / tot["track_wall"], fr / max(tot["track_cpu"], 1e-9)
-            if args.no_baseline:
-                print(f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f}")
-            else:
-                bw, bc = fr / tot["base_wall"], fr / max(tot["base_cpu"], 1e-9)
-                print(
-                    f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f} {bw:>11.1f} {bc:>7.1f} "
-                    f"{tw / bw:>8.1f}x"
-                )
+    print(
+        f"{'task':<12} {'camera-frames':>13} {'track fps':>10} {'(cpu)':>7} "
+        f"{'search fps':>11} {'(cpu)':>7} {'speed-up':>9}"
+    )
+    for task in tasks:
+        order = load_task(task).symmetry_order
+        tot = {
+            "frames": 0,
+            "track_wall": 0.0,
+            "track_cpu": 0.0,
+            "base_wall": 0.0,
+            "base_cpu": 0.0,
+        }
+        for ep in find_episodes(ws.episodes_dir(task, "demo")):
+            r = bench_episode(ep, order, cfg, args.frames, not args.no_baseline)
+            for k in tot:
+                tot[k] += r[k]
+        fr = tot["frames"]
+        tw, tc = fr / tot["track_wall"], fr / max(tot["track_cpu"], 1e-9)
+        if args.no_baseline:
+            print(f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f}")
+        else:
+            bw, bc = fr / tot["base_wall"], fr / max(tot["base_cpu"], 1e-9)
+            print(
+                f"{task:<12} {fr:>13} {tw:>10.1f} {tc:>7.1f} {bw:>11.1f} {bc:>7.1f} "
+                f"{tw / bw:>8.1f}x"
+            )
     if tmp is not None:
         tmp.cleanup()
     return 0

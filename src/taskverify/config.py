@@ -116,15 +116,6 @@ class ExtractConfig:
     search_radius_px: float = 32.0  # re-seeding window around the prediction
     prior_weight: float = 0.005  # score given up 1 motion-sigma away from the prediction
     max_reprojection_px: float = 8.0  # triangulated centres above this RMS error: rejected
-    # Each camera's tracker holds the part's scale where the cameras' triangulated depth
-    # puts it (extraction.trajectory.Anchor.scales), instead of its own last frame's. Off by
-    # default: it took insertion's object centre from 4.4 / 4.4 / 5.2 to 3.2 / 3.1 / 3.2 px
-    # and its relative position from 10.3 / 7.2 / 9.2 to 6.3 / 5.0 / 6.0 mm (three
-    # extraction seeds; README, Method), but the models trained on its trajectories judged
-    # success worse: mean F1 over three tasks and three evaluation sets 0.639 / 0.567 /
-    # 0.600 against 0.674 / 0.642 / 0.640 (training seeds 0 / 1 / 2), most of it on the
-    # `background` set (README, Method)
-    stereo_scale: bool = False
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score
@@ -133,20 +124,6 @@ class ExtractConfig:
     # camera), or "mask", each mask's own centroid (each camera then labels another 3-D
     # point); see extraction.pipeline.labelled_centres
     labelled_centre: str = "hull"
-    # A target whose visual hull is at least this many times as long as it is wide (a strip
-    # on supports: 3.7-4.4; a hole block, a box: 1.1-1.5) is labelled by the middle of its
-    # hull's length (one 3-D point); others keep their mask centroids. 0 (the default):
-    # every target keeps its mask centroids. At 2.5 the plier_strip extraction's relative
-    # error fell from 20.4 to 14.7 mm, but the model trained on it placed the strip no
-    # better in the robot trials and refused the novel plier's successes (README, Method)
-    elongated_target: float = 0.0
-    # The target, where it is found, is taken as what may hide the held object: a model
-    # point of the object that lands on the target's silhouette and finds no match counts
-    # as hidden, not as missing (extraction.features.with_occluder). Off by default: it
-    # kept insertion's pegs tracked into their holes (lost 12.3 % -> 1.3 % of
-    # camera-frames), but the model trained on those trajectories judged insertion worse
-    # (success F1 0.83 -> 0.80 and 0.91 -> 0.77 on two evaluation sets; README, Results)
-    target_occludes: bool = False
 
 
 @dataclass(frozen=True)

@@ -144,40 +144,6 @@ def test_mask_centres_on_request(tmp_path):
             assert np.allclose(np.argwhere(alpha)[:, ::-1].mean(axis=0), e["center"], atol=1e-6)
 
 
-@pytest.mark.parametrize("stereo", [False, True])
-def test_stereo_scale_tells_each_tracker_the_depth_ratio(tmp_path, monkeypatch, stereo):
-    import dataclasses
-
-    from taskverify.extraction import tracking
-
-    told = []
-    update = tracking.PoseTracker.update
-
-    def spy(self, feats, occluder=None, scale=None):
-        told.append(scale)
-        return update(self, feats, occluder, scale)
-
-    monkeypatch.setattr(tracking.PoseTracker, "update", spy)
-    info = make_recording(tmp_path, frames=6, success=0)
-    cfg = Config.profile("quick")
-    cfg = dataclasses.replace(cfg, extract=dataclasses.replace(cfg.extract, stereo_scale=stereo))
-    acc = extract_task(tmp_path, "insertion", cfg)["accuracy"]
-    assert acc["position_px"] < 1.5 and acc["relative_position_mm"] < 3.0
-    assert acc["lost_fraction"] == 0.0
-    scales = told
-    if not stereo:
-        assert all(s is None for s in scales)
-        return
-    # per frame: base target, base object, side target, side object; frame 0 has no hint
-    assert len(scales) == 6 * 4 and all(s is None for s in scales[:4])
-    X, cams = info["object_positions"], list(info["cameras"].values())
-    for i in range(1, 6):
-        for c, cam in enumerate(cams):
-            want = cam.to_camera(X[0])[2] / cam.to_camera(X[i - 1])[2]  # the last frame's
-            assert scales[4 * i + 2 * c + 1] == pytest.approx(want, rel=0.01)
-            assert scales[4 * i + 2 * c] == pytest.approx(1.0, rel=0.01)  # the target rests
-
-
 def test_second_run_is_skipped_and_a_new_config_redone(extracted):
     root, _, _ = extracted
     ws = Workspace(root)

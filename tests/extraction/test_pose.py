@@ -7,7 +7,6 @@ import pytest
 
 from taskverify.errors import InputError
 from taskverify.extraction import compute_features, estimate_pose, learn_model
-from taskverify.extraction.features import with_occluder
 from taskverify.extraction.pose import (
     TWO_PI,
     SearchParams,
@@ -181,33 +180,3 @@ def test_pairings_in_range_are_exactly_those_of_every_pairing():
         want = sorted(zip((mm % m_pts).tolist(), jj.tolist(), alpha[ok].tolist(), strict=True))
         m, j, a = _pairings_in_range(phi, psi, (centre, half))
         assert sorted(zip(m.tolist(), j.tolist(), a.tolist(), strict=True)) == want
-
-
-def test_points_on_a_known_occluder_count_as_hidden_not_missing(model):
-    rng = np.random.default_rng(11)
-    img, _ = scene(rng, ASYMMETRIC, MODEL_POSE)
-    c = model.center
-    at = np.array([[c[0], c[1], 0, 1, 0, 0]], float)
-    covered = img.copy()
-    cut = int(MODEL_POSE[0]) - 10  # the slab hides the part's right 60 %
-    covered[:, cut:] = (90, 90, 95)
-    slab = np.zeros(img.shape[:2], bool)
-    slab[:, cut:] = True
-    plain = compute_features(covered)
-    known = with_occluder(plain, slab)
-    s_plain = float(score_poses(model, plain, at)[0])
-    s_known = float(score_poses(model, known, at)[0])
-    assert s_plain < 0.55
-    assert s_known > 0.9  # what is in view matches as at the model view
-    # a pose that puts the whole part behind the slab is not rewarded for it
-    behind = np.array([[cut + 80.0, c[1], 0, 1, 0, 0]])
-    assert float(score_poses(model, known, behind)[0]) < 0.15
-    # nothing hidden: the same score as without an occluder
-    elsewhere = np.zeros_like(slab)
-    elsewhere[:10, :10] = True
-    clean = compute_features(img)
-    assert score_poses(model, with_occluder(clean, elsewhere), at)[0] == pytest.approx(
-        score_poses(model, clean, at)[0]
-    )
-    with pytest.raises(ValueError, match="occluder"):
-        with_occluder(plain, slab[:-1])

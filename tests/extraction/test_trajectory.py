@@ -112,26 +112,3 @@ def test_anchor_track_makes_biased_centres_agree():
     assert err[0] < 1e-6  # the anchor's images agree exactly at frame 0
     _, raw = triangulate_track(cams, np.stack(centres)[:, None], max_error_px=100.0)
     assert raw[0] > 5.0  # the raw centres do not
-
-
-def test_anchor_scales_are_the_depth_ratios_and_need_two_agreeing_views():
-    from taskverify.extraction.trajectory import Anchor
-
-    cams = list(cameras_3d().values())
-    X0 = np.array([0.01, 0.02, 0.06])
-    models = [_Model(cam.project(X0)) for cam in cams]  # labelled at the anchor itself
-    anchor = Anchor(cams, models)
-    assert np.allclose(anchor.point, X0, atol=1e-9)
-    X1 = X0 + np.array([-0.10, -0.05, 0.08])  # nearer the first camera, not the second
-    poses = np.array([[*cam.project(X1), 0.3, 1.0, 0.0, 0.0] for cam in cams])
-    z0 = np.array([cam.to_camera(X0)[2] for cam in cams])
-    z1 = np.array([cam.to_camera(X1)[2] for cam in cams])
-    scales = anchor.scales(poses, max_error_px=1.0)
-    assert np.allclose(scales, z0 / z1, rtol=1e-6)
-    assert scales[0] > 1.1 and abs(scales[1] - 1.0) > 0.01  # not a trivial ratio
-    one = poses.copy()
-    one[1] = np.nan
-    assert anchor.scales(one, max_error_px=1.0) is None  # one view: no depth
-    off = poses.copy()
-    off[1, :2] += [25.0, 0.0]  # the second camera found something else (12 px RMS)
-    assert anchor.scales(off, max_error_px=8.0) is None

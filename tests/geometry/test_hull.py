@@ -89,28 +89,13 @@ def test_a_strips_hull_middle_is_near_its_centre():
         assert abs((p - centre) @ across) < 0.002
 
 
-def test_only_an_elongated_target_gets_the_hulls_middle_as_its_label():
-    import dataclasses
-
+def test_a_target_keeps_its_mask_centroids_and_the_object_gets_its_hulls():
     from taskverify.config import ExtractConfig
     from taskverify.extraction.pipeline import labelled_centres
 
     cams = {c.name: c for c in CAMS}
-    masks, centre, _ = _strip_on_supports(0.3)
+    masks, _, _ = _strip_on_supports(0.3)
     obj = [silhouette(c, box_corners([0.55, -0.05, 0.15], (0.03, 0.03, 0.05))) for c in CAMS]
     roles = {c.name: {"object": o, "target": t} for c, o, t in zip(CAMS, obj, masks, strict=True)}
-    on = dataclasses.replace(ExtractConfig(), elongated_target=2.5)
-    out = labelled_centres(cams, roles, on)
-    assert sorted(out) == sorted((c, r) for c in cams for r in ("object", "target"))
-    uv = np.stack([[out[(c, "target")]] for c in cams])
-    X, err = triangulate(CAMS, uv, return_error=True)
-    assert err[0] < 1e-6  # the labels are images of one 3-D point
-    assert np.linalg.norm((X[0] - centre)[:2]) < 0.005
-    off = labelled_centres(cams, roles, ExtractConfig())  # the default: mask centroids
-    assert sorted(off) == [("base", "object"), ("side", "object")]
-    block = [silhouette(c, box_corners([0.6, 0.0, 0.03], (0.06, 0.05, 0.06))) for c in CAMS]
-    roles = {c.name: {"object": o, "target": t} for c, o, t in zip(CAMS, obj, block, strict=True)}
-    assert sorted(labelled_centres(cams, roles, on)) == [
-        ("base", "object"),
-        ("side", "object"),
-    ]
+    out = labelled_centres(cams, roles, ExtractConfig())
+    assert sorted(out) == [("base", "object"), ("side", "object")]

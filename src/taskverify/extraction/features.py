@@ -97,11 +97,6 @@ class ImageFeatures:
     edge_mask : array (H, W) bool
         Canny pixels.
     params : FeatureParams
-    occluder : array (H, W) bool or None
-        Pixels where a known part (the target, where it is found) may hide the part being
-        scored: a model point that lands there and finds no match is taken as hidden,
-        not as missing (see :func:`~taskverify.extraction.pose.score_poses`). Set with
-        :func:`with_occluder`; None for a plain image.
     """
 
     width: int
@@ -116,7 +111,6 @@ class ImageFeatures:
     direction: np.ndarray
     edge_mask: np.ndarray
     params: FeatureParams
-    occluder: np.ndarray | None = None
 
 
 def color_gradient(lab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -304,22 +298,6 @@ def without_edges(feats: ImageFeatures, explained: np.ndarray) -> ImageFeatures:
         edge_angle=ang,
         edge_mask=feats.edge_mask & ~explained,
     )
-
-
-def with_occluder(feats: ImageFeatures, occluder: np.ndarray | None) -> ImageFeatures:
-    """The same features with ``occluder`` (H, W) bool as the region that may hide a part.
-
-    A peg going into its hole disappears behind the block from the bottom up: without
-    this, its score falls with its visible share until the tracker calls it lost, although
-    the part that is still in view matches as well as ever.
-    """
-    if occluder is not None:
-        occluder = np.asarray(occluder, bool)
-        if occluder.shape != (feats.height, feats.width):
-            raise ValueError(
-                f"occluder is {occluder.shape}, the image {(feats.height, feats.width)}"
-            )
-    return dataclasses.replace(feats, occluder=occluder)
 
 
 def compute_features(image: np.ndarray, params: FeatureParams | None = None) -> ImageFeatures:

@@ -30,7 +30,6 @@ from taskverify.extraction.model import AppearanceModel, ModelParams, edge_mask,
 from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose
 from taskverify.extraction.tracking import PoseTracker, TrackParams
 from taskverify.extraction.trajectory import (
-    Anchor,
     anchor_track,
     axis_direction,
     axis_yaw,
@@ -39,7 +38,7 @@ from taskverify.extraction.trajectory import (
     relative_yaw,
     triangulate_track,
 )
-from taskverify.geometry.hull import axis_centre, hull_centroid, principal_axes, visual_hull
+from taskverify.geometry.hull import hull_centroid
 from taskverify.tasks.spec import TaskSpec, load_task
 
 ROLES = ("object", "target")
@@ -107,44 +106,33 @@ def _label_masks(ep: Episode, camera: str, index: int = 0) -> dict[str, np.ndarr
 def labelled_centres(
     cameras: dict, masks: dict[str, dict[str, np.ndarray]], cfg: ExtractConfig
 ) -> dict[tuple[str, str], np.ndarray]:
-    """The labelled centres of the held object and of an elongated target in each model
-    view, ``(camera, role) -> (x, y)``.
+    """The held object's labelled centre in each model view, ``(camera, "object") -> (x, y)``.
 
     With ``cfg.labelled_centre == "hull"``: the projection of the centroid of the object's
     visual hull in all the cameras (:func:`taskverify.geometry.hull.hull_centroid`), one
     3-D point of the part for every camera. The hand hides part of the held object and
     each camera sees other faces of it, so its mask centroids are images of different
-    points: on the built-in demonstrations their rays met 1.6-16 mm from its true centre
-    (median 5.2), the hull's centroid 0.4-15 mm (median 2.0, nearer in 9 of 10; extraction
-    accuracy, quick profile: object centre 5.0 -> 4.0 px insertion, 5.7 -> 3.0 plier_strip,
-    18.4 -> 13.3 toolbox).
+    points of it, and the cameras' rays through them do not meet.
 
-    A target, resting whole in view, keeps its mask centroids (its hull's centroid came out
-    no closer to its centre, and its image centre further: insertion 3.0 -> 4.0 px, toolbox
-    4.5 -> 7.9), unless ``cfg.elongated_target`` is set (off by default, see the README's
-    Method) and it is elongated: then the middle of its
-    hull's length (:func:`~taskverify.geometry.hull.axis_centre`). A strip on two supports
-    is the case: in each view the supports pull the mask centroid below the bar, each
-    camera by another amount, so the rays meet nowhere near one point of it; over the 10
-    plier_strip recordings' first frames the point they agree on best was off the strip's
-    centre by 4.2 / 5.8 / 10.6 mm (standard deviation along, across, up), the hull's
-    centroid 9.2 / 1.4 / 1.6 (two views carve phantom volume along the bar), the middle of
-    the hull's length 2.5 / 1.2 / 1.5 (a constant offset down, the supports' volume, is
-    learned with the goal). An object or target whose masks carve no hull (or whose centre
-    falls outside an image), and ``"mask"`` for the object, keep each mask's centroid (the
-    default of :func:`learn_model`): absent from the result.
+    Parameters
+    ----------
+    cameras : dict name -> PinholeCamera
+    masks : dict camera -> {"object": (H, W) bool, "target": (H, W) bool}
+        The parts' label masks in each camera's model view.
+    cfg : ExtractConfig
+
+    Returns
+    -------
+    dict (camera, role) -> array (2,), pixels
+        Absent (each mask's own centroid, the default of :func:`learn_model`, is used) for
+        the target, which rests whole in view, for ``"mask"``, and where the masks carve no
+        hull or its centre falls outside an image.
     """
     cams = list(masks)
     views = [cameras[c] for c in cams]
     points: dict[str, np.ndarray | None] = {}
     if cfg.labelled_centre == "hull":
         points["object"] = hull_centroid(views, [masks[c]["object"] for c in cams])
-    if cfg.elongated_target > 0:
-        hull = visual_hull(views, [masks[c]["target"] for c in cams])
-        if hull is not None:
-            ext = principal_axes(hull)[2]
-            if ext[0] >= cfg.elongated_target * max(ext[1], 1e-9):
-                points["target"] = axis_centre(hull)
     out = {}
     for role, X in points.items():
         if X is None:
@@ -226,13 +214,7 @@ class PartsTracker:
 
     The target is tracked first; where it is found, its edges are explained away
     (:func:`~taskverify.extraction.features.without_edges`) before the object is tracked,
-    so that a peg's hidden bottom is not matched to the hole's rim, and (with
-    ``cfg.target_occludes``) its silhouette is handed to the object's tracker as what may
-    hide the object: a peg sinking into its hole stays tracked by the share still in view
-    (:meth:`~taskverify.extraction.tracking.PoseTracker.update`). On the built-in
-    insertion demonstrations that took the frames flagged lost from 12.3 % to 1.3 % of the
-    camera-frames (the median centre error over the frames kept, 4.0 -> 4.5 px: the new
-    ones are the most hidden); off by default (see the field's comment). The target rests
+    so that a peg's hidden bottom is not matched to the hole's rim. The target rests
     during a demonstration, so it gets half the particles and less diffusion.
 
     Parameters
@@ -249,32 +231,24 @@ class PartsTracker:
         sp = search_params(cfg)
         sp_target = dataclasses.replace(sp, particles=max(32, sp.particles // 2))
         self.models = models
-        self.occlusion = bool(cfg.target_occludes)
         self.trackers = {
             r: PoseTracker(models[r], sp if r == "object" else sp_target, track_params(cfg, r), rng)
             for r in ROLES
         }
 
-    def update(
-        self, feats, explain: bool = True, scales: dict[str, float] | None = None
-    ) -> dict[str, PoseEstimate]:
+    def update(self, feats, explain: bool = True) -> dict[str, PoseEstimate]:
         """Estimates of ``{"target", "object"}`` in the next frame's features.
 
-        ``scales``, optional: role -> the scale expected in this camera (see
-        :meth:`~taskverify.extraction.tracking.PoseTracker.update`).
+        ``explain``: remove the found target's edges before the object is tracked (False
+        for the model view, frame 0, whose features the models were learned from).
         """
-        scales = scales or {}
-        ests = {"target": self.trackers["target"].update(feats, scale=scales.get("target"))}
-        hiding = None
+        ests = {"target": self.trackers["target"].update(feats)}
         if explain and not ests["target"].lost:
             known = edge_mask(
                 self.models["target"], ests["target"].pose, (feats.width, feats.height)
             )
             feats = without_edges(feats, known)
-            if self.occlusion:
-                size = (feats.width, feats.height)
-                hiding = self.models["target"].warped_mask(ests["target"].pose, size)
-        ests["object"] = self.trackers["object"].update(feats, hiding, scales.get("object"))
+        ests["object"] = self.trackers["object"].update(feats)
         return ests
 
 
@@ -358,12 +332,12 @@ def extract_demo(
         trackers[cam] = PartsTracker({r: models[(cam, r)] for r in ROLES}, cfg, rng)
         seconds += time.perf_counter() - t0
 
-    def track(i: int, ci: int, cam: str, scales: dict[str, float]) -> None:
+    def track(i: int, ci: int, cam: str) -> None:
         """Frame ``i`` in camera ``cam`` (index ``ci``)."""
         nonlocal seconds
         t0 = time.perf_counter()
         feats = feats0[cam] if i == 0 else compute_features(ep.image(i, cam), fp)
-        ests = trackers[cam].update(feats, explain=i > 0, scales=scales)
+        ests = trackers[cam].update(feats, explain=i > 0)
         seconds += time.perf_counter() - t0
         views[i][cam] = {role: _view(e) for role, e in ests.items()}
         for role, e in ests.items():
@@ -377,27 +351,11 @@ def extract_demo(
             progress.update(1)
 
     cam_list = [cameras[c] for c in cams]
-    if cfg.stereo_scale:
-        # frame by frame, every camera: each camera's tracker is told the scale the
-        # cameras' triangulation of the last frame expects
-        for cam in cams:
-            start(cam)
-        anchors = {r: Anchor(cam_list, [models[(c, r)] for c in cams]) for r in ROLES}
-        hints: dict[str, np.ndarray | None] = {r: None for r in ROLES}
+    # each camera on its own, one after the other
+    for ci, cam in enumerate(cams):
+        start(cam)
         for i in range(T):
-            for ci, cam in enumerate(cams):
-                track(i, ci, cam, {r: float(h[ci]) for r, h in hints.items() if h is not None})
-            t0 = time.perf_counter()
-            for role in ROLES:
-                hints[role] = anchors[role].scales(poses[role][:, i], cfg.max_reprojection_px)
-            seconds += time.perf_counter() - t0
-    else:
-        # each camera on its own, one after the other (the random draws in the order of
-        # the releases before the stereo scale, so their trajectories come out the same)
-        for ci, cam in enumerate(cams):
-            start(cam)
-            for i in range(T):
-                track(i, ci, cam, {})
+            track(i, ci, cam)
     if cutouts is not None:
         for (cam, role), found in confident.items():
             pick = np.linspace(0, len(found) - 1, min(cfg.cutouts_per_demo, len(found)))

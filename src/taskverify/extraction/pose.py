@@ -205,34 +205,6 @@ def _normal_angle(model: AppearanceModel, beta: np.ndarray, poses: np.ndarray) -
     return np.arctan2(-v * cb + np.exp(u) * sb, np.exp(-u) * cb) + base
 
 
-# Where the features name an occluder, a part is still scored against at least this share
-# of its points: a pose that puts most of the model behind the occluder scores what the
-# rest of it finds, spread over this share, not over the few points left in view.
-MIN_IN_VIEW = 0.25
-
-
-def _in_view_share(
-    feats: ImageFeatures, x: np.ndarray, y: np.ndarray, match: np.ndarray
-) -> np.ndarray:
-    """Per pose (P,), the mean of ``match`` (P, N) over the points taken to be in view.
-
-    A point that lands on ``feats.occluder`` counts only as far as it matches (an
-    unmatched one is hidden there, not missing); see :data:`MIN_IN_VIEW`.
-    """
-    n = match.shape[1]
-    total = match.sum(axis=1)
-    occ = feats.occluder
-    if occ is None:
-        return total / n
-    h, w = occ.shape
-    xi = np.clip(np.rint(x).astype(np.intp), 0, w - 1)
-    yi = np.clip(np.rint(y).astype(np.intp), 0, h - 1)
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    hidden = occ[yi, xi] & inside
-    unseen = ((1.0 - match) * hidden).sum(axis=1)
-    return total / np.maximum(n - unseen, MIN_IN_VIEW * n)
-
-
 def score_poses(
     model: AppearanceModel, feats: ImageFeatures, poses: np.ndarray, fine: bool = True
 ) -> np.ndarray:
@@ -252,9 +224,7 @@ def score_poses(
     -------
     scores : array (P,)
         Weighted mean over the model's points of each point's truncated density ratio
-        (edges, gradients) or colour kernel, divided by the self-match; in [0, 1]. Where
-        ``feats.occluder`` is set, the mean is over the points taken to be in view
-        (:func:`_in_view_share`).
+        (edges, gradients) or colour kernel, divided by the self-match; in [0, 1].
     """
     poses = np.asarray(poses, np.float64).reshape(-1, POSE_DIM)
     w = model.weights
@@ -263,19 +233,19 @@ def score_poses(
         x, y = _transform(model, model.edge_ax, poses)
         ref = model.edge_self_fine if fine else model.edge_self_coarse
         v = sample_edges(feats, x, y, _normal_angle(model, model.edge_beta, poses), fine)
-        terms.append((w[0], _in_view_share(feats, x, y, np.minimum(v / ref, 1.0))))
+        terms.append((w[0], np.minimum(v / ref, 1.0).mean(axis=1)))
     if w[1] > 0:
         x, y = _transform(model, model.grad_ax, poses)
         ang = _normal_angle(model, model.grad_beta, poses)
         v = sample_binned(feats.gradients, x, y, ang, TWO_PI)
-        terms.append((w[1], _in_view_share(feats, x, y, np.minimum(v / model.grad_self, 1.0))))
+        terms.append((w[1], np.minimum(v / model.grad_self, 1.0).mean(axis=1)))
     if w[2] > 0:
         x, y = _transform(model, model.color_ax, poses)
         lab, inside = sample_bilinear(feats.lab, x, y)
         sq = (lab - model.color_lab[None]) ** 2
         d2 = sq[..., 0] + sq[..., 1] + sq[..., 2]  # = np.sum(axis=2), 10x faster on 3
         k = np.exp(-d2 / (2.0 * model.color_sigma**2)) * inside
-        terms.append((w[2], _in_view_share(feats, x, y, k)))
+        terms.append((w[2], k.mean(axis=1)))
     # weighted geometric mean: as the arithmetic one when the terms agree (a part partly
     # hidden loses the same share of each), but a shape of the wrong colour, or a colour
     # without the shape, scores low
@@ -737,14 +707,11 @@ def make_estimate(
     modes: list[Mode] | None = None,
     feats: ImageFeatures | None = None,
     rng: np.random.Generator | None = None,
-    evidence: float | None = None,
 ) -> PoseEstimate:
     """Assemble a :class:`PoseEstimate` from a refined pose and its particle cloud.
 
     With ``feats`` (and ``rng``) the background level is measured and a score that does
-    not clear it by ``params.min_contrast`` is flagged lost too. ``evidence``, when given,
-    is what is judged against both instead of ``score`` (the tracker's score over the
-    points in view of a part partly hidden by a known one).
+    not clear it by ``params.min_contrast`` is flagged lost too.
     """
     best = np.asarray(best, float).copy()
     best[2] = float(wrap_angle(best[2]))
@@ -755,8 +722,7 @@ def make_estimate(
     bg = 0.0
     if feats is not None:
         bg = background_score(model, feats, best, rng or np.random.default_rng(0))
-    judged = score if evidence is None else max(float(evidence), score)
-    lost = judged < lost_score or (feats is not None and judged - bg < params.min_contrast)
+    lost = score < lost_score or (feats is not None and score - bg < params.min_contrast)
     return PoseEstimate(
         pose=best,
         theta=theta,

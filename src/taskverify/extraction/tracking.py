@@ -9,9 +9,7 @@ whose best score falls below ``lost_score`` (or, where the motion model expected
 below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, and
 from the next frame on the whole image is searched
 (:func:`taskverify.extraction.pose.estimate_pose`) until the part is found again, where
-the filter restarts. A scale known from elsewhere (the other cameras' triangulated depth,
-:meth:`taskverify.extraction.trajectory.Anchor.scales`) can replace the last frame's as
-the prediction (:meth:`PoseTracker.update`).
+the filter restarts.
 """
 
 from __future__ import annotations
@@ -20,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taskverify.extraction.features import ImageFeatures, with_occluder
+from taskverify.extraction.features import ImageFeatures
 from taskverify.extraction.model import AppearanceModel
 from taskverify.extraction.pose import (
     MotionPrior,
@@ -115,67 +113,38 @@ class PoseTracker:
         self.pose = start
         self.velocity = np.zeros(2)
         self.lost = False
-        self.missed = 0  # frames since the part was last tracked
         self.last_score = 0.0
         self.particles = perturb(
             np.repeat(start[None], search.particles, axis=0), track.motion, rng
         )
         self.particles[0] = start
 
-    def update(
-        self,
-        feats: ImageFeatures,
-        occluder: np.ndarray | None = None,
-        scale: float | None = None,
-    ) -> PoseEstimate:
-        """Track into the next frame; returns its estimate (``lost`` set when unsure).
+    def update(self, feats: ImageFeatures) -> PoseEstimate:
+        """Track into the next frame.
 
-        ``scale``, optional: the part's image scale expected from elsewhere (the other
-        cameras' triangulation, see :meth:`~taskverify.extraction.trajectory.Anchor.scales`).
-        It replaces the last frame's scale as the prediction, so the motion prior holds the
-        scale there instead of letting it creep: a part partly hidden (a hand over a held
-        part's top) otherwise fits a smaller model to its visible share, which slides along
-        the part's axis.
+        Parameters
+        ----------
+        feats : ImageFeatures
+            The next frame's features.
 
-        ``occluder`` (H, W) bool, optional: where a known part may hide this one. The pose
-        is found by the plain score; whether it is lost is judged by its score over the
-        points taken to be in view (:func:`~taskverify.extraction.features.with_occluder`),
-        so a peg sinking into its hole stays tracked. (Scoring the search itself that way
-        lets the model slide into the occluder, where its misfits cost nothing: on the
-        built-in insertions the median centre error rose from 4.0 to 6.0 px.)
+        Returns
+        -------
+        PoseEstimate
+            ``lost`` set when the score does not clear the threshold (see the module
+            docstring); while lost, the whole image is searched instead.
         """
         if self.lost:
-            est = self._redetect(feats)
-            if not est.lost or occluder is None:
-                return est
-            # Not found anywhere by its whole-image score: a part lost as it sank behind a
-            # known one is looked for again around where it was last seen, and taken back
-            # only by its score over the points in view.
-            back = self._step(feats, occluder, resume=True, scale=scale)
-            return est if back.lost else back
-        return self._step(feats, occluder, scale=scale)
+            return self._redetect(feats)
+        return self._step(feats)
 
-    def _step(
-        self,
-        feats: ImageFeatures,
-        occluder: np.ndarray | None,
-        resume: bool = False,
-        scale: float | None = None,
-    ) -> PoseEstimate:
-        """One frame of the filter around the last pose (``resume``: after a lost frame,
-        from particles spread about the last pose tracked, accepted only on the evidence
-        of the points in view)."""
+    def _step(self, feats: ImageFeatures) -> PoseEstimate:
+        """One frame of the filter around the last pose."""
         n = self.search.particles
         rng = self.rng
-        if resume:
-            self.particles = perturb(np.repeat(self.pose[None], n, axis=0), self.track.motion, rng)
         pred = self.pose.copy()
         pred[:2] += self.velocity
         moved = self.particles.copy()
         moved[:, :2] += self.velocity
-        if scale is not None and np.isfinite(scale) and scale > 0:
-            moved[:, 3] *= scale / pred[3]
-            pred[3] = scale
         moved = perturb(moved, self.track.motion, rng)
         moved[0] = pred
         k = round(self.track.reseed_fraction * n)
@@ -193,9 +162,7 @@ class PoseTracker:
             shape=(pred[4], pred[5]),
         )
         P = np.concatenate([moved[: n - len(fresh)], fresh]) if len(fresh) else moved
-        # the prediction grows less sure with every frame the part went unseen
-        sigma = tuple(m * (1 + self.missed) for m in self.track.motion)
-        prior = MotionPrior(pred, sigma, self.track.prior_weight)
+        prior = MotionPrior(pred, self.track.motion, self.track.prior_weight)
         # the diffusion is the first, coarse stage of the annealing: go on from the second
         S = score_poses(self.model, feats, P) - prior.penalty(P) - shape_penalty(P, self.search)
         best, P, S, s = anneal(
@@ -203,30 +170,14 @@ class PoseTracker:
         )
         # a weak match where the motion model expects the part (a part mostly hidden, as
         # a peg in its hole) is evidence; the same match anywhere else is not
-        expected = resume or (
-            not self.lost and float(prior.penalty(best[None])[0]) <= (9.0 * self.track.prior_weight)
+        expected = not self.lost and float(prior.penalty(best[None])[0]) <= (
+            9.0 * self.track.prior_weight
         )
         threshold = self.track.lost_score * (self.track.continue_factor if expected else 1.0)
-        evidence = None
-        if occluder is not None and expected:
-            evidence = float(score_poses(self.model, with_occluder(feats, occluder), best[None])[0])
-        if resume and (evidence is None or evidence <= s):
-            threshold = np.inf  # none of it taken as hidden: the whole-image search's call
-        est = make_estimate(
-            self.model,
-            best,
-            s,
-            P,
-            S,
-            self.search,
-            threshold,
-            feats=feats,
-            rng=rng,
-            evidence=evidence,
-        )
+        est = make_estimate(self.model, best, s, P, S, self.search, threshold, feats=feats, rng=rng)
         w = np.exp(self.search.posterior_beta * 0.25 * (S - S.max()))
         self.particles = P[systematic_resample(w, n, rng)]
-        if not resume and est.score < self.track.drop_ratio * self.last_score:
+        if est.score < self.track.drop_ratio * self.last_score:
             # a sharp drop: the part may have moved farther than the window; look everywhere
             found = estimate_pose(self.model, feats, self.search, rng, self.track.lost_score)
             if not found.lost and found.score > est.score + self.search.min_contrast:
@@ -235,10 +186,8 @@ class PoseTracker:
                 return found
         if est.lost:
             self.lost = True
-            self.missed += 1
             self.velocity[:] = 0.0
         else:
-            self.missed = 0
             step = est.pose[:2] - self.pose[:2]
             self.velocity = self.track.velocity_damping * step if not self.lost else 0 * step
             self.pose = est.pose.copy()
@@ -248,7 +197,6 @@ class PoseTracker:
 
     def _restart(self, pose: np.ndarray) -> None:
         self.pose = pose.copy()
-        self.missed = 0
         self.velocity[:] = 0.0
         self.lost = False
         self.particles = perturb(

@@ -22,7 +22,7 @@ import numpy as np
 
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.geometry.camera import PinholeCamera
-from taskverify.geometry.triangulate import reprojection_error, triangulate, triangulate_dlt
+from taskverify.geometry.triangulate import triangulate
 
 
 def anchor_point(cameras: Sequence[PinholeCamera], centres0: np.ndarray) -> np.ndarray:
@@ -66,7 +66,7 @@ def anchor_track(
 
 
 class Anchor:
-    """A part's anchor (see :func:`anchor_track`), frame by frame, and its depth.
+    """A part's anchor (see :func:`anchor_track`), frame by frame.
 
     Parameters
     ----------
@@ -83,7 +83,6 @@ class Anchor:
             cam.project(self.point) - m.center
             for cam, m in zip(self.cameras, self.models, strict=True)
         ]
-        self.depths = np.array([float(cam.to_camera(self.point)[2]) for cam in self.cameras])
 
     def pixels(self, poses: np.ndarray) -> np.ndarray:
         """The anchor's image (C, 2) in one frame, from its poses (C, 6) (NaN where lost)."""
@@ -92,27 +91,6 @@ class Anchor:
             if np.all(np.isfinite(poses[c])):
                 out[c] = model.linear_map(poses[c]) @ q0 + poses[c][:2]
         return out
-
-    def scales(self, poses: np.ndarray, max_error_px: float) -> np.ndarray | None:
-        """Each camera's expected image scale (C,) of the part in this frame, or None.
-
-        The anchor is triangulated from the cameras that found the part (two at least,
-        agreeing within ``max_error_px`` RMS); under weak perspective a camera sees the
-        part at its model-view scale times the ratio of the model view's depth to this
-        frame's. That holds whatever the image shows of the part, so a part mostly hidden
-        in one camera keeps its size there.
-        """
-        px = self.pixels(poses)
-        if np.isfinite(px).all(axis=1).sum() < 2:
-            return None
-        X = triangulate_dlt(self.cameras, px)  # linear: a hint needs no refinement
-        err = float(reprojection_error(self.cameras, X[None], px[:, None])[0])
-        if not np.isfinite(err) or err > max_error_px:
-            return None
-        z = np.array([float(cam.to_camera(X)[2]) for cam in self.cameras])
-        if np.any(z <= 0):
-            return None
-        return self.depths / z
 
 
 def triangulate_track(

@@ -17,7 +17,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/taskverify demo --quick
+	$(BIN)/taskverify demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"

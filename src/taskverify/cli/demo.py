@@ -1,8 +1,10 @@
-"""``taskverify demo``: every stage, in order, for the built-in simulated tasks.
+"""Run every stage, in order, for the built-in simulated tasks.
 
-Record -> extract -> synth -> train -> evaluate -> guide (robot trials) -> report into one
-workspace (resumable: re-running skips finished stages with the same config). Ends with
-``DIR/evaluation/metrics.json`` and the report ``DIR/report/index.html``.
+Record, extract, synth, train, evaluate, guide (robot trials) and report into one workspace
+(--out DIR, default runs/demo), with the quick profile unless --profile paper is given
+(the paper's sizes: hours rather than minutes). Resumable: re-running skips the
+stages already finished with the same config. Ends with DIR/evaluation/metrics.json and the
+report DIR/report/index.html.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import argparse
 from pathlib import Path
 
 from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.config import Config
+from taskverify.errors import InputError
 
 
 def register(sub) -> None:
@@ -20,35 +24,44 @@ def register(sub) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="quick profile (minutes on a CPU; the default is the paper profile)",
+        help="deprecated: the same as --profile quick, which is now the default",
     )
-    p.add_argument("--out", default="runs/demo", help="workspace folder (default runs/demo)")
+    p.add_argument(
+        "--out", metavar="DIR", default="runs/demo", help="workspace folder (default runs/demo)"
+    )
     p.add_argument(
         "--task",
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="run only these tasks (default: the three built-in tasks)",
+        help="run only this task (repeatable; default: the three built-in tasks)",
     )
     p.add_argument(
         "--stages",
+        metavar="LIST",
         default=None,
-        help="comma-separated subset of record,extract,synth,train,evaluate,guide,report",
+        help="comma-separated subset of record,extract,synth,train,evaluate,guide,report "
+        "(default: all, in that order)",
     )
-    add_config_args(p, default_profile="paper")
+    add_config_args(p)
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from taskverify.errors import InputError
-    from taskverify.pipeline import STAGES, run_pipeline
-    from taskverify.tasks import BUILTIN_TASKS
-
+def demo_config(args: argparse.Namespace) -> Config:
+    """The config of the options: the quick profile unless ``--profile`` or ``--config``
+    names another (``--quick``, kept for old scripts, says quick too)."""
     if args.quick:
         if args.profile not in (None, "quick"):
             raise InputError("--quick", f"conflicts with --profile {args.profile}")
         args.profile = "quick"
-    cfg = config_from_args(args)
+    return config_from_args(args)
+
+
+def run(args: argparse.Namespace) -> int:
+    from taskverify.pipeline import STAGES, run_pipeline
+    from taskverify.tasks import BUILTIN_TASKS
+
+    cfg = demo_config(args)
     stages = STAGES if args.stages is None else tuple(s.strip() for s in args.stages.split(","))
     for s in stages:
         if s not in STAGES:

@@ -3,28 +3,52 @@
 from __future__ import annotations
 
 import argparse
+import tomllib
+from pathlib import Path
+from typing import Any
 
 from taskverify.config import PROFILES, Config, parse_set_options
 from taskverify.errors import InputError
 
 
-def add_config_args(p: argparse.ArgumentParser, default_profile: str = "quick") -> None:
-    """``--profile``, ``--config FILE`` and ``--set SECTION.FIELD=VALUE`` (repeatable)."""
+def add_config_args(
+    p: argparse.ArgumentParser,
+    default_profile: str = "quick",
+    profile_default_help: str | None = None,
+    seed: bool = True,
+    set_help: str = "override one config field (repeatable), e.g. --set "
+    "train.detector_iterations=300",
+) -> None:
+    """``--profile``, ``--config FILE``, ``--set SECTION.FIELD=VALUE`` (repeatable) and,
+    with ``seed``, ``--seed N``.
+
+    ``profile_default_help`` says in ``--help`` what the default profile is where it is
+    not ``default_profile`` itself (a verb that sets ``args.default_profile`` at run time);
+    ``set_help`` is the help of ``--set``.
+    """
     p.add_argument(
         "--profile",
         choices=PROFILES,
         default=None,
-        help=f"named settings profile (default: {default_profile})",
+        help="named settings: quick (minutes on a CPU) or paper (the paper's sizes, hours) "
+        f"(default: {profile_default_help or default_profile})",
     )
-    p.add_argument("--config", metavar="FILE", help="TOML file of config overrides")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="TOML file of config overrides (its own `profile` key, if any, picks the profile)",
+    )
     p.add_argument(
         "--set",
         metavar="SECTION.FIELD=VALUE",
         action="append",
         dest="overrides",
-        help="override one config field, e.g. --set train.detector_iterations=300",
+        help=set_help,
     )
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    if seed:
+        p.add_argument(
+            "--seed", type=int, metavar="N", default=None, help="random seed (default 0)"
+        )
     p.set_defaults(default_profile=default_profile)
 
 
@@ -39,13 +63,42 @@ def add_success_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _toml_table(path: str) -> dict[str, Any]:
+    """The TOML file's top-level table, or {} where it cannot be read (``Config.from_toml``
+    then reports why)."""
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return {}
+
+
 def config_from_args(args: argparse.Namespace) -> Config:
-    profile = args.profile or args.default_profile
+    """The config the options name: ``--profile``, else the ``--config`` file's ``profile``,
+    else the verb's default; then the file's overrides, then each ``--set``."""
+    profile = args.profile
+    seed = getattr(args, "seed", None)
     if args.config:
-        cfg = Config.from_toml(args.config, profile=args.profile, seed=args.seed)
+        if profile is None and "profile" not in _toml_table(args.config):
+            profile = args.default_profile
+        cfg = Config.from_toml(args.config, profile=profile, seed=seed)
     else:
-        cfg = Config.profile(profile, seed=args.seed or 0)
+        cfg = Config.profile(profile or args.default_profile, seed=seed or 0)
     try:
         return cfg.with_overrides(parse_set_options(args.overrides))
     except InputError as exc:  # name the option it came from
         raise InputError(exc.path or "--set", exc.problem, exc.field) from exc
+
+
+def fields_set(args: argparse.Namespace, section: str) -> set[str]:
+    """Names of the ``section`` fields that ``--config`` or ``--set`` gave a value (the
+    others are the profile's)."""
+    names = set()
+    for dotted in parse_set_options(args.overrides):
+        sec, _, name = dotted.partition(".")
+        if sec == section:
+            names.add(name)
+    if args.config:
+        table = _toml_table(args.config).get(section)
+        if isinstance(table, dict):
+            names.update(table)
+    return names

@@ -1,24 +1,44 @@
-"""``taskverify evaluate DIR``: the estimator on the held-out evaluation episodes; Tables I-III
-into ``DIR/evaluation/metrics.json``."""
+"""Evaluate the trained estimator on a workspace's held-out evaluation episodes.
+
+Writes the success F1 and the position and orientation errors (the paper's Tables I-III)
+to DIR/evaluation/metrics.json. The profile is the workspace's unless --profile or a
+--config file's profile names another; the status section of the config (--set
+status.FIELD=VALUE or a [status] table) overrides what the model folder says.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
-from taskverify.cli.common import add_success_arg
+from taskverify.cli.common import add_config_args, add_success_arg, config_from_args, fields_set
+from taskverify.config import Config
 from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, load_task
+
+# status.FIELD -> the TaskStatusEstimator.load keyword it sets
+STATUS_KEYWORDS = {
+    "success_source": "success_source",
+    "success_threshold": "success_threshold",
+    "detection_threshold": "detection_threshold",
+}
 
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "evaluate", help="evaluate the trained estimator (Tables I-III)", description=__doc__
+        "evaluate",
+        help="evaluate the trained estimator on the held-out episodes (Tables I-III)",
+        description=__doc__,
     )
-    p.add_argument("dir", metavar="DIR", help="workspace folder")
+    p.add_argument("dir", metavar="DIR", help="workspace folder (with a trained model)")
     p.add_argument(
-        "--task", action="append", dest="tasks", metavar="NAME", help="evaluate only this task"
+        "--task",
+        action="append",
+        dest="tasks",
+        metavar="NAME",
+        help="evaluate only this task (repeatable; default: the built-in tasks)",
     )
     p.add_argument(
         "--model",
@@ -34,7 +54,37 @@ def register(sub) -> None:
         action="store_true",
         help="believe success claims short of the learned goal (the gate off)",
     )
+    add_config_args(
+        p,
+        profile_default_help="the workspace's",
+        seed=False,
+        set_help="override one config field (repeatable); the status section is what applies "
+        "here, e.g. --set status.success_threshold=0.6",
+    )
     p.set_defaults(func=run)
+
+
+def evaluation_config(args: argparse.Namespace, recorded: dict[str, Any]) -> Config:
+    """The config of ``args`` on top of the workspace's profile (``recorded``: its
+    workspace.json) where the options name none."""
+    profile = recorded.get("profile")
+    args.default_profile = profile if isinstance(profile, str) else "quick"
+    return config_from_args(args)
+
+
+def estimator_options(args: argparse.Namespace, cfg: Config) -> dict[str, Any]:
+    """``TaskStatusEstimator.load`` keywords: the status fields the options set (the rest
+    are the model folder's), ``--success`` over ``status.success_source``."""
+    kw = {
+        STATUS_KEYWORDS[name]: getattr(cfg.status, name)
+        for name in sorted(fields_set(args, "status"))
+        if name in STATUS_KEYWORDS
+    }
+    if args.success is not None:
+        kw["success_source"] = args.success
+    if args.no_approach_gate:
+        kw["approach_gate"] = False
+    return kw
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,15 +92,20 @@ def run(args: argparse.Namespace) -> int:
     from taskverify.status import TaskStatusEstimator
 
     ws = Workspace(Path(args.dir))
-    ws.check()
+    cfg = evaluation_config(args, ws.check())
     specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
     folders = [Path(m) for m in (args.models or [ws.models])]
-    kw = {"approach_gate": False} if args.no_approach_gate else {}
+    kw = estimator_options(args, cfg)
     estimators = [
-        TaskStatusEstimator.load(f, success_source=args.success, **kw) for f in folders
+        TaskStatusEstimator.load(f, **kw) for f in folders
     ]  # every folder loads before any evaluation is written
     doc = evaluate_workspace(
-        ws, specs, estimators=estimators, models=folders, progress=sys.stderr.isatty()
+        ws,
+        specs,
+        estimators=estimators,
+        models=folders,
+        progress=sys.stderr.isatty(),
+        profile=cfg.profile_name,
     )
     for spec in specs:
         f1 = doc["success_f1"].get(spec.name, {})

@@ -1,5 +1,8 @@
-"""``taskverify assess MODEL_DIR IMAGE [IMAGE...]``: one JSON status for images of one scene,
-one image per camera (``CAMERA=FILE``, or files in the order of the calibrated cameras)."""
+"""Print the task status of one scene as JSON.
+
+The images are of one scene, one per camera: CAMERA=FILE, or bare files in the order of the
+model's calibrated cameras.
+"""
 
 from __future__ import annotations
 
@@ -15,10 +18,19 @@ def register(sub) -> None:
     p = sub.add_parser(
         "assess", help="print the task status of one scene as JSON", description=__doc__
     )
-    p.add_argument("model_dir", metavar="MODEL_DIR")
-    p.add_argument("images", nargs="+", metavar="IMAGE", help="FILE or CAMERA=FILE")
-    p.add_argument("--task", default=None, help="assess this task (default: the most likely)")
-    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument("model_dir", metavar="MODEL_DIR", help="model folder written by train")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="an image file, or CAMERA=FILE")
+    p.add_argument(
+        "--task",
+        metavar="NAME",
+        default=None,
+        help="assess this task (default: the one whose classes are detected most confidently)",
+    )
+    p.add_argument(
+        "--device",
+        default="cpu",
+        help="device of the PyTorch backend: cpu (default), cuda or cuda:N",
+    )
     add_success_arg(p)
     p.add_argument(
         "--backend",

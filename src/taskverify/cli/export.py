@@ -1,6 +1,8 @@
-"""``taskverify export MODEL_DIR --onnx``: write the detector and the pose regressor of a model
-folder as ONNX graphs (``MODEL_DIR/onnx/``), which ``assess`` and the Python API then run
-with onnxruntime on the CPU (``--backend onnx``, or ``auto``)."""
+"""Write a model folder's detector and pose regressor as ONNX graphs.
+
+The graphs go to MODEL_DIR/onnx; assess and the Python API then run them with onnxruntime
+on the CPU (assess --backend onnx, or auto).
+"""
 
 from __future__ import annotations
 
@@ -13,9 +15,15 @@ def register(sub) -> None:
     p = sub.add_parser(
         "export", help="export a model folder for deployment (ONNX)", description=__doc__
     )
-    p.add_argument("model_dir", metavar="MODEL_DIR")
-    p.add_argument("--onnx", action="store_true", help="write ONNX graphs (the only format)")
-    p.add_argument("--check", action="store_true", help="then compare both backends on a frame")
+    p.add_argument("model_dir", metavar="MODEL_DIR", help="model folder written by train")
+    p.add_argument(
+        "--onnx", action="store_true", help="write ONNX graphs (required: the only format)"
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="then run onnxruntime and PyTorch on one frame and print how far apart they are",
+    )
     p.set_defaults(func=run)
 
 

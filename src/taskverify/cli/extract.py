@@ -1,5 +1,9 @@
-"""``taskverify extract DIR [--task NAME]``: appearance models, 2-D pose tracking and 3-D
-trajectories from the recordings of a workspace (all recorded tasks unless ``--task``)."""
+"""Track the objects and targets in a workspace's recordings.
+
+Learns appearance models from the demonstrations, tracks the image-plane poses, and writes
+the 3-D trajectories and the cut-outs that synth composites, for every recorded task (or
+the one --task names).
+"""
 
 from __future__ import annotations
 
@@ -19,8 +23,18 @@ def register(sub) -> None:
         description=__doc__,
     )
     p.add_argument("dir", metavar="DIR", help="workspace folder (with recordings/)")
-    p.add_argument("--task", help="built-in task name or a .toml spec (default: all recorded)")
-    p.add_argument("--workers", type=int, default=2, help="processes, one task each (default: 2)")
+    p.add_argument(
+        "--task",
+        metavar="NAME",
+        help="built-in task name or a .toml spec file (default: every recorded built-in task)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        default=2,
+        help="processes, one task each (default: 2)",
+    )
     add_config_args(p)
     p.set_defaults(func=run)
 

@@ -1,7 +1,10 @@
-"""``taskverify guide DIR``: robot trials in the simulator, the closed loop (estimator +
-ProMP + inverse kinematics) beside the open-loop baseline under the same calibration error;
-per-trial JSON lines in ``DIR/guidance/<task>/<condition>.jsonl`` and the rates in
-``DIR/evaluation/metrics.json`` under ``guidance``."""
+"""Robot trials in the simulator: closed-loop guidance beside the open-loop baseline.
+
+The closed loop (the estimator, the ProMP and inverse kinematics) and the open-loop plan
+run under the same camera calibration error. Each trial is a JSON line in
+DIR/guidance/TASK/CONDITION.jsonl; the success rates go into DIR/evaluation/metrics.json
+under "guidance".
+"""
 
 from __future__ import annotations
 
@@ -22,16 +25,22 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="guided task(s) (default: insertion and plier_strip)",
+        help="guide this task (repeatable; default: insertion and plier_strip)",
     )
-    p.add_argument("--trials", type=int, default=None, help="trials per task and condition")
+    p.add_argument(
+        "--trials",
+        type=int,
+        metavar="N",
+        default=None,
+        help="trials per task and condition (default: the profile's)",
+    )
     p.add_argument(
         "--condition",
         action="append",
         dest="conditions",
         metavar="C",
-        help="same, background, novel or camera (default: insertion in same, background and "
-        "novel; plier_strip in camera)",
+        help="scene condition: same, background, novel or camera (repeatable; default: "
+        "insertion in same, background and novel, plier_strip in camera)",
     )
     p.add_argument(
         "--open-loop",
@@ -48,6 +57,7 @@ def register(sub) -> None:
         "--pixel-noise",
         type=float,
         default=1.0,
+        metavar="PX",
         help="with --oracle: noise of the image centres, pixels (default 1)",
     )
     add_config_args(p)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import textwrap
 import traceback
 
 from taskverify.errors import InputError
@@ -30,8 +31,20 @@ VERBS = (
 )
 
 
+class _Formatter(argparse.HelpFormatter):
+    """Wraps each paragraph of a description on its own (argparse's joins them all)."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = textwrap.dedent(text).strip().split("\n\n")
+        return "\n\n".join(super(_Formatter, self)._fill_text(p, width, indent) for p in paragraphs)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage errors as one line and exit code 2."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
@@ -46,7 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     from taskverify import __version__
 
     parser.add_argument("--version", action="version", version=f"taskverify {__version__}")
-    sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+    sub = parser.add_subparsers(
+        dest="verb",
+        metavar="VERB",
+        parser_class=_Parser,
+        help="what to do; `taskverify VERB --help` lists its options",
+    )
     for name in VERBS:
         importlib.import_module(f"taskverify.cli.{name}").register(sub)
     return parser

@@ -1,4 +1,8 @@
-"""``taskverify record DIR --task NAME``: simulated recordings into a workspace."""
+"""Record a task in the simulator into workspace DIR (made if new).
+
+Demonstrations, success captures and evaluation episodes go under DIR/recordings/TASK; the
+workspace remembers the profile and seed it was recorded with.
+"""
 
 from __future__ import annotations
 
@@ -14,14 +18,25 @@ def register(sub) -> None:
         description=__doc__,
     )
     p.add_argument("dir", metavar="DIR", help="workspace folder")
-    p.add_argument("--task", required=True, help="built-in task name or a .toml spec")
-    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per instance")
+    p.add_argument(
+        "--task", required=True, metavar="NAME", help="built-in task name or a .toml spec file"
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        metavar="N",
+        default=None,
+        help="evaluation episodes per instance (default: the profile's)",
+    )
     p.add_argument(
         "--condition",
         default=None,
+        metavar="C",
         help="scene condition: same, background, novel or camera (default: the profile's, same)",
     )
-    p.add_argument("--backgrounds", metavar="IMG_DIR", help="folder of table-cloth images")
+    p.add_argument(
+        "--backgrounds", metavar="IMG_DIR", help="folder of table-cloth images for the scenes"
+    )
     add_config_args(p)
     p.set_defaults(func=run)
 

@@ -1,5 +1,7 @@
-"""``taskverify report DIR``: rebuild ``DIR/report`` (index.html, report.md, figures) from
-the workspace's evaluation results."""
+"""Rebuild a workspace's report from its evaluation results.
+
+Writes DIR/report: index.html, report.md and the figures.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from taskverify.dataset import Workspace
 
 def register(sub) -> None:
     p = sub.add_parser("report", help="write the HTML/Markdown report", description=__doc__)
-    p.add_argument("dir", metavar="DIR", help="workspace folder")
+    p.add_argument("dir", metavar="DIR", help="workspace folder (with evaluation results)")
     p.set_defaults(func=run)
 
 

@@ -1,4 +1,8 @@
-"""``taskverify synth DIR``: composite training images around the demonstrated trajectories."""
+"""Composite synthetic training images around the demonstrated trajectories.
+
+Pastes the extracted cut-outs onto backgrounds at poses along each task's trajectories and
+writes the images with COCO labels to DIR/synth/annotations.json.
+"""
 
 from __future__ import annotations
 
@@ -23,9 +27,15 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="task(s) to include (default: the built-in tasks)",
+        help="include this task (repeatable; default: the built-in tasks)",
     )
-    p.add_argument("--count", type=int, default=None, help="number of images (default: profile)")
+    p.add_argument(
+        "--count",
+        type=int,
+        metavar="N",
+        default=None,
+        help="number of images (default: the profile's)",
+    )
     p.add_argument(
         "--preview",
         type=int,
@@ -34,7 +44,13 @@ def register(sub) -> None:
         help="also write synth/preview.png with N labelled samples",
     )
     p.add_argument("--backgrounds", metavar="IMG_DIR", help="folder of extra background images")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        default=2,
+        help="processes that render the images (default: 2)",
+    )
     add_config_args(p)
     p.set_defaults(func=run)
 

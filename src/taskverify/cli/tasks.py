@@ -1,4 +1,4 @@
-"""``taskverify tasks``: list the built-in task specs (or describe one spec file)."""
+"""List the built-in task specs, or describe one: classes, cameras and instances."""
 
 from __future__ import annotations
 
@@ -11,7 +11,12 @@ def register(sub) -> None:
     p = sub.add_parser(
         "tasks", help="list built-in tasks, or describe a task spec", description=__doc__
     )
-    p.add_argument("task", nargs="?", help="a built-in task name or a .toml spec file")
+    p.add_argument(
+        "task",
+        nargs="?",
+        metavar="TASK",
+        help="a built-in task name or a .toml spec file (default: list them all)",
+    )
     p.set_defaults(func=run)
 
 

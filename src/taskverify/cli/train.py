@@ -1,5 +1,9 @@
-"""``taskverify train DIR``: train the detector and pose regressor on the synthetic images,
-fit a ProMP per task, and write the model folder ``DIR/models``."""
+"""Train the models on a workspace's synthetic images.
+
+Trains the detector, the pose regressor and the success verifier, fits a ProMP per task to
+the demonstrated trajectories, and writes the model folder DIR/models (what assess,
+evaluate, guide and export load).
+"""
 
 from __future__ import annotations
 
@@ -14,7 +18,9 @@ from taskverify.tasks import BUILTIN_TASKS, load_task
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "train", help="train the detector and the pose regressor", description=__doc__
+        "train",
+        help="train the detector, the pose regressor and the success verifier",
+        description=__doc__,
     )
     p.add_argument("dir", metavar="DIR", help="workspace folder")
     p.add_argument(
@@ -22,7 +28,7 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="task(s) the model covers (default: the built-in tasks)",
+        help="a task the model covers (repeatable; default: the built-in tasks)",
     )
     add_config_args(p)
     p.set_defaults(func=run)

@@ -1,5 +1,8 @@
-"""``taskverify validate PATH...``: check task specs, cameras.json, episodes, COCO files
-and workspaces, and say what is wrong (exit code 2) or print a one-line summary each."""
+"""Check task specs, cameras.json files, episodes, COCO annotation files and workspaces.
+
+Prints a one-line summary of each path, or says what is wrong with the first bad one
+(exit code 2).
+"""
 
 from __future__ import annotations
 
@@ -17,7 +20,13 @@ def register(sub) -> None:
         help="check task specs, cameras.json, episodes, COCO annotation files or workspaces",
         description=__doc__,
     )
-    p.add_argument("paths", nargs="+", metavar="PATH")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="a .toml task spec, cameras.json, an episode folder or episode.json, a COCO "
+        "annotation file, or a workspace folder",
+    )
     p.set_defaults(func=run)
 
 

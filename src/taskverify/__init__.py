@@ -8,8 +8,9 @@ The Python API, importable from here::
     status = est.assess({"base": read_image("base.png"), "side": read_image("side.png")})
     print(status.status, status.confidence)
 
-The names below are loaded on first use (PEP 562), so ``import taskverify`` and
-``taskverify --help`` import no numerical library until one of them is asked for.
+The names below are loaded on first use (PEP 562): ``import taskverify`` imports no
+numerical library until one of them is asked for, and none of them imports PyTorch before
+a model is loaded.
 """
 
 from __future__ import annotations

@@ -85,6 +85,13 @@ def readme_block(metrics: dict, verdicts: dict, about: dict) -> list[str]:
         *_table(header, rows),
         "",
     ]
+    timing = metrics.get("timing_s", {})
+    if timing:
+        stages = ", ".join(f"{k} {v / 60:.1f}" for k, v in timing.items())
+        lines += [
+            f"The run's stages took {sum(timing.values()) / 60:.0f} minutes ({stages}).",
+            "",
+        ]
     rows = []
     for task in TASKS:
         cells = []

@@ -159,7 +159,7 @@ def results_page(metrics: dict, verdicts: dict, about: dict) -> list[str]:
         f"{bench['version']} ([data/verdicts.json](data/verdicts.json)): the success",
         "verifier ([method.md](method.md#success-verification)) trained with each seed on",
         "the same data and detector, beside the paper's success class with its rules",
-        "(\"detector\", one network, so no spread). Sets: `val` (seed 101, `same`, 3",
+        '("detector", one network, so no spread). Sets: `val` (seed 101, `same`, 3',
         "episodes per instance: every choice was made here), `test_same` (seed 202, 5",
         "episodes), `test_background` (seed 303, other cloths, clutter and light, 3",
         "episodes), `test_camera` (seed 404, the cameras turned 2-4 degrees from their",

@@ -96,9 +96,7 @@ def test_the_readme_python_example_runs(tmp_path, capsys):
     rng = np.random.default_rng(0)
     for cam in CAMS:
         write_image(tmp_path / "ep" / cam / frame, rng.integers(0, 255, (H, W, 3), np.uint8))
-    code = code.replace(model_dir, str(tmp_path / "models")).replace(
-        episode, str(tmp_path / "ep")
-    )
+    code = code.replace(model_dir, str(tmp_path / "models")).replace(episode, str(tmp_path / "ep"))
     exec(compile(code, "README.md", "exec"), {})
     printed = capsys.readouterr().out
     assert re.match(r"(success|in_progress|unknown) ", printed), printed

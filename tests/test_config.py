@@ -46,7 +46,7 @@ def test_toml_and_cli_overrides(tmp_path):
         ({"bogus.x": 1}, "unknown config section"),
         ({"guide.dk": True}, "number"),
         ({"guide.object_source": "lidar"}, "one of"),
-        ({"synth.retexture_probability": 1.5}, "from 0 to 1"),
+        ({"synth.occlusion_probability": 1.5}, "from 0 to 1"),
         ({"synth.success_fraction": -0.1}, "from 0 to 1"),
         ({"extract.reseed_fraction": 2}, "from 0 to 1"),
     ],

@@ -136,40 +136,7 @@ class SynthConfig:
     rotation_jitter_rad: float = 0.35
     distractors: int = 2
     occlusion_probability: float = 0.3
-    # A hand over the object comes with its sleeve (a long bar of a random colour reaching
-    # up from it) this often; see synth.generator. Off: at 0.7 (one training, the same
-    # recordings and trajectories) success F1 over all frames insertion 0.84 / 0.83 / 0.12,
-    # plier_strip 0.72 / 0.69 / 0.60, toolbox 0.61 / 0.52 / 0.41 on three evaluation sets
-    # (make demo's; record --seed 1 --episodes 2; --seed 2 --condition background), against
-    # 0.83 / 0.91 / 0.63, 0.74 / 0.72 / 0.63, 0.58 / 0.60 / 0.42 without; detections off
-    # every part (mostly on the demonstrator's arm) insertion 16 / 21 of 403 / 808, toolbox
-    # 5 / 2 of 109 / 274, against 19 / 36 of 378 / 814 and 7 / 2 of 82 / 202
-    sleeve_probability: float = 0.0
     success_fraction: float = 0.35
-    # Labelled parts pasted in another hue (see synth.generator); off by default: at 0.5,
-    # two trainings each (seeds 0, 1, the same images) gave success F1 insertion 0.87 / 0.85
-    # (0.75 / 0.81 without), plier_strip 0.61 / 0.62 (0.60 / 0.64), toolbox 0.67 / 0.33
-    # (0.55 / 0.38), no better on the novel instances it was meant for (insertion 0.70 /
-    # 0.64 against 0.88 / 0.65; toolbox 0 in all four) and worse positions (toolbox box
-    # centre 15.7 / 47.6 px against 10.8 / 20.8)
-    recolor_probability: float = 0.0
-    # Labelled parts other than the completed task painted with a random texture under their
-    # own shading (plain, stripes, checker, speckle; synth.compose.retextured); off: at 0.3
-    # (three trainings, seeds 0-2, the same recordings and trajectories; means over the
-    # three evaluation sets above and the seeds) the novel instances' objects were
-    # localised in more of their frames (insertion 0.81 against 0.57, toolbox 0.69 against
-    # 0.17, plier_strip 0.54 against 0.53), but the success F1 stayed (mean over tasks and
-    # sets 0.647 against 0.652; the novel toolbox's success still never seen) and the
-    # learned toolbox's box centre moved further off (24.3 px against 18.1 on make demo's
-    # set)
-    retexture_probability: float = 0.0
-    # Object-and-target images whose object is a near miss (see synth.generator); off: at
-    # 0.3 (one training, the same recordings) success F1 over all frames insertion 0.77,
-    # plier_strip 0.63 (35 of 50 near misses still called success, 40 without), toolbox 0.44,
-    # against 0.75 / 0.60 / 0.55 without, within the spread between trainings; box centres
-    # 5.6 / 8.0 / 16.0 px against 6.8 / 8.5 / 10.8; plier_strip `camera` guidance 7/20 alike
-    near_miss_fraction: float = 0.0
-    near_miss_px: tuple[float, float] = (10.0, 40.0)  # its distance from the finished pose
     demonstration_frames: bool = True  # also train on the labelled demo frames (synth.real)
     image_format: str = ".jpg"
 

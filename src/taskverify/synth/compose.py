@@ -13,7 +13,6 @@ Blends (Dwibedi et al., ICCV 2017: several blends of the same scene beat any one
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -46,88 +45,6 @@ class Cutout:
             raise ValueError(f"cut-out must be (h, w, 4) uint8 RGBA, got {a.dtype} {a.shape}")
         if not (a[..., 3] > 0).any():
             raise ValueError("cut-out has an empty mask")
-
-
-def recolored(cut: Cutout, hue_shift: float, saturation: float) -> Cutout:
-    """``cut`` with its colours turned about the hue circle and its saturation scaled.
-
-    Parameters
-    ----------
-    cut : Cutout
-    hue_shift : float
-        Fraction of the hue circle, in [0, 1) (0.5: red becomes cyan).
-    saturation : float
-        Factor on the saturation (clipped to the valid range); grey parts stay grey.
-
-    Returns
-    -------
-    Cutout
-        A copy with new RGB (alpha, centre and labels unchanged).
-    """
-    hsv = cv2.cvtColor(np.ascontiguousarray(cut.rgba[..., :3]), cv2.COLOR_RGB2HSV)
-    h = (hsv[..., 0].astype(np.int32) + int(round(hue_shift * 180))) % 180  # OpenCV: 0-179
-    hsv[..., 0] = h.astype(np.uint8)
-    hsv[..., 1] = np.clip(hsv[..., 1] * float(saturation), 0, 255).astype(np.uint8)
-    rgba = cut.rgba.copy()
-    rgba[..., :3] = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
-    return dataclasses.replace(cut, rgba=rgba)
-
-
-TEXTURES = ("plain", "stripes", "checker", "speckle")
-
-
-def retextured(cut: Cutout, rng: np.random.Generator, kind: str | None = None) -> Cutout:
-    """``cut`` painted with a random texture (one colour or two) under its own shading.
-
-    Domain randomisation of the parts' surfaces (Tobin et al., IROS 2017): the shading
-    (grey level over the part, normalised by its 90th percentile, so faces keep their
-    relative brightness and edges their contrast) multiplies a new surface: one colour
-    (``plain``), or two in stripes at a random angle and period, a checkerboard, or blotchy
-    speckle. A detector trained on a few uniformly coloured instances otherwise keys on
-    their colour and misses a striped or speckled novel instance of the same shape. Written
-    here because the photometric libraries recolour whole images, not a texture under a
-    mask's own shading.
-
-    Parameters
-    ----------
-    cut : Cutout
-    rng : numpy Generator
-    kind : one of :data:`TEXTURES`, or None for a random one
-
-    Returns
-    -------
-    Cutout
-        A copy with new RGB (alpha, centre and labels unchanged).
-    """
-    kind = kind if kind is not None else TEXTURES[rng.integers(len(TEXTURES))]
-    if kind not in TEXTURES:
-        raise ValueError(f"unknown texture {kind!r}; expected one of {TEXTURES}")
-    rgb = cut.rgba[..., :3]
-    h, w = rgb.shape[:2]
-    grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-    inside = cut.rgba[..., 3] > 127
-    ref = float(np.percentile(grey[inside], 90)) if inside.any() else 255.0
-    shading = np.clip(grey / max(ref, 1.0), 0.2, 1.25)[..., None]
-    colors = rng.uniform(0, 255, (2, 3)).astype(np.float32)
-    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
-    if kind == "plain":
-        second = np.zeros((h, w), bool)
-    elif kind == "stripes":
-        a = rng.uniform(0, np.pi)
-        period = rng.uniform(4, 20)
-        phase = (u * np.cos(a) + v * np.sin(a)) / period
-        second = (phase - np.floor(phase)) < rng.uniform(0.3, 0.7)
-    elif kind == "checker":
-        cell = rng.uniform(4, 16)
-        second = ((np.floor(u / cell) + np.floor(v / cell)) % 2).astype(bool)
-    else:  # speckle
-        noise = rng.standard_normal((h, w)).astype(np.float32)
-        noise = cv2.GaussianBlur(noise, (0, 0), float(rng.uniform(0.8, 3.0)))
-        second = noise > np.quantile(noise, rng.uniform(0.3, 0.7))
-    surface = np.where(second[..., None], colors[1], colors[0])
-    rgba = cut.rgba.copy()
-    rgba[..., :3] = np.clip(surface * shading, 0, 255).astype(np.uint8)
-    return dataclasses.replace(cut, rgba=rgba)
 
 
 def paste_matrix(cut: Cutout, x: float, y: float, rotation: float, scale: float) -> np.ndarray:

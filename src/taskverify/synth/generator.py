@@ -8,18 +8,11 @@ written to disk with the same results. What goes into an image (docs/design.md Â
 * either the *completed task* (a success cut-out where a target stands) or the *target* at a
   pose from its track plus the *object* at a pose sampled around the demonstrated image-plane
   trajectory (position spread, scale jitter, rotation about the trajectory's theta), both
-  moved together by a placement shift, since targets move between episodes; with
-  probability ``near_miss_fraction`` the object is a *near miss* instead: at a pose where
-  the demonstrations finished (phase > ``OBJECT_MAX_PHASE``), moved ``near_miss_px`` off it
-  in a random direction (beside the hole, over the strip): the negatives that look most like
-  the completed task, which the demonstrations themselves never show;
+  moved together by a placement shift, since targets move between episodes;
 * distractors: parts of other tasks (labelled with their own classes), random shapes and
   arm-like bars (unlabelled); a hand-like occluder over the object; truncation at the borders;
-* a blend per paste (:data:`taskverify.synth.compose.BLENDS`), labelled parts recoloured
-  with probability ``recolor_probability`` (a random turn of the hue circle, saturation
-  x 0.6-1.4), parts other than the completed task with probability
-  ``retexture_probability`` painted with a random texture under their own shading
-  (:func:`taskverify.synth.compose.retextured`), and photometric jitter (albumentations).
+* a blend per paste (:data:`taskverify.synth.compose.BLENDS`) and photometric jitter
+  (albumentations).
 
 Labels per part: category, role, instance, box of the *visible* mask, the true centre and
 theta (also when partly hidden), phase, visible fraction. A part whose visible fraction is
@@ -38,7 +31,7 @@ import numpy as np
 from taskverify.config import SynthConfig
 from taskverify.geometry.angles import wrap_to_symmetry
 from taskverify.synth.backgrounds import fit_to_size, procedural_background
-from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste, recolored, retextured
+from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste
 from taskverify.synth.sources import TaskSources
 
 MIN_VISIBLE = 0.3
@@ -167,8 +160,6 @@ class SynthGenerator:
         """
         cfg = self.cfg
         rng = np.random.default_rng([self.seed, int(index)])
-        # textures draw from their own stream: the same layouts with and without them
-        tex_rng = np.random.default_rng([self.seed, int(index), 1])
         src = self.sources[rng.integers(len(self.sources))]
         cams = sorted(src.tracks)
         cam = cams[rng.integers(len(cams))]
@@ -181,18 +172,6 @@ class SynthGenerator:
         next_id = [1]
 
         def put(cut: Cutout, x, y, rot, scale, label: dict | None):
-            p = cfg.recolor_probability
-            if label is not None and p > 0 and rng.random() < p:
-                # another colour for the part: the detector must learn its shape too, as
-                # novel instances of a task come in other colours
-                cut = recolored(cut, rng.random(), rng.uniform(0.6, 1.4))
-            q = cfg.retexture_probability
-            if label is not None and label["role"] != "success" and q > 0 and tex_rng.random() < q:
-                # another surface under the part's shading: novel instances also come
-                # striped or speckled (compose.retextured); not the completed task, whose
-                # look the success class learns (painted too, one of two trainings found
-                # no toolbox success at all on two of three evaluation sets)
-                cut = retextured(cut, tex_rng)
             res = paste(
                 image,
                 cut,
@@ -259,24 +238,13 @@ class SynthGenerator:
                     "phase": None,
                 },
             )
-            ends = track.object[track.object[:, 4] > OBJECT_MAX_PHASE]
-            if cfg.near_miss_fraction > 0 and len(ends) and rng.random() < cfg.near_miss_fraction:
-                # A near miss: the object where the demonstrations finished, moved off it
-                ox, oy, oth, os_, ph = ends[rng.integers(len(ends))]
-                r = rng.uniform(*cfg.near_miss_px)
-                a = rng.uniform(-np.pi, np.pi)
-                ox += shift[0] + r * np.cos(a)
-                oy += shift[1] + r * np.sin(a)
-                oth += rng.normal(0, cfg.rotation_jitter_rad / 4)
-                oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter / 4))
-            else:
-                rows = track.object[track.object[:, 4] <= OBJECT_MAX_PHASE]
-                rows = rows if len(rows) else track.object
-                ox, oy, oth, os_, ph = rows[rng.integers(len(rows))]
-                ox += shift[0] + rng.normal(0, cfg.position_spread_px)
-                oy += shift[1] + rng.normal(0, cfg.position_spread_px)
-                oth += rng.normal(0, cfg.rotation_jitter_rad)
-                oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter))
+            rows = track.object[track.object[:, 4] <= OBJECT_MAX_PHASE]
+            rows = rows if len(rows) else track.object
+            ox, oy, oth, os_, ph = rows[rng.integers(len(rows))]
+            ox += shift[0] + rng.normal(0, cfg.position_spread_px)
+            oy += shift[1] + rng.normal(0, cfg.position_spread_px)
+            oth += rng.normal(0, cfg.rotation_jitter_rad)
+            oscale = os_ * (1.0 + rng.normal(0, cfg.scale_jitter))
             c = self._pick_cut(src, "object", cam, rng)
             obj = put(
                 c,
@@ -371,8 +339,7 @@ class SynthGenerator:
         self._fill(image, owner, mask.astype(bool), color, rng)
 
     def _hand(self, image, owner, obj, rng) -> None:
-        """A skin-coloured hand-like blob over part of the object (as in the demos), with
-        probability ``sleeve_probability`` on the end of a sleeve of a random colour."""
+        """A skin-coloured hand-like blob over part of the object (as in the demos)."""
         ys, xs = np.nonzero(obj.local)
         if xs.size == 0:
             return
@@ -397,17 +364,6 @@ class SynthGenerator:
             end = (int(cx + 1.6 * size * np.cos(a)), int(cy + 1.6 * size * np.sin(a)))
             cv2.line(mask, (int(cx), int(cy)), end, 1, max(2, int(size * 0.3)))
         skin = np.array([224, 172, 140]) * rng.uniform(0.6, 1.1)
-        p = self.cfg.sleeve_probability
-        if p > 0 and rng.random() < p:  # (no draw when off: the images stay as they were)
-            # the arm the hand belongs to, in a colour of its own, reaching up out of view:
-            # demonstrators' sleeves, which the detector must not take for a part
-            a = rng.uniform(-np.pi, 0.0)
-            L = rng.uniform(80.0, 260.0)
-            end = (int(cx + L * np.cos(a)), int(cy + L * np.sin(a)))
-            sleeve = np.zeros((H, W), np.uint8)
-            cv2.line(sleeve, (int(cx), int(cy)), end, 1, max(3, int(size * rng.uniform(0.8, 1.4))))
-            color = tuple(int(v) for v in rng.integers(0, 256, 3))
-            self._fill(image, owner, sleeve.astype(bool), color, rng)
         self._fill(image, owner, mask.astype(bool), tuple(np.clip(skin, 0, 255)), rng)
 
     @staticmethod

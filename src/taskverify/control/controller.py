@@ -12,91 +12,13 @@
 The ProMP models the position of the object's centre relative to the target's centre (world
 frame, metres), as the estimator's ``relative_position`` measures it. A step commands the
 tool pose ``current + (desired relative position - observed relative position)``: the
-observation closes the loop, so the robot need not know where the target is. What it cannot
-see it takes from its own prior of the goal tool pose (``goal_prior``, off by the calibration
-error): the tool's orientation (reached by phase ``align_phase``), and, weighed against the
-cameras per axis, the goal position (see :func:`fuse_goal`).
-
-Rules (documented choices):
-
-* **Where the object is** (``object_source``). ``"vision"`` (the paper's): the estimator's
-  relative position, object and target both from the cameras, so a camera's calibration
-  error shifts both alike and largely cancels. ``"robot"``: the object's centre as the arm
-  knows it (its joints and the grasp, ``centre_in_tool``) minus the target's position from
-  the cameras (``TaskStatus.target_position``): exact where the cameras' calibration is,
-  and blind to the estimator's error on the held object, which in the quick model's robot
-  trials is a bias of 1-2 cm (the gripper hides the top of the peg; the target is placed
-  within a few mm). The robot's own object needs no image of it, so an ``unknown`` status
-  with the target placed is usable there; without a finite target position it is not. A
-  target seen by one camera only is placed where that camera's ray meets the height the
-  prior implies for it (``one_camera_target``, :meth:`_target_at_prior_height`). With
-  ``target_point = "box"`` the target's image position in each camera is the centre of the
-  detector's target box, remembered over the trial (:meth:`_box_centres`), instead of the
-  regressed pose (the default: in the plier_strip trials the box centres placed the strip
-  4.1 mm off sideways at the trials' starts, median, the regression 7.7); a camera that has
-  never had a target box keeps the regressed pose.
-
-* **Goal.** Each accepted observation ``i`` gives a visual estimate of the goal tool position,
-  ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that the
-  observed relative position ``r_i`` becomes the learned goal ``r_goal`` (the ProMP's mean at
-  k = 1). The mean of the last ``goal_window`` of them, with covariance
-  ``diag(goal_std_m^2 + vision_std_m^2 / n)``, is fused with the prior (covariance
-  ``diag(prior_std_m^2)``). ``goal_std_m`` is how far the learned goal may be from this
-  instance's: small across the table (the object is centred on its target), larger in height
-  (instances differ in size: the pliers' centres sit 7 mm above or below the mean). So the
-  cameras decide across the table and the prior, whose calibration error is mostly
-  horizontal, decides the height. A visual goal more than ``vision_gate_sigma`` prior
-  spreads away across the table is set aside for the prior: the calibration is off by a few
-  mm, a misplaced target by centimetres; the observations are then shifted by as much for
-  planning (:meth:`_set_offset`). (The ProMP's own spread at k = 1 is not used: with
-  a handful of extracted demonstrations it measures the extraction's noise more than the
-  task.)
-* **Orientation.** From the start's to the prior goal's, reached by phase ``align_phase``
-  (slerp), the object's centre kept where the plan wants it (``centre_in_tool``). For a
-  peg, symmetric about its own axis, the goal orientation is the equivalent turn that leaves
-  the arm's joints the most room at the goal (``yaw_symmetry``, :func:`symmetric_turns`).
-* **Re-planning.** Conditioning is exact and order-free: the accepted observations
-  accumulate in one conditioned ProMP (each at its phase, ``observation_variance``), and the
-  goal, whose estimate improves as the robot looks, is added last (``goal_variance``).
-* **Phase.** The controller's phase is where the observed point lies on its current plan
-  (:meth:`ProMP.estimate_phase`, searched between the last phase and one step beyond the
-  commanded one; it never decreases). The estimator's own ``phase`` is measured on the
-  unconditioned demonstrations and is not used for control. A move stopped by contact
-  during the approach ends the approach (the object sits on the target).
-* **Success claims.** Verified success ends the loop, unless it is claimed before phase
-  ``min_success_phase`` or while the arm is farther than ``success_gate_m`` from its own
-  goal estimate: the estimator's success class takes an object hovering over its target
-  for the finished task (the quick model did so 6-9 cm above the hole), so such a claim is
-  used as an in-progress observation and the plan goes on. A claim right after a probe of
-  the search went in is believed wherever the goal estimate is: the robot felt the object
-  go below the surface, which a hovering object cannot.
-* **Bad observations.** ``unknown``, a missing or non-finite relative position, or one that
-  jumps more than ``jump_gate_m`` from what the robot's own motion predicts: the robot holds
-  and observes again (after ``max_rejections`` consecutive jumps the new value is accepted).
-  It never moves on a guess; after ``max_holds`` unusable observations in a row the cameras
-  have lost the task and failure is declared.
-* **Steps.** Each control step is one command (or a hold) and one observation; commands are
-  clipped to 0.9 of the safety limits' step length and rotation, and every command passes
-  :class:`~taskverify.control.safety.SafeRobot` first. A refused command is a hold.
-* **End.** After the plan's end (k = 1) without verified success: ``settle_attempts``
-  attempts at the goal estimate, then a search by touch around it (:meth:`_search`), then
-  random attempts. An attempt lifts the tool by ``lift_m``, moves across to the attempt's
-  position (a random one is offset uniformly within a disc of radius ``random_motion_m``,
-  turned by up to ``random_yaw_rad`` about the vertical), and descends to ``press_m`` below
-  the goal. The lift is needed because the kinematic contact model stops a jammed peg
-  instead of letting it slide into the hole. The search probes a grid of spacing
-  ``search_pitch_m`` within ``search_radius_m`` of the goal estimate, nearest first, each
-  spot at the turns ``search_yaws_rad``, from just above the surface the settle attempts
-  touched; a probe that gets ``search_drop_m`` below that surface without contact has gone
-  in, and the cameras are asked; then a grid of radius ``search_prior_radius_m`` around the
-  prior's goal where the first did not reach. The paper's random motions are +-0.1 mm; the
-  goal here is less well known than that: the cameras' relative positions are off by about
-  1 cm, biased more than noisy within a trial (quick-profile model, insertion ``same``), and
-  the goal learned from the extracted demonstrations is off the true one by about 3 mm
-  sideways, more than the hole's 1 mm clearance. The search is what a real arm does with its joint
-  readings (or a wrist force sensor) when vision brings it near but not into a hole; only
-  the cameras' verified success ends the trial. Failure after ``max_steps`` steps without
-  verified success (a search is one step, however many probes it makes).
+observation closes the loop, so the robot need not know where the target is. What the
+cameras cannot tell, the robot takes from its own prior of the goal tool pose
+(``goal_prior``, off by the calibration error): the tool's orientation, and, weighed against
+the cameras per axis, the goal position (:meth:`GuidanceController._goal_pose`). The rules
+of each step are in the methods' docstrings; how the loop departs from the paper (where the
+held object is seen from, doubted success claims, a search by touch before the random
+motions) and how to connect an arm: ``docs/guide-your-arm.md``.
 """
 
 from __future__ import annotations
@@ -445,6 +367,12 @@ class GuidanceController:
     reference_views : mapping camera name -> list of images or ViewFeatures, optional
         Views the cameras took with that calibration (the demonstrations' first frames):
         the loop's first view is registered against them (:meth:`CameraCheck.register`).
+
+    Raises
+    ------
+    InputError
+        ``cfg.dk`` outside (0, 1], an unknown ``cfg.object_source``, or a ProMP that is not
+        fitted or not 3-D.
     """
 
     def __init__(
@@ -492,7 +420,21 @@ class GuidanceController:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> GuidanceResult:
-        """Guide the robot until success is verified or ``max_steps`` steps have passed."""
+        """Guide the robot until success is verified or ``max_steps`` steps have passed.
+
+        Each control step is one command (or a hold) and one observation
+        (:meth:`_observe`); every command is clipped to 0.9 of the safety limits' step
+        length and rotation and passes :class:`~taskverify.control.safety.SafeRobot` first,
+        and a refused command is a hold. Before the plan's end (k < 1) a step goes dk along
+        the re-planned ProMP (:meth:`_step_along`, :meth:`_plan`); after it, attempts at the
+        goal (:meth:`_end_attempt`). The loop gives up after ``max_steps`` steps, or after
+        ``max_holds`` unusable observations in a row (the cameras have lost the task).
+
+        Returns
+        -------
+        GuidanceResult
+            ``SUCCESS`` when the estimator verified success, else ``FAILURE``.
+        """
         self._reset()
         self._first_observation()
         plan = self._plan() if self.fresh else None
@@ -625,7 +567,37 @@ class GuidanceController:
         """Observe after a step: verify success, gate the observation, update the phase.
 
         Sets ``verified`` and ``fresh`` (a new observation was accepted since the last
-        move).
+        move) and appends the step's :class:`StepRecord`.
+
+        * **Where the object is** (``object_source``). ``"vision"`` (the paper's): the
+          estimator's relative position, object and target both from the cameras, so a
+          camera's calibration error shifts both alike and largely cancels. ``"robot"``: the
+          object's centre as the arm knows it (its joints and the grasp, ``centre_in_tool``)
+          minus the target's position from the cameras: exact where the cameras'
+          calibration is, and blind to the estimator's error on the held object, which the
+          gripper partly hides (``docs/guide-your-arm.md``). An ``unknown`` status whose
+          target is placed is then usable (:func:`relative_of`). The target is placed by
+          the camera check's corrected cameras where one is corrected
+          (:class:`~taskverify.control.recalibration.CameraCheck`), from the detector's
+          target boxes with ``target_point = "box"`` (:meth:`_box_centres`), and, where
+          one camera sees it, on that camera's ray at the height the prior implies
+          (``one_camera_target``, :meth:`_target_at_prior_height`).
+        * **Success claims.** A claim ends the loop after ``success_confirmations`` in a
+          row, unless it is made before phase ``min_success_phase`` or with the arm far from
+          its own goal estimate (:meth:`_far_claim`): the success class may take an object
+          hovering over its target for the finished task, so such a claim is used as an
+          in-progress observation and the plan goes on. A claim right after a probe of the
+          search went in is believed wherever the goal estimate is: the robot felt the
+          object go below the surface, which a hovering object cannot.
+        * **Bad observations.** ``unknown``, a missing or non-finite relative position, or
+          one that jumps more than ``jump_gate_m`` from what the robot's own motion
+          predicts: the robot holds and observes again; after ``max_rejections``
+          consecutive jumps the new value is accepted and the earlier observations are
+          forgotten. It never moves on a guess.
+        * **Phase.** An accepted observation's phase is where it lies on the current plan
+          (:meth:`_phase_of`); the estimator's own ``phase``, measured on the unconditioned
+          demonstrations, is not used. A move along the plan stopped by contact ends the
+          approach (k = 1: the object sits on the target).
         """
         status = self._assess()
         claimed = str(getattr(status, "status", "")) == Status.SUCCESS
@@ -699,7 +671,9 @@ class GuidanceController:
     def _box_centres(self, status, regressed=None) -> dict[str, Any]:
         """``target_point = "box"``: the target's image position per camera from the
         detector's best target box (its centre), remembered over the trial (median): the
-        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``.
+        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``
+        (pixels). The default, as the box centres place the resting target better than the
+        regressed poses (``docs/guide-your-arm.md``).
 
         A camera that has never had a target box keeps its ``regressed`` pose (the status's
         ``target_pose``), so an estimator without detections is steered as with
@@ -743,15 +717,17 @@ class GuidanceController:
         return np.mean(points, axis=0) if points else None
 
     def _far_claim(self, status) -> bool:
-        """The arm is farther than ``success_gate_m`` from where it believes the goal is, or
+        """Whether a success claim comes with the arm away from its goal.
+
+        The arm is farther than ``success_gate_m`` from where it believes the goal is, or
         higher than ``success_gate_above_m`` above it: its goal estimate, or before it has
         seen anything its prior (False without either, or with the check off). The height
-        gate holds back the plier's claims 1-2 cm above the strip (quick model, ``camera``):
-        the prior knows the goal's height to a few mm.
+        gate holds back claims for an object held just above its target: the prior knows
+        the goal's height better than the cameras do.
 
         The robot's own position against its own goal estimate, not the claim's relative
         position against the learned goal: the estimator and the learned goal may place the
-        object's centre differently (the extracted insertion goal sits 3.5 cm above the true
+        object's centre differently (the extracted insertion goal sits above the true
         centre, where only the peg's top is seen), and a true success must not be doubted
         for that."""
         gate = self.cfg.success_gate_m
@@ -781,6 +757,9 @@ class GuidanceController:
         self.fresh = True
 
     def _phase_of(self, rel: np.ndarray) -> float:
+        """The phase of ``rel`` on the current plan (:meth:`ProMP.estimate_phase`), searched
+        between the last phase and two steps beyond it; it never decreases, and snaps to 1
+        at the end."""
         plan = self._plan()
         hi = min(1.0, self.k + 2.0 * self.cfg.dk)
         grid = np.linspace(self.k, hi, 41) if hi > self.k else np.array([self.k])
@@ -793,7 +772,8 @@ class GuidanceController:
         """The ProMP conditioned on every accepted observation and on the current goal.
 
         Conditioning is exact and order-free, so the observations accumulate in ``seen``
-        and the goal, which changes as the estimate improves, is added last.
+        (each at its phase, variance ``observation_variance``) and the goal, which changes
+        as the estimate improves, is added last (``goal_variance``).
         """
         goal = self._goal_pose()  # first: it may move the offset (and rebuild ``seen``)
         rel = self.rel + self.offset
@@ -801,8 +781,12 @@ class GuidanceController:
         return self.seen.condition(1.0, goal_rel, self.cfg.goal_variance)
 
     def _goal_rotation(self) -> Rotation:
-        """The orientation the tool ends in: the prior's (nearest symmetric one), else the
-        start's."""
+        """The orientation the tool ends in: the prior's, else the start's.
+
+        For an object symmetric about its own axis (``yaw_symmetry``) whose axis is vertical
+        at the goal (a peg), the equivalent turn that leaves the arm's joints the most room
+        at the goal (:meth:`_roomiest`, :func:`symmetric_turns`). The tool turns from the
+        start's orientation to this one by phase ``align_phase`` (:meth:`_rotation_at`)."""
         start = self.start_rotation or Rotation.identity()
         if self.goal_prior is None:
             return start
@@ -827,7 +811,29 @@ class GuidanceController:
         return best
 
     def _goal_pose(self) -> Pose3D:
-        """The fused goal tool pose (see the module docstring)."""
+        """The goal tool pose: the cameras' goal fused with the prior's, per axis.
+
+        Each accepted observation ``i`` gives a visual estimate of the goal tool position,
+        ``g_i = c(tool_i) + (r_goal - r_i) - R_goal c_tool``: where the tool must go so that
+        the observed relative position ``r_i`` becomes the learned goal ``r_goal`` (the
+        ProMP's mean at k = 1). The mean of the last ``goal_window`` of them, with
+        covariance ``diag(goal_std_m^2 + vision_std_m^2 / n)``, is fused with the prior
+        (covariance ``diag(prior_std_m^2)``, :func:`fuse_goal`). ``goal_std_m`` is how far
+        the learned goal may be from this instance's: small across the table (the object is
+        centred on its target), larger in height (instances differ in size). So the cameras
+        decide across the table and the prior, whose calibration error is mostly
+        horizontal, decides the height. A visual goal more than ``vision_gate_sigma`` prior
+        spreads away across the table is set aside for the prior (the calibration is off by
+        millimetres, a misplaced target by centimetres), and the observations are shifted by
+        as much for planning (:meth:`_set_offset`). The ProMP's own spread at k = 1 is not
+        used: with a handful of extracted demonstrations it measures the extraction's noise
+        more than the task.
+
+        Returns
+        -------
+        Pose3D
+            Position (3,) metres, world frame; also kept in ``goal_estimate``.
+        """
         samples = np.stack(self.goal_samples)
         visual = samples.mean(axis=0)
         if self.goal_prior is None:
@@ -851,9 +857,9 @@ class GuidanceController:
     def _set_offset(self, offset: np.ndarray) -> None:
         """Plan with the observations shifted by ``offset``: where the visual goal is set
         aside, the cameras' target is taken to be off by as much as their goal, so that the
-        plan, in the frame of the demonstrations, ends at the learned goal. (Conditioned on
-        the unshifted observations and the prior's goal, 7 cm apart, the plan swung 17 cm
-        out of its way.) ``seen`` is conditioned anew when the shift moves by over 1 mm."""
+        plan, in the frame of the demonstrations, ends at the learned goal: conditioned on
+        unshifted observations and a goal far from them, the plan swings out of its way.
+        ``seen`` is conditioned anew when the shift moves by over 1 mm."""
         offset = np.asarray(offset, float)
         if np.linalg.norm(offset - self.offset) <= 1e-3:
             return
@@ -894,7 +900,19 @@ class GuidanceController:
         return "hold", None
 
     def _end_attempt(self) -> tuple[str, MoveResult | None]:
-        """One attempt at the goal: straight for the first few, then small random motions."""
+        """One attempt at the goal, after the plan's end (k = 1) without verified success.
+
+        First ``settle_attempts`` straight attempts at the goal estimate (:meth:`_attempt`),
+        then a search by touch around it (:meth:`_search`), then random attempts: offset
+        uniformly within a disc of radius ``random_motion_m`` and turned by up to
+        ``random_yaw_rad`` about the vertical. An object that went in and waits for its
+        success to be verified is held, never pulled out. The paper's random motions are
+        +-0.1 mm; here the goal is known less well than a hole's clearance, hence the search
+        (``docs/guide-your-arm.md``). The search is what a real arm does with its joint
+        readings (or a wrist force sensor) when vision brings it near but not into a hole;
+        only the cameras' verified success ends the trial. A search is one step, however
+        many probes it makes.
+        """
         self._begin_step()
         goal = self._goal_pose().position
         n = self.end_attempts
@@ -931,13 +949,17 @@ class GuidanceController:
         first did not reach (``search_prior_radius_m``, :meth:`_search_points`). While
         the object is in and success is not verified, the tool stays and the loop looks
         again until ``max_steps``: it never pulls out an object it felt go in (a search that
-        went on after two unverified looks lifted inserted pegs back out). The robot's own joint
-        readings tell it where the tool is; nothing here looks at the cameras. When the grid
-        is done, or no surface was touched, the end goes on with random attempts.
+        went on would lift inserted pegs back out). The robot's own joint readings tell it
+        where the tool is; nothing here looks at the cameras. When the grid is done, or no
+        surface was touched, the end goes on with random attempts. The grid's spacing and
+        turns are as fine as the contact model needs to let a peg in (a peg farther off its
+        hole's axis jams on the rim; ``docs/guide-your-arm.md``).
 
-        The probes are what the contact model resolves and no more: a peg 1.5 mm off its
-        hole's axis, or 0.05 rad turned 0.8 mm off, jams on the rim (insertion, measured in
-        the simulator), so the grid's spacing is 1.5 mm and its turns 0.035 rad.
+        Returns
+        -------
+        MoveResult or None
+            The last move's result (None when a command was refused); ``probes`` counts
+            the probes made.
         """
         cfg = self.cfg
         self.entered = 0
@@ -1028,7 +1050,10 @@ class GuidanceController:
     def _attempt(self, position: np.ndarray, yaw: float) -> MoveResult | None:
         """Lift by ``lift_m``, move across to ``position`` (turned by ``yaw`` about the
         vertical), descend to ``press_m`` below it. Returns the last move's result (None if
-        a command was refused)."""
+        a command was refused).
+
+        The lift is needed because the kinematic contact model stops a jammed peg instead of
+        letting it slide into the hole."""
         rot = Rotation.from_rotvec([0.0, 0.0, yaw]) * self._goal_rotation()
         q = rot.as_quat()
         now = self.robot.end_effector_pose()

@@ -4,12 +4,11 @@ object as the calibration target.
 First choice, :meth:`CameraCheck.register`: the loop's first view of each camera is matched
 against views the camera took with its calibration (the demonstrations' first frames): the
 table, its cloth and the stands have not moved, so SIFT features matched between the two
-views give the camera's turn (:func:`view_turn`): within 0.11 degree (0.75 px) of the
-true bump in 16 views of the simulator's `camera` condition (two tasks, four trials, two
-cameras, 42-104 agreeing matches each), whatever the estimator makes of the held object. A
-camera whose view does not match (the scene changed: another cloth, other clutter) falls
-back to the held object, as follows. A camera that moved (not only turned) is not modelled
-by either: parallax leaves no single turn that the matches agree on.
+views give the camera's turn (:func:`view_turn`), whatever the estimator makes of the held
+object (its accuracy: ``docs/results.md``). A camera whose view does not match (the scene
+changed: another cloth, other clutter) falls back to the held object, as follows. A camera
+that moved (not only turned) is not modelled by either: parallax leaves no single turn that
+the matches agree on.
 
 With ``object_source = "robot"`` the controller places the target by triangulation with the
 cameras' calibration, so a camera knocked off its calibrated pose (the ``camera`` condition:
@@ -20,18 +19,17 @@ approach, are a calibration target the robot carries for free.
 
 A rotation about the optical centre maps the calibrated camera's ray to each point onto the
 ray through the pixel where it is seen: ``d_i = dR v_i``. The least-squares ``dR`` over unit
-rays is Wahba's problem, solved in closed form by :meth:`scipy.spatial.transform.Rotation.
-align_vectors`, over the pairs that agree with the best of candidates fitted to two pairs
-each (a consensus, so that false detections of the object in clutter do not turn it). A
-camera is taken as bumped only when ``dR`` moves the points it was fitted to by more than
-``gate_px`` (median): the estimator's own bias on the held object (in the quick model's
-robot trials 5-11 px) also turns ``dR``, and correcting a camera that did not move would
-add that bias to the target. The gate is in pixels, not degrees, because the turn about
-the optical axis is the least constrained by rays in a narrow cone (0.5 degrees off with
-1 px of noise) and moves points near the middle of the image, where the target is, the
-least. Turns over 10 degrees are not believed. Why no library: OpenCV's ``solvePnP`` fits a
-full pose (six unknowns) and needs the 2-D points of a rigid model; here the centre is
-fixed and only the rotation is unknown.
+rays is Wahba's problem, solved in closed form by
+:meth:`scipy.spatial.transform.Rotation.align_vectors`, over the pairs that agree with the
+best of candidates fitted to two pairs each (a consensus, so that false detections of the
+object in clutter do not turn it). A camera is taken as bumped only when ``dR`` moves the
+points it was fitted to by more than ``gate_px`` (median): the estimator's own bias on the
+held object, several pixels, also turns ``dR``, and correcting a camera that did not move
+would add that bias to the target. The gate is in pixels, not degrees, because the turn
+about the optical axis is the least constrained by rays in a narrow cone and moves points
+near the middle of the image, where the target is, the least. Turns over 10 degrees are not
+believed. Why no library: OpenCV's ``solvePnP`` fits a full pose (six unknowns) and needs
+the 2-D points of a rigid model; here the centre is fixed and only the rotation is unknown.
 """
 
 from __future__ import annotations
@@ -141,9 +139,10 @@ class ViewFeatures:
 
     @classmethod
     def of(cls, image: np.ndarray, max_features: int = 3000) -> ViewFeatures:
-        """The features of ``image`` ((H, W, 3) RGB or (H, W), uint8). The contrast threshold
-        is a tenth of OpenCV's default: a table cloth's wood grain is faint, and the default
-        found 2-13 consistent matches in the simulator's views, this one 42-104."""
+        """The features of ``image`` ((H, W, 3) RGB or (H, W), uint8), at most
+        ``max_features``. The contrast threshold is a tenth of OpenCV's default: a table
+        cloth's wood grain is faint, and the default finds too few consistent matches on
+        it."""
         import cv2
 
         a = np.asarray(image)
@@ -259,7 +258,9 @@ class CameraCheck:
         The calibration the robot has (``cameras.json``).
     gate_px : float
         A camera is corrected only when its estimated turn moves the points it was fitted
-        to by more than this, median, pixels (a 2-degree bump moves them about 18 px here).
+        to by more than this, median, pixels: above the estimator's bias on the held
+        object, below what a bump of the ``camera`` condition moves them
+        (``docs/robustness.md``).
     min_pairs : int
         Pairs a camera needs before it is judged.
     min_spread_m : float

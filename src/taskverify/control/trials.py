@@ -96,8 +96,22 @@ def run_trial(
     keep_frames: bool = False,
     reference_views: Mapping[str, list[ViewFeatures]] | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, np.ndarray]]]:
-    """One trial in ``world`` (a PyBulletWorld with a robot); returns its record and, with
-    ``keep_frames``, the frames the controller saw."""
+    """One trial in ``world`` (a PyBulletWorld with a robot).
+
+    Returns
+    -------
+    record : dict
+        One line of ``DIR/guidance/<task>/<condition>.jsonl`` (without ``config_hash`` and
+        ``promp``, which :func:`run_guidance` adds): the outcome by the simulator's ground
+        truth, the controller's records, goal and calibration errors (metres, radians).
+    frames : list of dict camera name -> (H, W, 3) uint8
+        With ``keep_frames``, the frames the controller saw; else empty.
+
+    Raises
+    ------
+    InputError
+        An unknown ``mode``.
+    """
     from taskverify.world.sim import condition_instances
     from taskverify.world.trial import setup_trial
 
@@ -396,10 +410,9 @@ def run_guidance(
 
         # The target rests during a trial: remember where it was seen (reset per trial).
         # The loop judges a success claim against where the arm itself is (its height above
-        # the goal estimate, its distance from it; see the controller's "Success claims"),
-        # which the estimator's approach gate can only guess from the cameras: with both,
-        # plier_strip `camera` reached 9/20 and 7/20 on two quick models, without the
-        # estimator's 10/20 and 9/20 (same seeds), so the loop does without it.
+        # the goal estimate, its distance from it; GuidanceController._far_claim), which the
+        # estimator's approach gate can only guess from the cameras; with both, guidance did
+        # no better (docs/results.md), so the loop does without the gate.
         estimator = TaskStatusEstimator.load(
             ws.models, static_target=cfg.guide.static_target, approach_gate=False
         )

@@ -1,4 +1,4 @@
-"""Metrics, the evaluation protocol, and (later) report writing."""
+"""Metrics, the evaluation protocol (docs/design.md §7) and the report."""
 
 from taskverify.evaluation.evaluator import StatusEvaluator
 from taskverify.evaluation.metrics import (

@@ -52,6 +52,31 @@ def evaluate_workspace(
     are the first one's, and ``over_models`` gives, per task and split, the mean, standard
     deviation and values of the success F1, its ROC AUC and calibration error, and the
     fraction judged success per segment.
+
+    Parameters
+    ----------
+    ws : Workspace
+    specs : sequence of TaskSpec
+        The tasks evaluated; each needs ``DIR/recordings/<task>/eval`` episodes.
+    estimator : object with ``assess``, optional
+        Default: ``TaskStatusEstimator.load(DIR/models)``.
+    progress : bool
+        A progress bar.
+    profile : str, optional
+        Recorded in metrics.json; default: the workspace's profile.
+    estimators, models : sequences, optional
+        Several estimators and their model folders (see above).
+
+    Returns
+    -------
+    dict
+        The whole metrics.json after the merge (``docs/design.md §3.2``).
+
+    Raises
+    ------
+    InputError
+        A malformed metrics.json, a model not trained for one of ``specs``, or a task
+        without evaluation episodes.
     """
     from taskverify.status import TaskStatusEstimator
 

@@ -195,8 +195,6 @@ class TrainConfig:
     detector_test_pre_nms: int = 300
     detector_test_post_nms: int = 50
     detector_hflip: bool = True  # random horizontal flips in training
-    detector_agnostic_boxes: bool = False  # one box regression shared by all classes
-    detector_dense_weight: float = 0.0  # weight of the auxiliary dense class loss (0: off)
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
     # The crop is a square around the box (side: the box's longer side x (1 + context))

@@ -146,6 +146,23 @@ def test_other_classes_and_other_format(trained, tmp_path):
         load_detector(d)
 
 
+def test_a_folder_naming_a_removed_option_loads_only_at_its_kept_value(trained, tmp_path):
+    from taskverify.models.checkpoint import ARCHITECTURE_REMOVED
+
+    root, _, _ = trained
+    d = _copy(root, "detector", tmp_path)
+    cfg = json.loads((d / CONFIG_FILE).read_text())
+    for key, kept in ARCHITECTURE_REMOVED.items():
+        cfg["architecture"][key] = kept  # as written while the option existed
+    (d / CONFIG_FILE).write_text(json.dumps(cfg))
+    load_detector(d)
+    for key, kept in ARCHITECTURE_REMOVED.items():
+        cfg["architecture"][key] = not kept
+    (d / CONFIG_FILE).write_text(json.dumps(cfg))
+    with pytest.raises(InputError, match=r"architecture: trained with .* since removed"):
+        load_detector(d)
+
+
 def test_missing_tensor_and_other_architecture(trained, tmp_path):
     from safetensors.torch import load_file, save_file
 

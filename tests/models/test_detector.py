@@ -5,7 +5,6 @@ import torch
 from taskverify.config import TrainConfig
 from taskverify.errors import InputError
 from taskverify.models.detector import (
-    AgnosticBoxPredictor,
     FastTrainRoIAlign,
     RoIPool,
     SmallBackbone,
@@ -131,23 +130,6 @@ def test_fast_roi_align_is_torchvisions_in_evaluation(monkeypatch):
     torch.testing.assert_close(trained, evaluated, rtol=1e-4, atol=1e-5)
     with pytest.raises(ValueError, match="sampling_ratio"):
         separable_roi_align(feats["0"], boxes, 7, 1 / 8, 0)
-
-
-def test_agnostic_box_predictor_shares_one_box():
-    import dataclasses
-
-    cfg = dataclasses.replace(CFG, detector_agnostic_boxes=True)
-    torch.manual_seed(0)
-    model = build_detector(CLASSES, cfg)
-    pred = model.roi_heads.box_predictor
-    assert isinstance(pred, AgnosticBoxPredictor)
-    scores, deltas = pred(torch.randn(5, cfg.detector_head_dim))
-    assert scores.shape == (5, 4) and deltas.shape == (5, 16)
-    d = deltas.view(5, 4, 4)
-    torch.testing.assert_close(d, d[:, :1].expand(5, 4, 4))  # the same box for every class
-    img, target = _scene()
-    losses = model([_tensor(img)], [target])  # torchvision's losses accept the layout
-    assert all(torch.isfinite(v) for v in losses.values())
 
 
 def test_injected_parts_are_used():

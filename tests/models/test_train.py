@@ -209,30 +209,3 @@ def test_coco_samples_cache_returns_the_same_pixels(toy_coco):
         assert cached[i].image is first  # decoded once
         assert np.array_equal(first, uncached[i].image)
         assert uncached[i].image is not uncached[i].image
-
-
-def test_dense_labels_paint_the_smallest_box_on_top():
-    from taskverify.models.train import dense_labels
-
-    boxes = torch.tensor([[0.0, 0.0, 64.0, 64.0], [16.0, 16.0, 32.0, 32.0]])
-    out = dense_labels(boxes, torch.tensor([1, 2]), 10, 10, 8.0)
-    # centres at 4, 12, 20, ...: cells 0..7 are inside the big box, cells 2..3 the small one
-    assert out[0, 0] == 1 and out[7, 7] == 1 and out[8, 8] == 0
-    assert out[2:4, 2:4].eq(2).all() and out[1, 2] == 1
-    assert dense_labels(torch.zeros((0, 4)), torch.zeros(0, dtype=torch.int64), 3, 3, 8).sum() == 0
-
-
-def test_dense_auxiliary_loss_trains_and_is_not_part_of_the_saved_detector(
-    toy_coco, tiny_cfg, tmp_path
-):
-    from taskverify.models import load_detector
-
-    cfg = dataclasses.replace(tiny_cfg, detector_dense_weight=1.0)
-    result = train_detector(toy_coco, tmp_path / "det", cfg, seed=1)
-    assert any(k.startswith("aux_dense.") for k in result.model.state_dict())
-    names = json.loads((tmp_path / "det" / CONFIG_FILE).read_text())["class_names"]
-    loaded = load_detector(tmp_path / "det", names)
-    assert not any(k.startswith("aux_dense.") for k in loaded.state_dict())
-    # resuming a finished run returns it as is, aux head included
-    again = train_detector(toy_coco, tmp_path / "det", cfg, seed=1)
-    assert again.step == result.step

@@ -42,7 +42,6 @@ from taskverify.errors import InputError
 MODEL_FILE = "model.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
 NEXT = ".next"  # model.next.safetensors: written before config.json, renamed after it
-TRAINING_ONLY = ("aux_dense.",)  # weight prefixes of heads used in training only
 CONFIG_FILE = "config.json"
 VERSION = 1
 FORMATS = {"detector": "taskverify-detector", "regressor": "taskverify-regressor"}
@@ -60,7 +59,6 @@ ARCHITECTURE = {
         "detector_rois_per_image",
         "detector_rpn_pre_nms",
         "detector_rpn_post_nms",
-        "detector_agnostic_boxes",
     ),
     "regressor": (
         "regressor_backbone",
@@ -74,6 +72,9 @@ ARCHITECTURE = {
 # Architecture fields added since the first model folders, with the value those folders
 # were trained for (a folder without the field behaves as it did)
 ARCHITECTURE_BEFORE = {"regressor_mirror_average": False}
+# Architecture fields since removed, with the one value the code still builds: a folder
+# that names one at that value loads as before, at another it is refused
+ARCHITECTURE_REMOVED = {"detector_agnostic_boxes": False}
 
 
 def architecture(kind: str, cfg: TrainConfig) -> dict[str, Any]:
@@ -88,6 +89,12 @@ def config_from_architecture(arch: Mapping[str, Any], path: Path) -> TrainConfig
     from taskverify.config import Config
 
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    for k, kept in ARCHITECTURE_REMOVED.items():
+        if k in arch and arch[k] != kept:
+            raise InputError(
+                path, f"trained with {k} = {arch[k]!r}, an option since removed", "architecture"
+            )
+    arch = {k: v for k, v in arch.items() if k not in ARCHITECTURE_REMOVED}
     arch = {k: v for k, v in ARCHITECTURE_BEFORE.items() if k not in arch} | dict(arch)
     unknown = sorted(set(arch) - fields, key=str)
     if unknown:
@@ -248,8 +255,6 @@ def load_weights(model: nn.Module, path: Path, step: int | None = None) -> None:
     """Load a safetensors state dict into ``model``, checking names and shapes first."""
     tensors = read_tensors(path, step)
     expected = model.state_dict()
-    for key in [k for k in tensors if k.startswith(TRAINING_ONLY) and k not in expected]:
-        del tensors[key]  # a training-only head (e.g. the dense auxiliary loss's)
     _check_state(path, tensors, expected)
     bad = [f"{k} {tensors[k].dtype}" for k, v in expected.items() if tensors[k].dtype != v.dtype]
     if bad:
@@ -311,11 +316,7 @@ def _check_file_against(path: Path, expected: Mapping[str, Any], step: int | Non
         raise InputError(path, "file not found")
     try:
         with safe_open(str(path), framework="pt", device="cpu") as f:
-            slices = {
-                k: f.get_slice(k)
-                for k in f.keys()
-                if k in expected or not k.startswith(TRAINING_ONLY)
-            }
+            slices = {k: f.get_slice(k) for k in f.keys()}
             _check_state(path, slices, expected)
     except InputError:
         raise

@@ -219,32 +219,6 @@ class RoIPool(nn.Module):
         return roi_pool(x, boxes, self.output_size, _feature_scale(x, image_shapes))
 
 
-class AgnosticBoxPredictor(nn.Module):
-    """Class scores plus one box regression shared by all classes.
-
-    torchvision's :class:`FastRCNNPredictor` regresses a box per class, so each class's
-    regressor learns only from that class's RoIs; with few training steps and several
-    classes that leaves the boxes loose. This predictor (py-faster-rcnn's
-    ``CLS_AGNOSTIC_BBOX_REG``) regresses one box from every positive RoI and repeats it for
-    each class, which is the layout torchvision's losses and post-processing expect.
-    Off by default: on the toy set (1500 steps) it reached a recall of 0.29 where the
-    per-class regression reached 0.48; it may pay with more classes or fewer images.
-
-    Shapes: input (N, in_channels), outputs scores (N, num_classes) and deltas
-    (N, num_classes * 4).
-    """
-
-    def __init__(self, in_channels: int, num_classes: int):
-        super().__init__()
-        self.num_classes = int(num_classes)
-        self.cls_score = nn.Linear(in_channels, num_classes)
-        self.bbox_pred = nn.Linear(in_channels, 4)
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = x.flatten(start_dim=1)
-        return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
-
-
 def _bin_weights(
     start: torch.Tensor, length: torch.Tensor, bins: int, samples: int, size: int
 ) -> torch.Tensor:
@@ -437,8 +411,7 @@ def build_detector(
         box_head = TwoMLPHead(channels * roi * roi, cfg.detector_head_dim)
         _he_init(box_head)
     if box_predictor is None:
-        predictor = AgnosticBoxPredictor if cfg.detector_agnostic_boxes else FastRCNNPredictor
-        box_predictor = predictor(cfg.detector_head_dim, len(names) + 1)
+        box_predictor = FastRCNNPredictor(cfg.detector_head_dim, len(names) + 1)
         _normal_init(box_predictor.cls_score, cfg.init_std)
         _normal_init(box_predictor.bbox_pred, cfg.init_std / 10)
     model = FasterRCNN(

@@ -386,78 +386,6 @@ class _DetectorBatch:
         ]
 
 
-class DenseClassLoss:
-    """Auxiliary loss: the class of every backbone feature cell, from the boxes.
-
-    A from-scratch backbone learns slowly from the detector's losses alone, which reach it
-    only through a few dozen sampled RoIs and anchors per image. This head (a 1 x 1
-    convolution, used in training only: checkpoints keep it for resuming, loading for
-    inference drops it) asks every feature cell for the class of the smallest ground-truth
-    box covering it (else background), a dense signal from the first step, like the
-    semantic-segmentation auxiliary heads of detectors trained from scratch. The features
-    are caught by a forward hook on the backbone, so nothing is computed twice; the boxes
-    are taken from the targets after FasterRCNN's own resizing (a pre-hook on ``roi_heads``
-    sees them in the network's pixels).
-    """
-
-    def __init__(self, net: nn.Module, num_classes: int):
-        channels = int(net.backbone.out_channels)
-        self.head = nn.Conv2d(channels, num_classes + 1, 1)
-        device = next(net.parameters()).device
-        self.head.to(device)
-        # A submodule, so the optimiser and checkpoints (resuming) see it; inference loading
-        # drops its weights (checkpoint.TRAINING_ONLY).
-        net.aux_dense = self.head
-        self._features: torch.Tensor | None = None
-        self._targets: list | None = None
-        self._sizes: list | None = None
-        net.backbone.register_forward_hook(self._catch_features)
-        net.roi_heads.register_forward_pre_hook(self._catch_targets, with_kwargs=True)
-
-    def _catch_features(self, module, inputs, output) -> None:
-        self._features = output if module.training else None
-
-    def _catch_targets(self, module, args, kwargs) -> None:
-        # roi_heads(features, proposals, image_shapes, targets)
-        names = ("features", "proposals", "image_shapes", "targets")
-        params = list(args) + [kwargs[k] for k in names[len(args) :] if k in kwargs]
-        self._sizes = params[2] if len(params) > 2 else None
-        self._targets = params[3] if len(params) > 3 else None
-
-    def loss(self) -> torch.Tensor:
-        feats, targets = self._features, self._targets
-        if feats is None or targets is None:
-            raise RuntimeError("DenseClassLoss.loss() before a training forward pass")
-        _, _, h, w = feats.shape
-        # Feature cell (i, j) covers network pixels around ((j + 0.5) * s, (i + 0.5) * s);
-        # the padded batch's height / h is the stride s.
-        max_h = max(sz[0] for sz in self._sizes)
-        stride = 2.0 ** round(math.log2(max_h / h)) if max_h > 0 else 1.0
-        labels = torch.stack([dense_labels(t["boxes"], t["labels"], h, w, stride) for t in targets])
-        logits = self.head(feats)
-        return nn.functional.cross_entropy(logits, labels.to(feats.device))
-
-
-def dense_labels(
-    boxes: torch.Tensor, labels: torch.Tensor, h: int, w: int, stride: float
-) -> torch.Tensor:
-    """(h, w) int64: the label of the smallest box covering each cell's centre, else 0.
-
-    Cell ``(i, j)`` has its centre at ``((j + 0.5) * stride, (i + 0.5) * stride)``; boxes
-    (N, 4) xyxy are in the same pixels.
-    """
-    ys = (torch.arange(h, dtype=torch.float32) + 0.5) * stride
-    xs = (torch.arange(w, dtype=torch.float32) + 0.5) * stride
-    out = torch.zeros((h, w), dtype=torch.int64)
-    boxes, labels = boxes.detach().float().cpu(), labels.cpu()
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    for k in torch.argsort(area, descending=True):  # small boxes painted last, on top
-        x0, y0, x1, y1 = boxes[k]
-        inside = ((ys >= y0) & (ys <= y1))[:, None] & ((xs >= x0) & (xs <= x1))[None, :]
-        out[inside] = labels[k]
-    return out
-
-
 def train_detector(
     data: SampleSource | str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -530,16 +458,11 @@ def train_detector(
             len(train_src), cfg.detector_batch, seed, _DetectorBatch(train_src, cfg.detector_hflip)
         )
 
-        dense = DenseClassLoss(net, len(names)) if cfg.detector_dense_weight > 0 else None
-
         def loss_fn(batch):
             images = [im.to(device, non_blocking=True).float() / 255.0 for im, _ in batch]
             targets = [{k: v.to(device) for k, v in t.items()} for _, t in batch]
             losses = net(images, targets)
-            total = sum(losses.values())
-            if dense is not None:
-                total = total + cfg.detector_dense_weight * dense.loss()
-            return total, len(batch)
+            return sum(losses.values()), len(batch)
 
         def validate() -> dict[str, float]:
             return _validate_detector(net, val_items, device, cfg.detector_batch)

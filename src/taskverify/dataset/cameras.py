@@ -26,6 +26,7 @@ CAMERAS_VERSION = 1
 
 
 def write_cameras(path: str | os.PathLike, cameras: Mapping[str, PinholeCamera]) -> None:
+    """Write ``cameras`` (camera name -> PinholeCamera) as ``cameras.json``, atomically."""
     write_json(
         path, {"version": CAMERAS_VERSION, "cameras": {n: c.to_dict() for n, c in cameras.items()}}
     )

@@ -26,11 +26,13 @@ ROLES = ("object", "target", "success")
 
 
 def coco_bbox(box_xyxy) -> list[float]:
+    """An ``xyxy`` box (pixels) as COCO's ``[x, y, w, h]``."""
     x0, y0, x1, y1 = (float(v) for v in box_xyxy)
     return [x0, y0, x1 - x0, y1 - y0]
 
 
 def xyxy(bbox_xywh) -> list[float]:
+    """A COCO ``[x, y, w, h]`` box (pixels) as ``xyxy``."""
     x, y, w, h = (float(v) for v in bbox_xywh)
     return [x, y, x + w, y + h]
 
@@ -69,6 +71,8 @@ def _num(v: Any) -> bool:
 
 
 def validate_coco(doc: Any, path: str | os.PathLike) -> None:
+    """Check that ``doc`` (read from ``path``) is an annotation file of the format above;
+    InputError naming the file and the first bad entry otherwise."""
     path = Path(path)
     if not isinstance(doc, dict):
         raise InputError(path, "expected a JSON object")

@@ -57,6 +57,7 @@ def write_bytes(path: str | os.PathLike, data: bytes, durable: bool = False) -> 
 
 
 def write_text(path: str | os.PathLike, text: str, durable: bool = True) -> None:
+    """Write ``text`` as UTF-8, atomically (:func:`write_bytes`)."""
     write_bytes(path, text.encode("utf-8"), durable=durable)
 
 

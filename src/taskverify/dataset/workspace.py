@@ -37,6 +37,7 @@ class Workspace:
 
     # ------------------------------------------------------------------ layout
     def stage_dir(self, stage: str) -> Path:
+        """``DIR/<stage>``; ValueError for a stage not in ``STAGES``."""
         if stage not in STAGES:
             raise ValueError(f"unknown stage {stage!r}; stages are {STAGES}")
         return self.root / stage
@@ -126,4 +127,6 @@ class Workspace:
             return False
 
     def mark_done(self, stage: str, config_hash: str, key: str = "", **info: Any) -> None:
+        """Record that ``stage`` (or one ``key`` of it) finished with this config; ``info``
+        (JSON values) is kept beside the hash."""
         write_json(self._done_path(stage, key), {"config_hash": config_hash, **info})

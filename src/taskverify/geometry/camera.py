@@ -237,8 +237,8 @@ class PinholeCamera:
         that row 0 of the rendered image is the top, as PyBullet returns it.
         ``pixel_center`` is where a rasteriser samples pixel ``i``: ``i + 0.5`` for OpenGL
         (PyBullet's ``ER_BULLET_HARDWARE_OPENGL``), ``i + 0.0`` for PyBullet's CPU
-        ``ER_TINY_RENDERER`` (measured: with 0.5 its images are shifted by half a pixel,
-        +0.5 in x and -0.5 in y).
+        ``ER_TINY_RENDERER`` (with 0.5 its images come out shifted by half a pixel, +0.5 in
+        x and -0.5 in y).
         """
         K, W, H = self.K, self.width, self.height
         s = float(pixel_center)

@@ -1,7 +1,7 @@
 """Task specs: the TOML format, its loader and validator.
 
-A task spec is one TOML file (the built-in ones live beside this module; the README
-documents the format). Any place that takes a task name also takes a path to a user's
+A task spec is one TOML file (the built-in ones live beside this module; docs/design.md
+§3.4 documents the format). Any place that takes a task name also takes a path to a user's
 ``.toml`` file. Every error names the file and the exact key, e.g.
 ``my_task.toml: instances[2].object.size: expected 3 positive numbers, got [0.1, 0.2]``.
 
@@ -127,7 +127,8 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """A validated task spec (see the module docstring and the README for the format)."""
+    """A validated task spec (see the module docstring and docs/design.md §3.4 for the
+    format)."""
 
     name: str
     description: str

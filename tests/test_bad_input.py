@@ -65,7 +65,10 @@ def snapshot(root: Path) -> dict[str, str]:
 
 
 def run(capsys, *argv) -> tuple[int, str]:
-    rc = main([str(a) for a in argv])
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse refuses a bad option by exiting
+        rc = exc.code
     return rc, capsys.readouterr().err.strip()
 
 
@@ -121,7 +124,44 @@ def test_assess_bad_image(built, tmp_path, capsys, what, says):
         bad.write_bytes(b"")
     elif what == "bomb":
         png_bomb(bad)
-    refused(capsys, tmp_path, "assess", built / "model", good, bad, names=bad.name, says=says)
+    refused(
+        capsys,
+        tmp_path,
+        "assess",
+        built / "model",
+        f"base={good}",
+        f"side={bad}",
+        names=bad.name,
+        says=says,
+    )
+
+
+def test_assess_refuses_unnamed_images_of_several_cameras(built, tmp_path, capsys):
+    good = tmp_path / "good.png"
+    write_image(good, np.zeros((H, W, 3), np.uint8))
+    refused(
+        capsys, tmp_path, "assess", built / "model", good, good, names="good.png", says="CAMERA="
+    )
+
+
+@pytest.mark.parametrize("device", ["foo", "cuda:x", "cuda:99"])
+def test_assess_refuses_a_device_this_machine_lacks(built, tmp_path, capsys, device):
+    import torch
+
+    if device == "cuda:99" and not torch.cuda.is_available():
+        device = "cuda"  # no CUDA at all here: the plain name is refused too
+    good = tmp_path / "good.png"
+    write_image(good, np.zeros((H, W, 3), np.uint8))
+    refused(
+        capsys,
+        tmp_path,
+        "assess",
+        built / "model",
+        f"base={good}",
+        "--device",
+        device,
+        names="--device",
+    )
 
 
 def test_assess_unknown_camera_names_the_argument(built, tmp_path, capsys):
@@ -153,7 +193,7 @@ def test_assess_bad_model_folder(built, tmp_path, capsys, what):
         man["tasks"] = ["../../etc/passwd"]
     if what in ("version", "foreign_task"):
         (model / "estimator.json").write_text(json.dumps(man))
-    refused(capsys, model, "assess", model, img, img, names=names)
+    refused(capsys, model, "assess", model, f"base={img}", f"side={img}", names=names)
 
 
 @pytest.mark.parametrize(
@@ -321,7 +361,7 @@ def _extracted(built, tmp_path) -> Path:
         ("no_extraction", "cutouts.json", "taskverify extract"),
         ("truncated", "trajectories.json", "truncated"),
         ("not_an_object", "trajectories.json", "expected"),
-        ("count", "--count", "at least 1"),
+        ("count", "--count", "must be in [1,"),
         ("backgrounds", "bg", "no images"),
     ],
 )
@@ -450,3 +490,24 @@ def test_workspace_api_refuses_another_version(tmp_path):
     with pytest.raises(InputError, match="workspace.json"):
         Workspace(tmp_path).create(seed=0)  # kept, not overwritten
     assert json.loads((tmp_path / "workspace.json").read_text()) == {"version": 2}
+
+
+# ------------------------------------------------------------------------------ options
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["record", "{ws}", "--task", "insertion", "--seed", "-1"], "--seed"),
+        (["record", "{ws}", "--task", "insertion", "--episodes", "100000"], "--episodes"),
+        (["synth", "{ws}", "--preview", "-1"], "--preview"),
+        (["synth", "{ws}", "--workers", "0"], "--workers"),
+        (["extract", "{ws}", "--workers", "many"], "--workers"),
+        (["guide", "{ws}", "--pixel-noise", "nan"], "--pixel-noise"),
+        (["guide", "{ws}", "--trials", "0"], "--trials"),
+    ],
+)
+def test_an_option_out_of_range_is_refused_before_anything_is_written(
+    tmp_path, capsys, argv, option
+):
+    ws = tmp_path / "ws"
+    refused(capsys, tmp_path, *[a.format(ws=ws) for a in argv], names=option)
+    assert not ws.exists()

@@ -1,7 +1,8 @@
 """Print the task status of one scene as JSON.
 
-The images are of one scene, one per camera: CAMERA=FILE, or bare files in the order of the
-model's calibrated cameras.
+The images are of one scene, one per camera, each named by its camera: CAMERA=FILE. A bare
+file is taken only where the model has a single camera (swapped cameras would give another
+answer without a word).
 """
 
 from __future__ import annotations
@@ -19,7 +20,13 @@ def register(sub) -> None:
         "assess", help="print the task status of one scene as JSON", description=__doc__
     )
     p.add_argument("model_dir", metavar="MODEL_DIR", help="model folder written by train")
-    p.add_argument("images", nargs="+", metavar="IMAGE", help="an image file, or CAMERA=FILE")
+    p.add_argument(
+        "images",
+        nargs="+",
+        metavar="CAMERA=FILE",
+        help="an image of the scene from each calibrated camera (a bare FILE for a "
+        "single-camera model)",
+    )
     p.add_argument(
         "--task",
         metavar="NAME",
@@ -42,25 +49,50 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def check_device(device: str) -> str:
+    """``cpu``, ``cuda`` or ``cuda:N`` that this machine has, else an InputError naming
+    ``--device``."""
+    import re
+
+    m = re.fullmatch(r"cuda(?::(\d+))?", device)
+    if device == "cpu":
+        return device
+    if not m:
+        raise InputError("--device", f"expected cpu, cuda or cuda:N, got {device!r}")
+    import torch
+
+    if not torch.cuda.is_available():
+        raise InputError("--device", f"{device}: no CUDA device on this machine")
+    if m.group(1) is not None and int(m.group(1)) >= torch.cuda.device_count():
+        raise InputError(
+            "--device", f"{device}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+        )
+    return device
+
+
 def run(args: argparse.Namespace) -> int:
     from taskverify.status import TaskStatusEstimator
 
+    device = check_device(args.device)
     est = TaskStatusEstimator.load(
-        args.model_dir, device=args.device, backend=args.backend, success_source=args.success
+        args.model_dir, device=device, backend=args.backend, success_source=args.success
     )
     cams = sorted({c for t in est.cameras.values() for c in t})
     task = args.task
     if task is not None and task not in est.specs:
         raise InputError("--task", f"unknown task {task!r}; the model knows {sorted(est.specs)}")
-    order = list(next(iter(est.cameras.values())).keys()) if est.cameras else cams
     sizes = {c: cam.size for t in est.cameras.values() for c, cam in t.items()}
     frames = {}
-    for i, item in enumerate(args.images):
+    for item in args.images:
         cam, sep, path = item.partition("=")
         if not sep:
-            if i >= len(order):
-                raise InputError(item, f"more images than calibrated cameras {order}")
-            cam, path = order[i], item
+            if len(cams) != 1 or len(args.images) != 1:
+                raise InputError(
+                    item,
+                    f"name the camera of each image as CAMERA=FILE (the model's cameras: "
+                    f"{', '.join(cams)})",
+                )
+            cam, path = cams[0], item
         if cam not in sizes:
             raise InputError(item, f"unknown camera {cam!r}; the model's cameras are {cams}")
         if cam in frames:

@@ -3,12 +3,48 @@
 from __future__ import annotations
 
 import argparse
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from taskverify.config import PROFILES, Config, parse_set_options
 from taskverify.errors import InputError
+
+SEED_MAX = 2**32 - 1  # numpy's and torch's seeds both take it
+
+
+def int_in(lo: int, hi: int):
+    """An argparse ``type``: an integer in ``[lo, hi]``, refused (exit code 2, one line
+    naming the option) before the verb writes anything."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo}, {hi}], got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(lo: float, hi: float):
+    """An argparse ``type``: a finite number in ``[lo, hi]``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be a number in [{lo}, {hi}], got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
 
 
 def add_config_args(
@@ -47,7 +83,11 @@ def add_config_args(
     )
     if seed:
         p.add_argument(
-            "--seed", type=int, metavar="N", default=None, help="random seed (default 0)"
+            "--seed",
+            type=int_in(0, SEED_MAX),
+            metavar="N",
+            default=None,
+            help=f"random seed, 0 to {SEED_MAX} (default 0)",
         )
     p.set_defaults(default_profile=default_profile)
 

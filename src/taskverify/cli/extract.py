@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.cli.common import add_config_args, config_from_args, int_in
 from taskverify.dataset import Workspace
 from taskverify.errors import InputError
 from taskverify.tasks import builtin_task_names, load_task
@@ -30,7 +30,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--workers",
-        type=int,
+        type=int_in(1, 64),
         metavar="N",
         default=2,
         help="processes, one task each (default: 2)",

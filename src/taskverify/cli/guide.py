@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.cli.common import add_config_args, config_from_args, float_in, int_in
 
 
 def register(sub) -> None:
@@ -29,7 +29,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--trials",
-        type=int,
+        type=int_in(1, 10_000),
         metavar="N",
         default=None,
         help="trials per task and condition (default: the profile's)",
@@ -55,7 +55,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--pixel-noise",
-        type=float,
+        type=float_in(0.0, 1000.0),
         default=1.0,
         metavar="PX",
         help="with --oracle: noise of the image centres, pixels (default 1)",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from taskverify.cli.common import add_config_args
+from taskverify.cli.common import add_config_args, int_in
 
 
 def register(sub) -> None:
@@ -23,7 +23,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--episodes",
-        type=int,
+        type=int_in(1, 1000),
         metavar="N",
         default=None,
         help="evaluation episodes per instance (default: the profile's)",

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from taskverify.cli.common import add_config_args, config_from_args
+from taskverify.cli.common import add_config_args, config_from_args, int_in
 from taskverify.dataset import Workspace
 from taskverify.tasks import BUILTIN_TASKS, load_task
 
@@ -31,14 +31,14 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--count",
-        type=int,
+        type=int_in(1, 10_000_000),
         metavar="N",
         default=None,
         help="number of images (default: the profile's)",
     )
     p.add_argument(
         "--preview",
-        type=int,
+        type=int_in(0, 1000),
         default=0,
         metavar="N",
         help="also write synth/preview.png with N labelled samples",
@@ -46,7 +46,7 @@ def register(sub) -> None:
     p.add_argument("--backgrounds", metavar="IMG_DIR", help="folder of extra background images")
     p.add_argument(
         "--workers",
-        type=int,
+        type=int_in(1, 64),
         metavar="N",
         default=2,
         help="processes that render the images (default: 2)",

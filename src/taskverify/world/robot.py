@@ -37,10 +37,12 @@ REST_POSE = (0.0, 0.55, 0.0, -1.45, 0.0, 1.15, 0.0)  # elbow up, tool pointing d
 
 
 def pose_to_matrix(pose: Pose3D) -> np.ndarray:
+    """The (4, 4) homogeneous transform of ``pose``."""
     return pose.matrix()
 
 
 def matrix_to_pose(m: np.ndarray) -> Pose3D:
+    """The pose of a (4, 4) homogeneous transform."""
     q = Rotation.from_matrix(m[:3, :3]).as_quat()
     return Pose3D(m[:3, 3].copy(), q)
 
@@ -114,6 +116,7 @@ class KukaRobot:
         self._t_flange_tool = np.asarray(t_flange_tool, float)
 
     def set_joints(self, q: np.ndarray) -> None:
+        """Set the joint angles ``q`` (7,) radians directly (kinematic: no motion)."""
         for j in range(self.n_joints):
             self.client.resetJointState(self.body, j, float(q[j]))
 

@@ -41,6 +41,7 @@ class SensorStyle:
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> SensorStyle:
+        """One episode's style, drawn from ``rng``."""
         exposure = rng.uniform(0.92, 1.06)
         wb = rng.normal(1.0, 0.025, 3)
         return cls(
@@ -71,7 +72,7 @@ def apply_sensor(image: np.ndarray, style: SensorStyle, rng: np.random.Generator
     if style.vignette > 0:
         img *= 1.0 - (style.vignette / 2.0) * _radius2(img.shape[1], img.shape[0])
     sigma = style.read_noise + style.shot_noise * np.sqrt(np.clip(img, 0, 255) / 255.0)
-    # OpenCV's normal generator is ~7x faster than NumPy's; it is re-seeded from ``rng``
+    # OpenCV's normal generator, much faster than NumPy's; it is re-seeded from ``rng``
     # for every frame, so the noise stays reproducible
     noise = np.empty(img.shape, np.float32)
     cv2.setRNGSeed(int(rng.integers(2**31 - 1)))

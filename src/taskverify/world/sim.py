@@ -92,6 +92,7 @@ class Observation:
 
 
 def check_condition(condition: str) -> str:
+    """``condition`` if it is one of ``CONDITIONS``, else InputError (``--condition``)."""
     if condition not in CONDITIONS:
         raise InputError(
             "--condition", f"unknown condition {condition!r}; conditions are {list(CONDITIONS)}"
@@ -617,6 +618,7 @@ class PyBulletWorld:
         return self._target_pose.matrix()[:3, 2].copy()
 
     def set_target_pose(self, pose: Pose3D) -> None:
+        """Place the target at ``pose`` (world frame, its part frame)."""
         self._target_pose = pose
         self.client.resetBasePositionAndOrientation(
             self._require().target_body, pose.position.tolist(), pose.quaternion.tolist()

@@ -260,7 +260,7 @@ class CameraCheck:
         A camera is corrected only when its estimated turn moves the points it was fitted
         to by more than this, median, pixels: above the estimator's bias on the held
         object, below what a bump of the ``camera`` condition moves them
-        (``docs/robustness.md``).
+        (``docs/guide-your-arm.md``).
     min_pairs : int
         Pairs a camera needs before it is judged.
     min_spread_m : float

@@ -6,11 +6,13 @@ images byte for byte, and trained weights bit for bit on a CPU, so the training 
 (checked to a relative tolerance of 1e-6).
 
 The default suite runs one kill of each on small inputs (a one-instance spec for record,
-the toy generator and data set for synth and train); the ``slow`` tests kill the real CLI
-verbs several times each on a tiny end-to-end workspace (``make test-slow``).
-Kill moments are drawn from a seeded generator as points of progress (a random number of
-frames on disk, of images written, a random training step; then up to 0.2 s more), so a kill
-lands mid-work; a process that finished before its kill is not counted as a kill survived.
+the toy generator and data set for synth and train). Each is killed at a point of progress
+drawn from a seeded generator (a random number of frames or images written, a random
+training step): the child process, driven by a small script, stops itself right after that
+write (:data:`PAUSE`) and is killed there, so the kill lands mid-work however slow or busy
+the machine is. The ``slow`` tests kill the real CLI verbs several times each on a tiny
+end-to-end workspace at random moments (``make test-slow``); a process that finished before
+its kill is not counted as a kill survived.
 """
 
 from __future__ import annotations
@@ -69,6 +71,39 @@ def kill_after(proc: subprocess.Popen, seconds: float, ready=lambda: True) -> bo
         pass
     proc.wait(timeout=60)
     return proc.returncode == -signal.SIGKILL
+
+
+# Prepended to a child's script: ``pause_after(module, name, n, marker)`` wraps the
+# function ``module.name`` so that its n-th call returns, touches ``marker`` and then
+# sleeps until the test kills the process.
+PAUSE = textwrap.dedent(
+    """
+    import pathlib, time
+
+    def pause_after(module, name, n, marker):
+        real, calls = getattr(module, name), [0]
+
+        def wrapper(*args, **kwargs):
+            out = real(*args, **kwargs)
+            calls[0] += 1
+            if calls[0] == n:
+                pathlib.Path(marker).touch()
+                time.sleep(3600)
+            return out
+
+        setattr(module, name, wrapper)
+    """
+)
+
+
+def kill_when_paused(argv, folder: Path, log: Path, marker: Path) -> int:
+    """Run ``argv`` (a script that pauses with :data:`PAUSE`) and SIGKILL it once it has
+    paused; check that no file under ``folder`` is corrupt. Returns 1 (one kill survived)."""
+    proc = spawn(argv, log)
+    killed = kill_after(proc, 0.0, marker.exists)
+    assert killed, "the run ended before it reached its pause: " + log.read_text()[-3000:]
+    assert corrupt_files(folder) == []
+    return 1
 
 
 def run_ok(argv, log: Path) -> float:
@@ -163,6 +198,18 @@ def one_instance_spec(folder: Path) -> Path:
     return path
 
 
+RECORD_DRIVER = PAUSE + textwrap.dedent(
+    """
+    import sys
+    from taskverify.cli.main import main
+    from taskverify.dataset import episode
+
+    pause_after(episode, "write_image", int(sys.argv[1]), sys.argv[2])
+    sys.exit(main(sys.argv[3:]))
+    """
+)
+
+
 def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_path, capsys):
     from taskverify.cli.main import main
 
@@ -173,16 +220,11 @@ def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_pat
     cut = tmp_path / "cut"
     total = len(list((tmp_path / "whole").rglob("*.png")))
     rng = np.random.default_rng(11)
-    # killed when a random number of its frames is on disk
-    n = kills_at_progress(
-        [*TV, "record", cut, *args],
-        cut,
-        log,
-        rng,
-        [int(rng.integers(1, int(0.8 * total)))],
-        lambda t0: len(list(cut.rglob("*.png"))),
-    )
-    assert n == 1, "the run finished before it was killed"
+    # killed right after a random number of its frames (and masks) are on disk
+    k = int(rng.integers(1, int(0.8 * total)))
+    marker = tmp_path / "paused"
+    argv = [sys.executable, "-c", RECORD_DRIVER, k, marker, "record", cut, *args]
+    n = kill_when_paused([str(a) for a in argv], cut, log, marker)
     assert main([str(a) for a in ["record", cut, *args]]) == 0  # resumes
     assert "already done" in capsys.readouterr().out  # it kept what was finished
     assert corrupt_files(cut) == []
@@ -191,7 +233,7 @@ def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_pat
 
 
 # ------------------------------------------------------------------------------ synth
-SYNTH_DRIVER = textwrap.dedent(
+SYNTH_DRIVER = PAUSE + textwrap.dedent(
     """
     import dataclasses, sys
     from taskverify.config import SynthConfig
@@ -204,8 +246,10 @@ SYNTH_DRIVER = textwrap.dedent(
         srcs = [toy_sources("insertion", 0), toy_sources("toolbox", 1)]
         return SynthGenerator(srcs, category_names([s.spec for s in srcs]), cfg, seed=seed)
 
-    def synth(folder, count, seed):
+    def synth(folder, count, seed, pause=0, marker=None):
         writer.build_generator = toy_generator  # toy sources stand in for an extraction
+        if pause:
+            pause_after(writer, "write_image", pause, marker)
         cfg = SynthConfig()
         if hasattr(cfg, "demonstration_frames"):
             cfg = dataclasses.replace(cfg, demonstration_frames=False)
@@ -215,7 +259,7 @@ SYNTH_DRIVER = textwrap.dedent(
         return writer.synth_stage(ws, specs, cfg, seed=seed, count=count, workers=1)
 
     if __name__ == "__main__":
-        print(synth(sys.argv[1], int(sys.argv[2]), int(sys.argv[3])))
+        print(synth(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]))
     """
 )
 
@@ -238,21 +282,11 @@ def test_synth_killed_at_a_random_moment_resumes_to_the_same_dataset(tmp_path, m
     # an older, finished dataset (another seed) is there: the kill must not leave its labels
     # marked done over the new images
     _synth_here(cut, 40, 4, monkeypatch)
-    images = cut / "synth" / "images"
-
-    def written_since(t0: float) -> int:  # images this run has written
-        return sum(p.stat().st_mtime >= t0 for p in images.glob("*.jpg"))
-
     rng = np.random.default_rng(12)
-    n = kills_at_progress(
-        [sys.executable, "-c", SYNTH_DRIVER, cut, 40, 5],
-        cut,
-        log,
-        rng,
-        [int(rng.integers(1, 30))],  # killed after a random number of its 40 images
-        written_since,
-    )
-    assert n == 1, "the run finished before it was killed"
+    k = int(rng.integers(1, 30))  # killed right after a random number of its 40 images
+    marker = tmp_path / "paused"
+    argv = [sys.executable, "-c", SYNTH_DRIVER, cut, 40, 5, k, marker]
+    n = kill_when_paused([str(a) for a in argv], cut, log, marker)
     assert not (cut / "synth" / "done.json").exists()
     assert not (cut / "synth" / "annotations.json").exists()
     _synth_here(cut, 40, 5, monkeypatch)
@@ -263,12 +297,15 @@ def test_synth_killed_at_a_random_moment_resumes_to_the_same_dataset(tmp_path, m
 
 
 # ------------------------------------------------------------------------------ train
-TRAIN_DRIVER = textwrap.dedent(
+TRAIN_DRIVER = PAUSE + textwrap.dedent(
     """
     import json, sys
     from taskverify.config import TrainConfig
-    from taskverify.models import train_detector, train_regressor
+    from taskverify.models import checkpoint, train_detector, train_regressor
     from taskverify.models.toy import TOY_SYMMETRY_ORDERS
+
+    if len(sys.argv) > 5:  # pause once this many checkpoints are saved
+        pause_after(checkpoint, "save_checkpoint", int(sys.argv[5]), sys.argv[6])
 
     cfg = TrainConfig(**json.loads(sys.argv[3]))
     if sys.argv[4] == "detector":
@@ -351,11 +388,11 @@ def test_training_killed_at_a_random_moment_resumes_to_the_same_model(kind, tmp_
     _train_here(coco, tmp_path / "whole", kind)
     cut = tmp_path / "cut"
     rng = np.random.default_rng(13 if kind == "detector" else 14)
-    # killed after a random checkpointed step, during the next one
-    argv = [sys.executable, "-c", TRAIN_DRIVER, coco, cut, json.dumps(TOY_TRAIN), kind]
+    # killed right after a random checkpointed step
     k = int(rng.integers(1, TOY_TRAIN[f"{kind}_iterations"] // 2))  # a random step
-    n = kills_at_progress(argv, cut, log, rng, [k], lambda t0: _step_of(cut), jitter=0.02)
-    assert n == 1, "the run finished before it was killed"
+    marker = tmp_path / "paused"
+    argv = [sys.executable, "-c", TRAIN_DRIVER, coco, cut, json.dumps(TOY_TRAIN), kind, k, marker]
+    n = kill_when_paused([str(a) for a in argv], cut, log, marker)
     resumed_from = _step_of(cut)
     assert 1 <= resumed_from < TOY_TRAIN[f"{kind}_iterations"]
     assert corrupt_files(cut) == []

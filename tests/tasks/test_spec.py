@@ -119,8 +119,8 @@ def test_success_predicate_toolbox_needs_flip():
     assert not is_success(spec, inst, _pose([0.6, 0.1, 0.05]), target)
 
 
-def test_builtin_spec_files_are_documented_in_readme():
-    readme = Path(__file__).resolve().parents[2] / "README.md"
-    text = readme.read_text()
+def test_every_shape_is_documented_in_the_formats_page():
+    page = Path(__file__).resolve().parents[2] / "docs" / "formats.md"
+    text = page.read_text()
     for shape in ("box", "cylinder", "hole_block", "tray", "plier", "strip"):
         assert f"`{shape}`" in text

@@ -10,7 +10,10 @@ from taskverify.dataset import write_image
 
 
 def _run(capsys, *argv):
-    rc = main(["record", *map(str, argv)])
+    try:
+        rc = main(["record", *map(str, argv)])
+    except SystemExit as exc:  # argparse refuses a bad option by exiting
+        rc = exc.code
     err = capsys.readouterr().err.strip()
     return rc, err
 
@@ -59,3 +62,4 @@ def test_bad_backgrounds_folder(tmp_path, capsys, what):
 def test_negative_episode_count(tmp_path, capsys):
     rc, err = _run(capsys, tmp_path / "ws", "--task", "insertion", "--episodes", "-1")
     assert rc == 2 and "--episodes" in err
+    assert not (tmp_path / "ws").exists()

@@ -1,18 +1,11 @@
 """Typed configuration of every stage, two named profiles, TOML loading, CLI overrides.
 
-``Config.profile("quick")`` is sized so that the whole demo runs in minutes on two CPU
-cores; ``Config.profile("paper")`` follows the paper's sizes (section II-III). A TOML file
-may override any field, by section::
-
-    profile = "quick"
-    [train]
-    detector_iterations = 3000
-    [guide]
-    max_steps = 40
-
-and so may the CLI: ``--set train.detector_iterations=3000``. There is no global config:
-each stage receives its dataclass. :func:`config_hash` gives a stable hash of a stage's
-config, used to skip work already done with the same settings.
+``Config.profile("quick")`` runs the whole demo in minutes on two CPU cores;
+``Config.profile("paper")`` follows the paper's sizes (section II-III). A TOML file may
+override any field by section (``[train]`` then ``detector_iterations = 3000``, over
+``profile = "quick"``), and so may the CLI: ``--set train.detector_iterations=3000``. There
+is no global config: each stage receives its dataclass. :func:`config_hash` gives a stable
+hash of a stage's config, used to skip work already done with the same settings.
 """
 
 from __future__ import annotations
@@ -23,7 +16,6 @@ import json
 import math
 import os
 import tomllib
-import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,49 +25,29 @@ from taskverify.errors import InputError
 
 PROFILES = ("quick", "paper")
 
-# Integer settings are counts or sizes: >= 0, or at least this (an override below is an
-# InputError).
+# What an override is checked against (else an InputError): text fields with fixed values,
+# number fields in [0, 1] (by suffix) or in a range (inclusive), and integers, which are
+# counts or sizes, >= 0 unless they must be at least another value.
 STR_CHOICES = {
     "object_source": ("vision", "robot"),
     "labelled_centre": ("hull", "mask"),
     "target_point": ("regression", "box"),
     "success_source": ("verifier", "detector"),
-}  # text fields with fixed values
-UNIT_SUFFIXES = ("_probability", "_fraction")  # number fields that must lie in [0, 1]
-NUMBER_RANGE = {"verifier_context": (1.0, 10.0), "verifier_lr": (1e-8, 1.0)}  # inclusive
-INT_MINIMUM = {
-    "frames_of_trial": -1,
-    **dict.fromkeys(
-        (
-            "width",
-            "height",
-            "count",
-            "detector_min_size",
-            "detector_max_size",
-            "detector_batch",
-            "detector_head_dim",
-            "detector_roi_size",
-            "detector_rois_per_image",
-            "detector_rpn_pre_nms",
-            "detector_rpn_post_nms",
-            "regressor_crop",
-            "regressor_batch",
-            "regressor_head_dim",
-            "verifier_steps",
-            "verifier_batch",
-            "verifier_bank",
-            "val_every",
-            "checkpoint_every",
-            "goal_window",
-        ),
-        1,
-    ),
 }
+UNIT_SUFFIXES = ("_probability", "_fraction")
+NUMBER_RANGE = {"verifier_context": (1.0, 10.0), "verifier_lr": (1e-8, 1.0)}
+_AT_LEAST_ONE = (
+    "width height count detector_min_size detector_max_size detector_batch detector_head_dim"
+    " detector_roi_size detector_rois_per_image detector_rpn_pre_nms detector_rpn_post_nms"
+    " regressor_crop regressor_batch regressor_head_dim verifier_steps verifier_batch"
+    " verifier_bank val_every checkpoint_every goal_window"
+).split()
+INT_MINIMUM = {"frames_of_trial": -1, **dict.fromkeys(_AT_LEAST_ONE, 1)}
 
 
 @dataclass(frozen=True)
 class RecordConfig:
-    """Simulated recording (docs/design.md §4)."""
+    """Simulated recording (docs/design.md §4); images are ``width`` x ``height`` pixels."""
 
     demos_per_instance: int = 1
     demo_frames: int = 30  # frames per demonstration episode
@@ -87,7 +59,7 @@ class RecordConfig:
     width: int = 400
     height: int = 320
     workers: int = 2  # processes
-    condition: str = "same"
+    condition: str = "same"  # one of taskverify.world.sim.CONDITIONS
     image_format: str = ".jpg"  # RGB frames (label masks are always PNG)
 
 
@@ -119,126 +91,83 @@ class ExtractConfig:
     max_jump_m: float = 0.02  # 3-D points this far from where their neighbours put them: rejected
     cutouts_per_demo: int = 4  # extra cut-outs per part and camera from tracked frames
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score
-    # The held object's labelled centre in its model views: "hull", the image of the
-    # centroid of the visual hull of its masks in all cameras (one 3-D point for every
-    # camera), or "mask", each mask's own centroid (each camera then labels another 3-D
-    # point); see extraction.pipeline.labelled_centres
+    # the held object's labelled centre: "hull", the image of its visual hull's centroid
+    # (one 3-D point for every camera), or "mask", each mask's own centroid; see
+    # extraction.pipeline.labelled_centres and docs/method.md
     labelled_centre: str = "hull"
 
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """Compositing of training images around the demonstrated trajectories."""
+    """Compositing of training images around the demonstrated trajectories.
 
-    count: int = 1500
-    position_spread_px: float = 25.0
-    scale_jitter: float = 0.15
-    rotation_jitter_rad: float = 0.35
-    distractors: int = 2
-    occlusion_probability: float = 0.3
-    success_fraction: float = 0.35
+    See :mod:`taskverify.synth.generator`; pixels are full-resolution image pixels.
+    """
+
+    count: int = 1500  # composites written
+    position_spread_px: float = 25.0  # object position about its trajectory (std), pixels
+    scale_jitter: float = 0.15  # relative scale change (std)
+    rotation_jitter_rad: float = 0.35  # rotation about the trajectory's angle (std), radians
+    distractors: int = 2  # mean number of distractors per image (half behind, half in front)
+    occlusion_probability: float = 0.3  # a hand-like blob over the object this often
+    success_fraction: float = 0.35  # images showing the completed task instead of the parts
     demonstration_frames: bool = True  # also train on the labelled demo frames (synth.real)
     image_format: str = ".jpg"
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Detector (Faster R-CNN) and pose-regressor training (paper II-A).
+    """Detector (Faster R-CNN), pose-regressor and success-verifier training (paper II-A).
 
-    Iterations count SGD steps; ``*_batch`` is images (detector) or crops (regressor) per
-    step. ``*_lr_steps`` are fractions of the iterations where the learning rate drops
-    tenfold, after a linear warm-up of ``*_warmup`` steps. Object sizes are full-image
-    pixels (the anchors are scaled to the internal resolution). See ``taskverify.models``.
+    Iterations count optimiser steps; ``*_batch`` is images (detector) or crops (regressor,
+    verifier) per step. ``*_lr_steps`` are fractions of the iterations where the learning
+    rate drops tenfold, after a linear warm-up of ``*_warmup`` steps. Object sizes are
+    full-image pixels (the anchors are scaled to the internal resolution). See
+    :mod:`taskverify.models`; the departures from the paper are in docs/method.md.
     """
 
     detector_backbone: str = "small"  # "small" (quick) or "zf" (paper)
-    # "small" backbone layers, 1.8x cheaper per step than (32, 48, 64, 96, 128, 128); at 1000
-    # steps they reached a synth-val recall of 0.39 (the wider ones 0.32, measured on the
-    # earlier synthetic-only set, so not a like-for-like comparison)
-    detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)
-    # Internal resolution. At 320 / 400 (the full image; the same images, seed and 3000
-    # steps) the detector took 1238 s instead of 408 and the success F1 over all frames
-    # came out no better: insertion / plier_strip / toolbox 0.76 / 0.69 / 0.57 against
-    # 0.83 / 0.72 / 0.58 on make demo's evaluation set, 0.82 / 0.71 / 0.67 against 0.91 /
-    # 0.75 / 0.60 on a second (record --seed 1), 0.56 / 0.50 / 0.10 against 0.63 / 0.63 /
-    # 0.42 on a background one (--seed 2 --condition background)
+    detector_widths: tuple[int, ...] = (16, 32, 48, 64, 96, 96)  # "small" backbone channels
     detector_min_size: int = 160  # internal resolution (shorter side), pixels
     detector_max_size: int = 200  # internal resolution (longer side at most), pixels
-    # 1500 -> 3000 steps (RoI max-pooling): insertion F1 0.18 -> 0.54 (quick eval set); with
-    # RoI-align, 48 RoIs per image and 500/250 proposals, 2400 steps cost as much as those
-    # 3000 and took the insertion box-centre error from 10.6 to 5.7 px (F1 alike). With
-    # RoI-align's faster backward (models.detector.FastTrainRoIAlign) 3000 steps cost less
-    # than 2250 did: on the same images, validation recall 0.60 -> 0.65, success F1
-    # (insertion / plier_strip / toolbox) 0.38 / 0.65 / 0.00 -> 0.50 / 0.64 / 0.44.
-    # 9000 steps (996 s against 408, past the quick profile's 10 minutes; the same images
-    # and seed): validation recall 0.65 -> 0.76; success F1 over all frames 0.79 / 0.71 /
-    # 0.70 against 0.83 / 0.72 / 0.58 on make demo's evaluation set, 0.78 / 0.73 / 0.72
-    # against 0.91 / 0.75 / 0.60 on a second (record --seed 1), 0.49 / 0.71 / 0.62 against
-    # 0.63 / 0.63 / 0.42 on a background one: toolbox better, insertion worse (on the
-    # second set 29 true successes refused against 0, 21 of them because its object class
-    # now fires on a peg in its hole), the novel toolbox still never a success
     detector_iterations: int = 3000
     detector_batch: int = 4
     detector_lr: float = 0.02
     detector_warmup: int = 100
     detector_lr_steps: tuple[float, ...] = (0.75,)
-    detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)
-    detector_aspect_ratios: tuple[float, ...] = (0.5, 1.0, 2.0)
+    detector_object_sizes: tuple[float, ...] = (16.0, 32.0, 64.0, 128.0, 256.0)  # anchors
+    detector_aspect_ratios: tuple[float, ...] = (0.5, 1.0, 2.0)  # anchor height / width
     detector_head_dim: int = 256  # box head MLP width (4096 in the paper's ZF net)
     detector_roi_pool: str = "align"  # "align" (RoI-align) or "pool" (max-pooling, the paper)
     detector_roi_size: int = 7  # pooled side (6 in the paper's ZF net)
     detector_rois_per_image: int = 48  # sampled RoIs per image for the box head
     detector_rpn_pre_nms: int = 500  # proposals kept before / after NMS in training
     detector_rpn_post_nms: int = 250
-    # At inference: a scene holds a few parts, and the box head's cost grows with the
-    # proposals: 250 -> 50 took `assess` of a frame pair from 0.38 s to 0.064 s (1 thread).
-    detector_test_pre_nms: int = 300
+    detector_test_pre_nms: int = 300  # the same at inference (a scene holds a few parts)
     detector_test_post_nms: int = 50
     detector_hflip: bool = True  # random horizontal flips in training
     regressor_backbone: str = "small"  # "small" or "alexnet"
     regressor_crop: int = 64  # crop side, pixels (227 in the paper)
-    # The crop is a square around the box (side: the box's longer side x (1 + context))
-    # rather than the box itself stretched to a square (the paper): stretching makes an
-    # object that fills its box look the same at every angle (a peg's orientation error was
-    # 0.63 rad on its own training images).
-    regressor_square_crop: bool = True
-    regressor_crop_context: float = 0.1  # on the quick eval set 0.1 and 0.25 came out alike
+    regressor_square_crop: bool = True  # a square around the box, not it stretched (method.md)
+    regressor_crop_context: float = 0.1  # square side: the box's longer side x (1 + this)
     regressor_head_dim: int = 256  # fully connected width (4096 in the paper)
-    # 1200 steps (167 s; on the 9000-step detector, against 400 steps on it): regression
-    # error (px) insertion / plier_strip / toolbox 9.5 / 7.6 / 23.8 against 10.0 / 9.8 /
-    # 19.9 on make demo's evaluation set, 8.5 / 9.7 / 21.6 against 8.0 / 10.0 / 17.8 on a
-    # second (record --seed 1): the regression's error is not a matter of its steps
     regressor_iterations: int = 400
     regressor_batch: int = 32
     regressor_lr: float = 0.01
     regressor_warmup: int = 100
     regressor_lr_steps: tuple[float, ...] = (0.75,)
-    # Crops mirrored left-right at random in training (the pose mirrored with them), and
-    # at inference the pose averaged over the crop and its mirror image
-    # (models.regressor.PoseRegressor): the demonstrations see each part from one side
-    # only, and a regressor trained on them turned every upright peg the same way (by
-    # 0.16 rad, median, in the base camera; as much the other way in its mirror image)
-    regressor_hflip: bool = True
-    regressor_mirror_average: bool = True
+    regressor_hflip: bool = True  # crops (and their poses) mirrored at random in training
+    regressor_mirror_average: bool = True  # pose averaged with its mirror image's (method.md)
     regressor_jitter_shift: float = 0.15  # box shift, fraction of its size (uniform +-)
     regressor_jitter_scale: float = 0.2  # box scale factor in exp(+-log(1 + this))
     angle_weight: float = 1.0  # lambda of eq. (1), see taskverify.models.losses
-    # "sgd" (momentum, the paper's) or "adamw" (see models.train). AdamW at learning rate
-    # 1e-3 for both networks (make demo's images, 3000 detector steps): validation recall
-    # 0.66, success F1 mean over 3 tasks x 3 evaluation sets 0.641 (SGD: 0.640-0.674 over
-    # three seeds). Its regressor on SGD's detector, seeds 0 / 1 / 2: insertion position
-    # 5.3 / 5.2 / 4.6 px against 5.8 (SGD, seed 0) on make demo's evaluation set, and 5.5 /
-    # 5.4 / 5.0 against 6.5 on a second (record --seed 1); but toolbox 13.8 / 15.6 / 19.0
-    # against 14.8 and 16.1 / 16.6 / 20.2 against 17.0, plier_strip orientation 0.06 /
-    # 0.30 / 0.07 rad against 0.10: not a gain over seeds
-    # the success verifier (models.verifier; its crops: synth.verdicts)
-    verifier_steps: int = 1500
+    verifier_steps: int = 1500  # the success verifier (models.verifier, crops: synth.verdicts)
     verifier_batch: int = 64  # crops per step, half done and half not, of one task
     verifier_lr: float = 2e-3  # AdamW, cosine decay
     verifier_bank: int = 2000  # crops rendered per task and label, drawn from at each step
-    verifier_widths: tuple[int, ...] = (16, 32, 48, 64)
+    verifier_widths: tuple[int, ...] = (16, 32, 48, 64)  # channels of its four convolutions
     verifier_context: float = 1.8  # window side / the target box's longer side
-    optimizer: str = "sgd"
+    optimizer: str = "sgd"  # "sgd" (momentum, the paper's) or "adamw" (see models.train)
     momentum: float = 0.9
     weight_decay: float = 5e-4
     init_std: float = 0.01  # N(0, 0.01) for new layers
@@ -248,89 +177,69 @@ class TrainConfig:
     val_images: int = 64  # at most this many validation images per validation
     checkpoint_every: int = 250  # steps
     workers: int = 0  # data-loader worker processes
-    threads: int = 0  # torch CPU threads; 0: the cores this process may use (use 1
-    # when other work shares the cores: 2 threads on 2 busy cores ran 8x slower than 1)
+    threads: int = 0  # torch CPU threads; 0: the cores this process may use (1 on busy cores)
     device: str = "auto"  # "auto", "cpu" or "cuda"
 
 
 @dataclass(frozen=True)
 class StatusConfig:
-    """Runtime status estimation."""
+    """Runtime status estimation (see :class:`taskverify.status.TaskStatusEstimator`)."""
 
     success_source: str = "detector"  # the paper's success class; "verifier": models.verifier
-    success_threshold: float = 0.5  # more likely than not (0.7 before, see README)
-    detection_threshold: float = 0.3
+    success_threshold: float = 0.5  # success claimed above this probability
+    detection_threshold: float = 0.3  # object and target detections below this are ignored
 
 
 @dataclass(frozen=True)
 class GuideConfig:
-    """Closed-loop guidance (paper II-B, III-C) and the robot trials; see
-    :mod:`taskverify.control` for how each setting is used. Metres, radians, m^2."""
+    """Closed-loop guidance (paper II-B, III-C) and the robot trials: how each setting is
+    used is in :mod:`taskverify.control`, why in docs/method.md (Guidance). Metres, radians."""
 
     # the loop
     dk: float = 0.1  # phase step along the plan (paper)
-    observation_variance: float = 1e-4  # ProMP conditioning on each observation (paper)
-    goal_variance: float = 1e-6  # conditioning of the plan's end on the goal estimate
+    observation_variance: float = 1e-4  # ProMP conditioning on each observation, m^2 (paper)
+    goal_variance: float = 1e-6  # conditioning of the plan's end on the goal estimate, m^2
     max_steps: int = 40  # control steps (commands or holds) before failure is declared
     success_confirmations: int = 1  # consecutive verified observations that end the loop
     static_target: bool = True  # the estimator remembers the resting target (trials)
-    min_success_phase: float = 0.5  # a success claim before the plan's phase k reaches this
-    # is not believed (its poses are used as an observation): 0 believes any claim
-    success_gate_m: float = 0.03  # nor is a claim while the arm is farther than this from
-    # its goal estimate (a peg hovering over its hole was claimed 6-9 cm above it); 0: off
-    success_gate_above_m: float = 0.004  # nor while it is this far above the goal estimate's
-    # height (a plier claimed 1-2 cm above its strip, and 9 mm: its depth tolerance is 8 mm)
+    min_success_phase: float = 0.5  # a claim before the plan's phase k is this: not believed
+    success_gate_m: float = 0.03  # nor while the arm is farther from its goal estimate; 0: off
+    success_gate_above_m: float = 0.004  # nor while this far above the goal estimate's height
     align_phase: float = 0.7  # phase by which the tool has the goal orientation
-    object_source: str = "robot"  # the held object's position: "robot", the arm's own
-    # (joints and grasp) minus the cameras' target, exact where the cameras' calibration is
-    # (the estimator's held-object centre is biased by 1-2 cm in robot trials); or "vision",
-    # the estimator's relative position (the paper's), which cancels a camera's calibration
-    # error (a bumped camera: the `camera` condition). See taskverify.control.controller.
-    one_camera_target: bool = True  # with "robot": a target one camera sees is placed at
-    # the height the prior implies (2 of 20 insertion `background` trials never started)
-    recalibrate_px: float = 15.0  # with "robot": a camera whose view of the held object
-    # says it turned from its calibration by more than moves it this far (median, pixels;
-    # 2 degrees: about 18 px) is corrected (0: off; see taskverify.control.recalibration)
-    target_point: str = "box"  # with "robot": the target's image position from the centre
-    # of the detector's target box, remembered over the trial ("box"; a camera without one
-    # keeps the regression) or the regression ("regression", the estimator's target_pose);
-    # see taskverify.control.controller
-    reference_views: int = 3  # with recalibrate_px > 0: demonstrations whose first frame per
-    # camera (views taken with the calibration) the loop's first view is registered
-    # against; a camera whose scene matches is judged by it, not by the held object (0: off)
+    object_source: str = "robot"  # held object: "robot" (arm's joints, grasp) or "vision"
+    one_camera_target: bool = True  # "robot": a target one camera sees at the prior's height
+    recalibrate_px: float = 15.0  # "robot": fix a camera turned by this (median px); 0: off
+    target_point: str = "box"  # "robot": the target's pixel from its "box" or "regression"
+    reference_views: int = 3  # demonstrations' first views to register cameras by; 0: off
     # the goal: cameras fused with the robot's prior, per axis
     goal_window: int = 10  # last visual goal estimates averaged
     vision_std_m: float = 0.002  # noise of one observed relative position (per axis)
     goal_std_m: tuple[float, ...] = (0.001, 0.001, 0.006)  # learned goal vs this instance's
     prior_std_m: tuple[float, ...] = (0.008, 0.008, 0.003)  # spread of the goal prior (x, y, z)
-    vision_gate_sigma: float = 3.0  # a visual goal farther across than this many prior_std_m
-    # from the prior is set aside for the prior (the target misplaced 2-10 cm in clutter or
-    # on a novel block, see README); 0: off
+    vision_gate_sigma: float = 3.0  # visual goal this many prior_std_m off: not used; 0: off
     # bad observations: hold and look again
     jump_gate_m: float = 0.03  # observed vs predicted by the robot's own motion
     max_rejections: int = 3  # consecutive jumps after which the new value is accepted
     max_holds: int = 10  # unusable observations in a row after which failure is declared
     # the end: attempts at the goal, then small random motions
     settle_attempts: int = 2  # straight attempts at the goal estimate first
-    random_motion_m: float = 0.004  # radius of the random lateral offsets (paper: 1e-4);
-    # it spans the learned goal's ~3 mm lateral offset (see taskverify.control.controller)
+    random_motion_m: float = 0.004  # radius of the random lateral offsets (paper: 1e-4)
     random_yaw_rad: float = 0.04  # range of their turn about the vertical
     # the end: a search by touch around the goal estimate (before the random motions)
     search_radius_m: float = 0.012  # probes within this distance of the goal estimate; 0: off
-    search_pitch_m: float = 0.0015  # grid spacing of the probes (a 1 mm clearance catches 1 mm)
+    search_pitch_m: float = 0.0015  # grid spacing of the probes
     search_yaws_rad: tuple[float, ...] = (0.0, 0.035, -0.035)  # turns tried at each probe
-    # (objects that are not round); they span the prior's yaw error of up to 0.05 rad
     search_lift_m: float = 0.002  # lift above the touched surface before moving across
     search_drop_m: float = 0.003  # a descent this far below the surface without contact: in
-    search_prior_radius_m: float = 0.016  # then a grid this wide around the prior goal, where
-    # the first did not reach (2 prior_std_m: the calibration error is up to 15 mm); 0: off
+    search_prior_radius_m: float = 0.016  # then a grid this wide around the prior goal; 0: off
     open_loop_search: bool = False  # ablation: the open loop searches by touch too
     lift_m: float = 0.004  # lift before moving across (a jammed peg does not slide)
     press_m: float = 0.003  # descents aim this far below the goal (contact stops them)
-    # calibration error of the trials (taskverify.world.calibration): drawn in [e/2, e]; 15 mm
-    # so that the plier (8 mm tolerance) misses open-loop too, as the peg (1 mm clearance) does
+    # calibration error of the trials (taskverify.world.calibration), drawn in [e/2, e]:
+    # large enough that every task misses open-loop
     calibration_error_m: float = 0.015
     calibration_error_rad: float = 0.05
+
     # safety limits (taskverify.control.safety), checked before every command
     max_step_m: float = 0.05
     max_rotation_rad: float = 0.3
@@ -361,49 +270,30 @@ class Config:
         if name == "quick":
             return cls(profile_name="quick", seed=seed)
         if name == "paper":
+            # fmt: off
             return cls(
-                profile_name="paper",
-                seed=seed,
+                profile_name="paper", seed=seed,
                 record=RecordConfig(
-                    demos_per_instance=1,
-                    demo_frames=80,
-                    success_captures=40,
-                    background_episodes=20,
-                    eval_episodes_per_instance=10,
-                    eval_frames=170,
+                    demos_per_instance=1, demo_frames=80, success_captures=40,
+                    background_episodes=20, eval_episodes_per_instance=10, eval_frames=170,
                 ),
                 extract=ExtractConfig(particles=400, proposals=400),
                 synth=SynthConfig(count=11000),
                 train=TrainConfig(
-                    detector_backbone="zf",
-                    detector_min_size=320,
-                    detector_max_size=400,
-                    detector_iterations=20000,
-                    detector_batch=2,
-                    detector_lr=0.001,
-                    detector_warmup=500,
-                    detector_lr_steps=(0.5,),
-                    detector_head_dim=4096,
-                    detector_roi_size=6,
-                    detector_roi_pool="pool",  # the paper's RoI max-pooling
-                    detector_rois_per_image=128,
-                    detector_rpn_pre_nms=6000,
-                    detector_rpn_post_nms=2000,
-                    regressor_backbone="alexnet",
-                    regressor_crop=227,
-                    regressor_head_dim=4096,
-                    regressor_iterations=20000,
-                    regressor_batch=64,
-                    regressor_lr=1e-3,
-                    regressor_warmup=500,
-                    regressor_lr_steps=(0.5,),
-                    val_every=1000,
-                    checkpoint_every=1000,
-                    val_images=200,
-                    workers=4,
+                    detector_backbone="zf", detector_min_size=320, detector_max_size=400,
+                    detector_iterations=20000, detector_batch=2, detector_lr=0.001,
+                    detector_warmup=500, detector_lr_steps=(0.5,), detector_head_dim=4096,
+                    detector_roi_size=6, detector_roi_pool="pool",  # the paper's RoI max-pool
+                    detector_rois_per_image=128, detector_rpn_pre_nms=6000,
+                    detector_rpn_post_nms=2000, regressor_backbone="alexnet",
+                    regressor_crop=227, regressor_head_dim=4096, regressor_iterations=20000,
+                    regressor_batch=64, regressor_lr=1e-3, regressor_warmup=500,
+                    regressor_lr_steps=(0.5,), val_every=1000, checkpoint_every=1000,
+                    val_images=200, workers=4,
                 ),
                 guide=GuideConfig(trials=20),
             )
+            # fmt: on
         raise InputError(None, f"unknown profile {name!r}; profiles are {PROFILES}", "profile")
 
     @classmethod
@@ -536,6 +426,4 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
         if not isinstance(value, list | tuple):
             raise InputError(None, f"expected a list, got {value!r}", where)
         return tuple(_coerce(v, inner, where) for v in value)
-    if origin in (typing.Union, types.UnionType):
-        return value
-    return value
+    return value  # other hints (unions) are taken as given

@@ -4,8 +4,9 @@
 ``Config.profile("paper")`` follows the paper's sizes (section II-III). A TOML file may
 override any field by section (``[train]`` then ``detector_iterations = 3000``, over
 ``profile = "quick"``), and so may the CLI: ``--set train.detector_iterations=3000``. There
-is no global config: each stage receives its dataclass. :func:`config_hash` gives a stable
-hash of a stage's config, used to skip work already done with the same settings.
+is no global config: each stage receives its dataclass (reading and checking a file or an
+override: :mod:`taskverify.config_io`). :func:`config_hash` gives a stable hash of a
+stage's config, used to skip work already done with the same settings.
 """
 
 from __future__ import annotations
@@ -13,36 +14,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
-import tomllib
-import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
+from taskverify.config_io import apply_overrides, read_toml
+from taskverify.config_io import parse_set_options as parse_set_options  # the CLI's --set
 from taskverify.errors import InputError
 
 PROFILES = ("quick", "paper")
-
-# What an override is checked against (else an InputError): text fields with fixed values,
-# number fields in [0, 1] (by suffix) or in a range (inclusive), and integers, which are
-# counts or sizes, >= 0 unless they must be at least another value.
-STR_CHOICES = {
-    "object_source": ("vision", "robot"),
-    "labelled_centre": ("hull", "mask"),
-    "target_point": ("regression", "box"),
-    "success_source": ("verifier", "detector"),
-}
-UNIT_SUFFIXES = ("_probability", "_fraction")
-NUMBER_RANGE = {"verifier_context": (1.0, 10.0), "verifier_lr": (1e-8, 1.0)}
-_AT_LEAST_ONE = (
-    "width height count detector_min_size detector_max_size detector_batch detector_head_dim"
-    " detector_roi_size detector_rois_per_image detector_rpn_pre_nms detector_rpn_post_nms"
-    " regressor_crop regressor_batch regressor_head_dim verifier_steps verifier_batch"
-    " verifier_bank val_every checkpoint_every goal_window"
-).split()
-INT_MINIMUM = {"frames_of_trial": -1, **dict.fromkeys(_AT_LEAST_ONE, 1)}
 
 
 @dataclass(frozen=True)
@@ -270,30 +250,49 @@ class Config:
         if name == "quick":
             return cls(profile_name="quick", seed=seed)
         if name == "paper":
-            # fmt: off
             return cls(
-                profile_name="paper", seed=seed,
+                profile_name="paper",
+                seed=seed,
                 record=RecordConfig(
-                    demos_per_instance=1, demo_frames=80, success_captures=40,
-                    background_episodes=20, eval_episodes_per_instance=10, eval_frames=170,
+                    demos_per_instance=1,
+                    demo_frames=80,
+                    success_captures=40,
+                    background_episodes=20,
+                    eval_episodes_per_instance=10,
+                    eval_frames=170,
                 ),
                 extract=ExtractConfig(particles=400, proposals=400),
                 synth=SynthConfig(count=11000),
                 train=TrainConfig(
-                    detector_backbone="zf", detector_min_size=320, detector_max_size=400,
-                    detector_iterations=20000, detector_batch=2, detector_lr=0.001,
-                    detector_warmup=500, detector_lr_steps=(0.5,), detector_head_dim=4096,
-                    detector_roi_size=6, detector_roi_pool="pool",  # the paper's RoI max-pool
-                    detector_rois_per_image=128, detector_rpn_pre_nms=6000,
-                    detector_rpn_post_nms=2000, regressor_backbone="alexnet",
-                    regressor_crop=227, regressor_head_dim=4096, regressor_iterations=20000,
-                    regressor_batch=64, regressor_lr=1e-3, regressor_warmup=500,
-                    regressor_lr_steps=(0.5,), val_every=1000, checkpoint_every=1000,
-                    val_images=200, workers=4,
+                    detector_backbone="zf",
+                    detector_min_size=320,
+                    detector_max_size=400,
+                    detector_iterations=20000,
+                    detector_batch=2,
+                    detector_lr=0.001,
+                    detector_warmup=500,
+                    detector_lr_steps=(0.5,),
+                    detector_head_dim=4096,
+                    detector_roi_size=6,
+                    detector_roi_pool="pool",  # the paper's RoI max-pool
+                    detector_rois_per_image=128,
+                    detector_rpn_pre_nms=6000,
+                    detector_rpn_post_nms=2000,
+                    regressor_backbone="alexnet",
+                    regressor_crop=227,
+                    regressor_head_dim=4096,
+                    regressor_iterations=20000,
+                    regressor_batch=64,
+                    regressor_lr=1e-3,
+                    regressor_warmup=500,
+                    regressor_lr_steps=(0.5,),
+                    val_every=1000,
+                    checkpoint_every=1000,
+                    val_images=200,
+                    workers=4,
                 ),
                 guide=GuideConfig(trials=20),
             )
-            # fmt: on
         raise InputError(None, f"unknown profile {name!r}; profiles are {PROFILES}", "profile")
 
     @classmethod
@@ -301,83 +300,14 @@ class Config:
         cls, path: str | os.PathLike, profile: str | None = None, seed: int | None = None
     ) -> Config:
         """Load a TOML file of overrides on top of its ``profile`` (or the given one)."""
-        path = Path(path)
-        try:
-            raw = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError as exc:
-            raise InputError(path, "config file not found") from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(path, f"not valid TOML: {exc}") from exc
-        except OSError as exc:
-            raise InputError(path, f"cannot read: {exc}") from exc
-        try:
-            prof = raw.pop("profile", "quick")
-            if profile is not None:
-                prof = profile
-            if not isinstance(prof, str):
-                raise InputError(None, f"expected a profile name, got {prof!r}", "profile")
-            file_seed = raw.pop("seed", 0)
-            if isinstance(file_seed, bool) or not isinstance(file_seed, int):
-                raise InputError(None, f"expected an integer, got {file_seed!r}", "seed")
-            base = cls.profile(prof, seed if seed is not None else file_seed)
-            return base.with_overrides(_flatten(raw))
-        except InputError as exc:
-            raise InputError(path, exc.problem, exc.field) from exc
+        return read_toml(cls, path, profile, seed)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Config:
         """A copy with ``{"section.field": value}`` overrides applied and type-checked."""
-        cfg = self
-        for dotted, value in overrides.items():
-            section, _, name = dotted.partition(".")
-            sub = getattr(cfg, section, None)
-            if not name or not dataclasses.is_dataclass(sub):
-                raise InputError(
-                    None,
-                    "unknown config section (sections: record, extract, "
-                    "synth, train, status, guide)",
-                    dotted,
-                )
-            fields = {f.name: f for f in dataclasses.fields(sub)}
-            if name not in fields:
-                raise InputError(None, f"unknown field (fields: {sorted(fields)})", dotted)
-            hint = typing.get_type_hints(type(sub))[name]
-            value = _coerce(value, hint, dotted)
-            if name in STR_CHOICES and value not in STR_CHOICES[name]:
-                raise InputError(
-                    None, f"expected one of {STR_CHOICES[name]}, got {value!r}", dotted
-                )
-            low = INT_MINIMUM.get(name, 0)
-            if hint is int and value < low:
-                raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)
-            if name.endswith(UNIT_SUFFIXES) and not 0.0 <= value <= 1.0:
-                raise InputError(None, f"expected a number from 0 to 1, got {value}", dotted)
-            lo, hi = NUMBER_RANGE.get(name, (0.0, 0.0))
-            if name in NUMBER_RANGE and not lo <= value <= hi:
-                raise InputError(None, f"expected a number from {lo} to {hi}, got {value}", dotted)
-            if name == "verifier_widths" and not (
-                len(value) == 4 and all(isinstance(w, int) and 1 <= w <= 1024 for w in value)
-            ):
-                raise InputError(None, f"expected four channel counts, got {value}", dotted)
-            sub = dataclasses.replace(sub, **{name: value})
-            cfg = dataclasses.replace(cfg, **{section: sub})
-        return cfg
+        return apply_overrides(self, overrides)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
-
-
-def parse_set_options(items: list[str] | None) -> dict[str, Any]:
-    """``["train.detector_iterations=300", ...]`` -> overrides (values parsed as TOML)."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise InputError("--set", f"expected SECTION.FIELD=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = text.strip()  # a bare word is a string
-    return out
 
 
 def config_hash(section: Any, *extra: Any) -> str:
@@ -385,45 +315,3 @@ def config_hash(section: Any, *extra: Any) -> str:
     payload = dataclasses.asdict(section) if dataclasses.is_dataclass(section) else section
     text = json.dumps([payload, *extra], sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _flatten(raw: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for section, table in raw.items():
-        if not isinstance(table, dict):
-            raise InputError(None, "expected a [section] table", section)
-        for k, v in table.items():
-            out[f"{section}.{k}"] = v
-    return out
-
-
-def _coerce(value: Any, hint: Any, where: str) -> Any:
-    origin = typing.get_origin(hint)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise InputError(None, f"expected true or false, got {value!r}", where)
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(None, f"expected an integer, got {value!r}", where)
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(None, f"expected a number, got {value!r}", where)
-        try:
-            x = float(value)
-        except OverflowError:
-            x = math.inf
-        if not math.isfinite(x):
-            raise InputError(None, f"expected a finite number, got {value!r}", where)
-        return x
-    if hint is str:
-        if not isinstance(value, str):
-            raise InputError(None, f"expected a string, got {value!r}", where)
-        return value
-    if origin is tuple:
-        (inner, _) = typing.get_args(hint)
-        if not isinstance(value, list | tuple):
-            raise InputError(None, f"expected a list, got {value!r}", where)
-        return tuple(_coerce(v, inner, where) for v in value)
-    return value  # other hints (unions) are taken as given

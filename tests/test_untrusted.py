@@ -63,6 +63,33 @@ def test_episode_paths_stay_inside_the_episode(tmp_path, rel):
         Episode.load(ep)
 
 
+@pytest.mark.parametrize("what", ["frame", "camera folder"])
+def test_a_frame_that_links_outside_the_episode_is_refused(tmp_path, what):
+    ep = write_tiny_episode(tmp_path / "ws")
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    if what == "frame":
+        frame = ep / json.loads((ep / "episode.json").read_text())["frames"][0]["images"]["base"]
+        (outside / frame.name).write_bytes(frame.read_bytes())
+        frame.unlink()
+        frame.symlink_to(outside / frame.name)
+    else:
+        (ep / "base").rename(outside / "base")
+        (ep / "base").symlink_to(outside / "base")
+    with pytest.raises(InputError, match="outside"):
+        Episode.load(ep)
+
+
+def test_a_link_that_stays_inside_the_episode_is_followed(tmp_path):
+    ep = write_tiny_episode(tmp_path / "ws")
+    doc = json.loads((ep / "episode.json").read_text())
+    frame = ep / doc["frames"][0]["images"]["base"]
+    (ep / "alias.png").symlink_to(frame)
+    doc["frames"][0]["images"]["base"] = "alias.png"
+    (ep / "episode.json").write_text(json.dumps(doc))
+    assert Episode.load(ep).image(0, "base").shape[2] == 3
+
+
 @pytest.mark.parametrize("rel", ESCAPES)
 def test_mask_paths_stay_inside_the_episode(tmp_path, rel):
     ep = write_tiny_episode(tmp_path / "ws")
@@ -214,6 +241,39 @@ def test_truncated_images_are_refused(tmp_path, ext):
     p.write_bytes(data[: len(data) * 2 // 3])
     with pytest.raises(InputError, match=f"cut{ext}"):
         read_image(p)
+
+
+def test_a_cut_jpeg_with_an_end_marker_appended_is_refused(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(2)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (160, 200, 3), dtype=np.uint8), (9, 9), 3)
+    good = tmp_path / "good.jpg"
+    write_image(good, img)
+    data = good.read_bytes()
+    cut = tmp_path / "cut.jpg"
+    cut.write_bytes(data[: len(data) // 3] + b"\xff\xd9")  # looks complete at its end
+    assert read_image(good).shape == (160, 200, 3)
+    with pytest.raises(InputError, match="cut.jpg.*corrupt JPEG"):
+        read_image(cut)
+
+
+def test_json_nested_too_deeply_is_refused(tmp_path):
+    p = tmp_path / "deep.json"
+    p.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InputError, match="deep.json.*nested"):
+        tvio.read_json(p)
+
+
+def test_written_files_get_the_users_umask(tmp_path):
+    import os
+
+    tvio.write_json(tmp_path / "a.json", {"a": 1})
+    write_image(tmp_path / "a.png", np.zeros((4, 4, 3), np.uint8))
+    for name in ("a.json", "a.png"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == tvio.FILE_MODE, name
+    assert tvio.FILE_MODE == 0o666 & ~tvio._umask()
+    assert not os.access(tmp_path / "a.json", os.X_OK)
 
 
 def test_other_formats_are_refused(tmp_path):

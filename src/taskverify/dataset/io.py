@@ -25,13 +25,27 @@ MAX_IMAGE_PIXELS = 8192 * 8192
 MAX_IMAGE_BYTES = 256 * 1024 * 1024
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# Written files get the mode a plain open() would give them (0666 minus the user's umask),
+# not mkstemp's private 0600, so a report or model folder can be shared as it is.
+FILE_MODE = 0o666 & ~_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    try:
+        os.fchmod(fd, FILE_MODE)
+    finally:
+        os.close(fd)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -102,6 +116,8 @@ def read_json(path: str | os.PathLike) -> Any:
         raise InputError(path, f"cannot read: {exc}") from exc
     try:
         return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float)
+    except RecursionError as exc:
+        raise InputError(path, "JSON nested too deeply") from exc
     except json.JSONDecodeError as exc:
         what = "truncated" if exc.pos >= len(text.rstrip()) else "malformed"
         raise InputError(
@@ -174,7 +190,12 @@ def read_image(
         raise InputError(path, "image file is truncated or corrupt")
     flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
     try:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        if kind == "JPEG":
+            img, warning = _decode_jpeg(data, flag)
+            if warning:
+                raise InputError(path, f"corrupt JPEG data ({warning})")
+        else:
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     except cv2.error as exc:
         raise InputError(path, f"not a readable {kind} image ({error_line(exc)})") from exc
     if img is None or img.size == 0:
@@ -192,6 +213,41 @@ def read_image(
             path, f"expected {size[0]} x {size[1]} pixels, got {img.shape[1]} x {img.shape[0]}"
         )
     return img
+
+
+# What libjpeg says, through OpenCV, of a JPEG whose data ends early or is damaged; it
+# then returns an image whose missing part is grey, and says so only on stderr.
+_JPEG_WARNINGS = ("Corrupt JPEG data", "Premature end of JPEG", "Invalid JPEG", "Bogus")
+
+
+def _decode_jpeg(data: bytes, flag: int) -> tuple[np.ndarray | None, str]:
+    """Decode a JPEG with OpenCV and catch libjpeg's warnings, which OpenCV only prints to
+    the process's stderr (file descriptor 2): it is pointed at a temporary file for the
+    decode. Returns (image, the warning or ""); other text printed meanwhile is passed on.
+    No library that reads JPEG exposes these warnings to Python (Pillow ignores them), so
+    they are caught where they are printed."""
+    import sys
+
+    import cv2
+
+    with tempfile.TemporaryFile() as err:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            os.dup2(err.fileno(), 2)
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        err.seek(0)
+        text = err.read().decode("utf-8", "replace")
+    warning = ""
+    for line in text.splitlines():
+        if any(w in line for w in _JPEG_WARNINGS):
+            warning = warning or line.strip()
+        elif line.strip():
+            print(line, file=sys.stderr)
+    return img, warning
 
 
 def error_line(exc: BaseException) -> str:
@@ -319,10 +375,22 @@ def require_finite_json(obj: Any, path: str | os.PathLike, where: str = "") -> N
 
 
 def safe_relpath(root: str | os.PathLike, rel: str, source: str | os.PathLike) -> Path:
-    """Resolve a path found inside a manifest; refuse absolute paths and escapes via '..'."""
+    """Resolve a path found inside a manifest; refuse absolute paths, escapes via '..', and
+    paths that leave ``root`` through a symbolic link (the file or a folder on its way),
+    resolved with :func:`os.path.realpath` as the reader would open it.
+
+    Returns ``root / rel`` (not resolved), so that messages name the path as written.
+    """
     if not isinstance(rel, str) or not rel:
         raise InputError(source, f"expected a relative path, got {rel!r}")
     p = Path(rel)
-    if p.is_absolute() or ".." in p.parts:
+    if p.is_absolute() or ".." in p.parts or "\x00" in rel:
         raise InputError(source, f"path {rel!r} must be relative and stay inside {root}")
+    try:
+        real_root = os.path.realpath(root)
+        real = os.path.realpath(Path(root) / p)
+    except (OSError, ValueError) as exc:
+        raise InputError(source, f"path {rel!r}: {exc}") from exc
+    if os.path.commonpath([real_root, real]) != real_root:
+        raise InputError(source, f"path {rel!r} leads outside {root} (through a link)")
     return Path(root) / p

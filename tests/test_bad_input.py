@@ -511,3 +511,39 @@ def test_an_option_out_of_range_is_refused_before_anything_is_written(
     ws = tmp_path / "ws"
     refused(capsys, tmp_path, *[a.format(ws=ws) for a in argv], names=option)
     assert not ws.exists()
+
+
+# ------------------------------------------------------------------------------ record
+def _spec_variant(tmp_path: Path, old: str, new: str) -> Path:
+    from importlib import resources
+
+    text = (resources.files("taskverify.tasks") / "insertion.toml").read_text()
+    assert old in text
+    path = tmp_path / "variant.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_a_spec_whose_hole_leaves_no_wall_is_refused_by_validate_and_record(tmp_path, capsys):
+    spec = _spec_variant(tmp_path, "size = [0.12, 0.12, 0.05]", "size = [0.032, 0.032, 0.05]")
+    refused(capsys, tmp_path, "validate", spec, names="variant.toml", says="leaves no wall")
+    refused(
+        capsys, tmp_path, "record", tmp_path / "ws", "--task", spec, names="instances[0].target"
+    )
+    assert not (tmp_path / "ws").exists()
+
+
+def test_a_spec_camera_at_its_own_look_at_point_is_refused(tmp_path, capsys):
+    spec = _spec_variant(tmp_path, "look_at = [0.60, 0.0, 0.05]", "look_at = [0.10, -0.35, 0.50]")
+    refused(capsys, tmp_path, "validate", spec, names="cameras[0].look_at")
+
+
+def test_backgrounds_for_a_condition_that_ignores_them_are_refused(tmp_path, capsys):
+    bg = tmp_path / "bg"
+    write_image(bg / "cloth.png", np.full((32, 32, 3), 90, np.uint8))
+    for condition in ("same", "camera"):
+        refused(
+            capsys, tmp_path, "record", tmp_path / "ws", "--task", "insertion",
+            "--condition", condition, "--backgrounds", bg, names="--backgrounds",
+        )  # fmt: skip
+    assert not (tmp_path / "ws").exists()

@@ -109,3 +109,16 @@ def test_point_at_height_inverts_project_onto_a_known_plane():
     np.testing.assert_allclose(back, pts, atol=1e-9)
     # a plane above the camera lies behind it for rays looking down: no point
     assert np.isnan(cam.point_at_height(cam.project(pts[:1]), 0.8)).all()
+
+
+def test_a_camera_looking_straight_down_is_built_and_sees_its_target_at_the_centre():
+    cam = PinholeCamera.look_at("top", [0.6, 0.0, 0.8], [0.6, 0.0, 0.0], width=40, height=32)
+    np.testing.assert_allclose(cam.R @ cam.R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(cam.R) > 0
+    uv = cam.project(np.array([[0.6, 0.0, 0.0]]))[0]
+    np.testing.assert_allclose(uv, [(40 - 1) / 2, (32 - 1) / 2], atol=1e-9)
+
+
+def test_a_camera_at_its_target_is_refused():
+    with pytest.raises(ValueError, match="coincide"):
+        PinholeCamera.look_at("x", [0.1, 0.2, 0.3], [0.1, 0.2, 0.3])

@@ -1,7 +1,8 @@
 """The ``taskverify`` command: one thin module per verb (each parses, then calls the library).
 
 Exit codes: 0 done; 2 bad usage or bad input (one line on stderr naming the file and the
-problem); 1 an internal error (a bug: the traceback is printed).
+problem; also a file the system refuses to read or write); 130 interrupted; 1 an internal
+error (a bug: the traceback is printed).
 """
 
 from __future__ import annotations
@@ -84,6 +85,20 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into `head` and closed: not an error
         sys.stderr.close()
         return 0
+    except OSError as exc:
+        if exc.filename is None:  # not about a file the user named: a bug
+            raise_internal(args.verb)
+            return 1
+        # a path the user gave that the system refuses (a name too long, a disk full or
+        # refusing a write, no permission): the user's to fix, named in one line
+        print(f"taskverify {args.verb}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except RecursionError:
+        print(
+            f"taskverify {args.verb}: error: an input file is nested too deeply to read",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt:
         print(
             f"taskverify {args.verb}: interrupted (finished work is kept; re-run to resume)",
@@ -91,12 +106,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     except Exception:  # a bug: say so, with the traceback for the report
-        traceback.print_exc()
-        print(
-            f"taskverify {args.verb}: internal error (this is a bug in taskverify)", file=sys.stderr
-        )
+        raise_internal(args.verb)
         return 1
     return int(rc or 0)
+
+
+def raise_internal(verb: str) -> None:
+    """Print the traceback of the exception being handled and say that it is a bug."""
+    traceback.print_exc()
+    print(f"taskverify {verb}: internal error (this is a bug in taskverify)", file=sys.stderr)
 
 
 if __name__ == "__main__":

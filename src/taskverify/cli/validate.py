@@ -45,7 +45,10 @@ def validate_path(path: Path) -> str:
     if not path.exists():
         raise InputError(path, "not found")
     if path.suffix == ".toml":
+        from taskverify.world.shapes import check_buildable
+
         spec = load_task(path)
+        check_buildable(spec)  # every part can be built (a hole leaves a wall, ...)
         return f"task spec {spec.name!r}, {len(spec.instances)} instances"
     if path.name == "cameras.json":
         cams = read_cameras(path)

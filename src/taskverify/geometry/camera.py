@@ -107,14 +107,25 @@ class PinholeCamera:
         """Camera at ``eye`` looking at ``target``, image-up as close to ``up`` as possible.
 
         ``fov_y_deg`` is the vertical field of view; pixels are square and the principal
-        point is the image centre, ``((W - 1) / 2, (H - 1) / 2)``.
+        point is the image centre, ``((W - 1) / 2, (H - 1) / 2)``. A camera looking along
+        ``up`` (straight down at a table, say) has no image-up closest to it; its image-up
+        is then the world axis least aligned with the view, so that such a camera is built
+        the same way every time.
+
+        Raises
+        ------
+        ValueError
+            ``eye`` and ``target`` coincide.
         """
         eye = np.asarray(eye, float)
         forward = np.asarray(target, float) - eye
-        forward /= np.linalg.norm(forward)
+        norm = np.linalg.norm(forward)
+        if not norm > 1e-9:
+            raise ValueError(f"camera {name}: eye and target coincide at {eye.tolist()}")
+        forward /= norm
         right = np.cross(forward, np.asarray(up, float))
-        if np.linalg.norm(right) < 1e-9:
-            raise ValueError(f"camera {name}: up {up} is parallel to the viewing direction")
+        if np.linalg.norm(right) < 1e-6 * max(1.0, np.linalg.norm(up)):
+            right = np.cross(forward, np.eye(3)[int(np.argmin(np.abs(forward)))])
         right /= np.linalg.norm(right)
         down = np.cross(forward, right)
         R = np.stack([right, down, forward])

@@ -226,6 +226,8 @@ def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, f"not valid TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise InputError(path, "TOML nested too deeply") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
     return parse_task(raw, str(path))
@@ -417,11 +419,15 @@ class _Validator:
             if isinstance(s, bool) or not isinstance(s, int) or s < 16:
                 self.fail(f"{key}.{k}", f"expected an integer >= 16, got {s!r}")
             size.append(s)
+        eye = self.vector(d, "eye", 3, key + ".")
+        look_at = self.vector(d, "look_at", 3, key + ".")
+        if sum((a - b) ** 2 for a, b in zip(eye, look_at, strict=True)) < 1e-6:
+            self.fail(f"{key}.look_at", f"must be at least 1 mm from eye, got {list(look_at)}")
         return CameraSpec(
             name=self.name(d, "name", key + "."),
             mount=mount,
-            eye=self.vector(d, "eye", 3, key + "."),
-            look_at=self.vector(d, "look_at", 3, key + "."),
+            eye=eye,
+            look_at=look_at,
             fov_y_deg=self.number(d, "fov_y_deg", key + ".", minimum=1.0, maximum=170.0),
             width=size[0],
             height=size[1],

@@ -89,6 +89,25 @@ class RecordSummary:
 
 
 # ------------------------------------------------------------------------------ inputs
+# The conditions whose scenes take their table cloth from ``--backgrounds``; the others
+# keep the training scene's cloth, so backgrounds given for them would be ignored.
+BACKGROUND_CONDITIONS = ("background", "novel")
+
+
+def check_recordable(spec: TaskSpec, condition: str, backgrounds: tuple[str, ...]) -> None:
+    """Refuse, before anything is written, a spec whose parts cannot be built and
+    backgrounds given for a condition that does not use them."""
+    from taskverify.world.shapes import check_buildable
+
+    check_buildable(spec)
+    if backgrounds and condition not in BACKGROUND_CONDITIONS:
+        raise InputError(
+            "--backgrounds",
+            f"only the {' and '.join(BACKGROUND_CONDITIONS)} conditions use table-cloth images; "
+            f"the {condition} condition keeps the training cloth",
+        )
+
+
 def check_backgrounds(folder: str | os.PathLike) -> tuple[str, ...]:
     """The readable images in ``folder`` (sorted paths); InputError if none or one is bad."""
     path = Path(folder)
@@ -365,6 +384,7 @@ def record_task(
     if isinstance(backgrounds, (str, os.PathLike)):
         backgrounds = check_backgrounds(backgrounds)
     backgrounds = tuple(backgrounds or ())
+    check_recordable(spec, condition, backgrounds)
     if not ws.manifest_path.exists():
         ws.create(seed=int(seed))
     t0 = time.perf_counter()
@@ -453,6 +473,7 @@ def record_from_args(args) -> int:
         if args.episodes < 0:
             raise InputError("--episodes", f"expected a number >= 0, got {args.episodes}")
         rec = dataclasses.replace(rec, eval_episodes_per_instance=int(args.episodes))
+    check_recordable(spec, condition, backgrounds)
     ws = Workspace(args.dir)
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError(ws.root, "workspace path exists and is not a folder")
@@ -477,6 +498,7 @@ __all__ = [
     "EpisodeJob",
     "RecordSummary",
     "check_backgrounds",
+    "check_recordable",
     "plan_jobs",
     "record_episode",
     "record_from_args",

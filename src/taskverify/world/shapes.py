@@ -212,6 +212,29 @@ def part_geometry(
     raise InputError(None, f"no geometry for shape {part.shape!r}", where)
 
 
+def check_buildable(spec) -> None:
+    """Build the geometry of every instance's object and target of a task spec, without a
+    simulator, so that a part that cannot be built (a hole that leaves no wall, a tray wall
+    too thick) is refused before anything is recorded.
+
+    Raises
+    ------
+    InputError
+        Naming the spec file and the instance's part.
+    """
+    clearance = float(spec.parameters.get("clearance", 0.0))
+    source = spec.source or spec.name
+    for i, inst in enumerate(spec.instances):
+        where = f"instances[{i}]"
+        try:
+            part_geometry(inst.object, where=f"{where}.object")
+            part_geometry(
+                inst.target, mate=inst.object, clearance=clearance, where=f"{where}.target"
+            )
+        except InputError as exc:
+            raise InputError(source, exc.problem, exc.field) from exc
+
+
 def _hole_block(part: Part, mate: Part | None, clearance: float, where: str) -> PartGeometry:
     bx, by, bz = part.params["size"]
     hd = float(part.params["hole_depth"])

@@ -237,8 +237,7 @@ def _edge_maps_patched(
     each map is rebuilt from a crop wide enough that every rebuilt value sees the whole
     kernel, as the whole-image computation does (zero borders at the image's edges
     alike). The values are the same as :func:`_edge_maps`' (the tests compare them
-    exactly); the cost is that of the removed part's neighbourhood, not of the image
-    (explaining the target away was a tenth of the tracking's time).
+    exactly); the cost is that of the removed part's neighbourhood, not of the image.
     """
     p = feats.params
     h, w = feats.height, feats.width

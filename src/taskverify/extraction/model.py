@@ -366,6 +366,12 @@ def learn_model(
         The image angle of the part's principal axis in ``image``, radians, if known
         otherwise; default the mask's major axis refined by its edges.
 
+    Returns
+    -------
+    AppearanceModel
+        The part's edge, gradient and colour points relative to its centre, with the mask,
+        ``center`` and ``theta0`` of the model view.
+
     Raises
     ------
     InputError

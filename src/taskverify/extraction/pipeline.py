@@ -411,10 +411,29 @@ def extract_success(
     the first capture, with the union of the object and target masks as its mask; every
     frame of every capture is then searched over the whole image.
 
+    Parameters
+    ----------
+    episodes : list of Episode
+        The success captures of one instance; the first frame of the first carries the
+        object and target masks.
+    cameras : dict name -> PinholeCamera
+    spec : TaskSpec
+    cfg : ExtractConfig
+    cutouts : optional
+        Where the assembly's cut-outs (the model view, confidently found frames) go.
+    progress : tqdm-like, optional
+        Updated once per camera-frame.
+
     Returns
     -------
     list of dict
-        One ``trajectories.json`` ``success`` entry per capture.
+        One ``trajectories.json`` ``success`` entry per capture (with ``"_ep"``, its
+        Episode, for the caller to turn into a path).
+
+    Raises
+    ------
+    InputError
+        A missing or unusable mask in the model view.
     """
     if not episodes:
         return []
@@ -594,8 +613,25 @@ def extract_tasks(workspace, specs, cfg, workers: int = 2) -> list[dict[str, Any
     """:func:`extract_task` for each of ``specs``, the tasks in up to ``workers`` processes.
 
     Tasks are independent (own folder, own seeded generators per episode), so the results
-    are those of running them one after another; they come back in the order of ``specs``.
-    An :class:`InputError` of any task is raised here as it was raised there.
+    are those of running them one after another.
+
+    Parameters
+    ----------
+    workspace : Workspace or path
+    specs : sequence of TaskSpec, built-in task names or spec paths
+    cfg : Config or ExtractConfig
+    workers : int
+        Processes; 1 (or a single task) runs in this process.
+
+    Returns
+    -------
+    list of dict
+        :func:`extract_task`'s result per task, in the order of ``specs``.
+
+    Raises
+    ------
+    InputError
+        As :func:`extract_task` raised it for any task.
     """
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     specs = [s if isinstance(s, TaskSpec) else load_task(s) for s in specs]

@@ -221,6 +221,22 @@ def track_sequence(
     rng: np.random.Generator,
     initial=None,
 ) -> list[PoseEstimate]:
-    """Track a part through a sequence of frame features (an iterable of ImageFeatures)."""
+    """Track a part through a sequence of frames with a fresh :class:`PoseTracker`.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    frames : iterable of ImageFeatures
+        The frames' features, in order (the first is usually the model view's).
+    search, track : SearchParams, TrackParams
+    rng : numpy Generator
+    initial : array (6,), optional
+        Starting pose (default: the model view's own).
+
+    Returns
+    -------
+    list of PoseEstimate
+        One per frame (``lost`` set where the part was not found).
+    """
     tracker = PoseTracker(model, search, track, rng, initial)
     return [tracker.update(f) for f in frames]

@@ -152,8 +152,8 @@ class CocoSamples:
 
     def fingerprint(self) -> str:
         """The annotation file's content hash (images are taken to follow it) and where the
-        images are relative to it: a workspace moved or copied elsewhere keeps its trained
-        networks (the absolute folder was part of it, so a copy trained from scratch)."""
+        images are relative to it, not their absolute folder: a workspace moved or copied
+        elsewhere keeps its trained networks."""
         try:
             where = Path(os.path.relpath(self.image_dir.resolve(), self.path.parent.resolve()))
         except ValueError:  # another drive (Windows): no relative path

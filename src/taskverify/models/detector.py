@@ -47,6 +47,16 @@ def detector_class_names(specs: Iterable[Any]) -> list[str]:
     ----------
     specs : iterable of TaskSpec
         In the order they should be numbered (label 1 is the first spec's first class).
+
+    Returns
+    -------
+    list of str
+        ``"task/class"``; label k is entry k - 1 (0 is the background).
+
+    Raises
+    ------
+    InputError
+        Two specs give the same class name (a task named twice).
     """
     names: list[str] = []
     for spec in specs:
@@ -61,13 +71,11 @@ class SmallBackbone(nn.Module):
     """Compact backbone for the quick profile: stride 8, ``out_channels`` features.
 
     Six 3x3 conv layers (strides 2, 2, 2, 1, 1, 1) with GroupNorm and ReLU. Stride 8
-    because the quick profile runs at half resolution: on the toy set a stride-16 variant
-    (strides 2, 2, 2, 1, 2, 1), 1.3x cheaper per step, reached a recall of 0.05 after 600
-    steps where this one reached 0.19; at 160 x 200 pixels its 10 x 13 grid has cells
-    larger than many objects. GroupNorm
-    rather than BatchNorm because detection batches are a few images: it behaves the same
-    in training and evaluation and for any batch size. He-initialised: it has no
-    pretrained weights to start from.
+    because the quick profile runs at half resolution: at 160 x 200 pixels a stride-16
+    grid (10 x 13) has cells larger than many objects. GroupNorm rather than BatchNorm
+    because detection batches are a few images: it behaves the same in training and
+    evaluation and for any batch size. He-initialised: it has no pretrained weights to
+    start from.
 
     Parameters
     ----------
@@ -274,9 +282,9 @@ def separable_roi_align(
     and bilinear weights factor into a row and a column weight, so a RoI's pooled features
     are ``A_y F A_x^T`` with ``A_y`` (bins x H) and ``A_x`` (bins x W) the per-axis weights
     averaged over each bin's samples. torchvision's CPU backward scatters every sample's
-    four weighted gradients one by one: it took 74 ms of a 230 ms quick-profile training
-    step (4 images, 192 RoIs of 7 x 7 on a 96 x 20 x 25 map, 2 CPU threads); forward and
-    backward through these products take about 21 ms, equal to torchvision's to 1e-5.
+    four weighted gradients one by one, a large share of a quick-profile training step;
+    forward and backward through these products are several times faster and equal to
+    torchvision's to 1e-5 (``benchmarks/bench_train.py``).
     The boxes carry no gradient (the RPN's proposals are detached), as in torchvision.
 
     Parameters

@@ -46,6 +46,15 @@ def class_symmetry_orders(specs: Sequence[Any]) -> dict[str, int]:
 
     A task spec declares one order, that of its object's in-plane angle; its target and
     success classes share it (the angle of an assembly is the object's).
+
+    Parameters
+    ----------
+    specs : sequence of TaskSpec
+
+    Returns
+    -------
+    dict str -> int
+        Order n >= 1: the class's angle is defined modulo 2 pi / n.
     """
     return {f"{s.name}/{c}": int(s.symmetry_order) for s in specs for c in s.detector_classes}
 
@@ -345,7 +354,32 @@ def build_regressor(
     features: nn.Module | None = None,
     feature_dim: int | None = None,
 ) -> PoseRegressor:
-    """A :class:`PoseRegressor` with ``cfg.regressor_backbone`` features unless given."""
+    """A :class:`PoseRegressor` with ``cfg.regressor_backbone`` features unless given.
+
+    Parameters
+    ----------
+    class_names : sequence of str
+        Detector classes ``"task/class"``; label k is ``class_names[k - 1]``.
+    symmetry_orders : mapping class name -> int
+        Every class's in-plane symmetry order (:func:`class_symmetry_orders`).
+    cfg : TrainConfig, optional
+        Crop side, head width, crop shape and mirror averaging (default: the quick
+        profile's).
+    features : nn.Module, optional
+        A feature extractor of crops (B, 3, crop, crop) in [0, 1] to use instead.
+    feature_dim : int, optional
+        Its flattened output size (measured on a zero crop if not given).
+
+    Returns
+    -------
+    PoseRegressor
+        Freshly initialised.
+
+    Raises
+    ------
+    InputError
+        An unknown ``cfg.regressor_backbone``.
+    """
     cfg = cfg or TrainConfig()
     crop = cfg.regressor_crop
     dropout = 0.0
@@ -447,7 +481,22 @@ def finish_poses(windows: torch.Tensor, raw: torch.Tensor, orders: torch.Tensor)
 def add_poses(
     model: PoseRegressor, images: Sequence[np.ndarray], detections: Sequence[list[dict]]
 ) -> list[list[dict]]:
-    """Add ``"pose": (x, y, theta)`` to every detection dict of :func:`~.detector.detect`."""
+    """Every detection dict of :func:`~.detector.detect` with its regressed pose added.
+
+    Parameters
+    ----------
+    model : PoseRegressor
+    images : sequence of arrays (H, W, 3) uint8 RGB
+    detections : sequence of lists of dict
+        Per image, the detections (``"box"`` xyxy pixels, ``"class_name"``).
+
+    Returns
+    -------
+    list of lists of dict
+        Copies of the detection dicts with ``"pose": (x, y, theta)``: pixels in the full
+        image and radians, wrapped to the class's symmetry period (see
+        :func:`predict_poses`).
+    """
     out = []
     for image, dets in zip(images, detections, strict=True):
         poses = predict_poses(

@@ -209,9 +209,7 @@ def make_optimizer(cfg: TrainConfig, decay: list, no_decay: list, lr: float):
 
     ``"sgd"``: momentum ``cfg.momentum`` and L2 weight decay ``cfg.weight_decay``, as in the
     paper. ``"adamw"``: Adam with decoupled weight decay ``cfg.weight_decay`` (betas 0.9,
-    0.999). Neither profile uses it: measured on the quick profile's images (learning
-    rate 1e-3), the detector came out as SGD's and the regressor better for one seed but
-    not for two others (see the comment at ``TrainConfig.optimizer``).
+    0.999); neither profile uses it (docs/experiments/quick-training-variants.md).
     """
     groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay}]
     if cfg.optimizer == "sgd":
@@ -569,7 +567,7 @@ class _RegressorBatch:
         box_t = torch.as_tensor(box, dtype=torch.float32)
         win = self.windows(box_t)
         # Only the crop window (plus the bilinear taps' margin) becomes float: converting the
-        # whole image for one crop was most of a step's cost. Windows are cut at the image's
+        # whole image for one crop would cost most of a step. Windows are cut at the image's
         # edges, and RoI-align reads zeros beyond them either way, so the crop is the same
         # as from the whole image.
         wx0, wy0, wx1, wy1 = (float(v) for v in win[0])

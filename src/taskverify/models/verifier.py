@@ -5,7 +5,7 @@ The paper decides success with a Faster R-CNN class of its own ("the successful 
 scored at the detector's internal resolution on the whole frame. That class fires on what
 *looks like* the finished assembly: an object held at, over or beside its target. The
 verifier looks only at the target's neighbourhood, at the camera's own resolution, and is
-trained on exactly those near misses (see :mod:`taskverify.models.verifier_data`), so it
+trained on exactly those near misses (see :mod:`taskverify.synth.verdicts`), so it
 learns the few pixels that tell a peg in its hole from a peg on the hole's rim.
 
 Contract:
@@ -15,8 +15,8 @@ Contract:
 * :func:`crop` resamples a window to ``crop x crop`` pixels (``uint8``, RGB);
 * :class:`SuccessVerifier` maps crops ``(N, 3, crop, crop)`` in [0, 1] and task indices
   ``(N,)`` to logits ``(N,)``; the cameras of one frame are fused by the mean of their
-  logits, whose sigmoid is the probability that the task is done (a Platt scaling on a
-  held-out instance was measured and dropped: ``docs/experiments/``);
+  logits, whose sigmoid is the probability that the task is done (not recalibrated:
+  ``docs/experiments/verifier-holdout-calibration.md``);
 * :class:`VerifierModel` is the loaded folder: weights (safetensors), ``verifier.json``
   (tasks, crop size, widths, context), and ``probability(task, crops)``.
 

@@ -53,6 +53,21 @@ def paste_matrix(cut: Cutout, x: float, y: float, rotation: float, scale: float)
     Rotation by ``rotation`` (clockwise on screen for positive values, as theta grows from
     +x toward +y) and scaling by ``scale`` about the cut-out's centre, which lands on
     ``(x, y)``.
+
+    Parameters
+    ----------
+    cut : Cutout
+    x, y : float
+        Where the cut-out's centre lands, image pixels.
+    rotation : float
+        Radians.
+    scale : float
+        Image pixels per crop pixel.
+
+    Returns
+    -------
+    array (2, 3)
+        For ``cv2.warpAffine``: crop pixel ``(u, v, 1)`` -> image pixel.
     """
     c, s = np.cos(rotation) * scale, np.sin(rotation) * scale
     cx, cy = cut.center
@@ -123,7 +138,27 @@ def paste(
     """Paste ``cut`` into ``image`` in place (uint8 RGB) and return where it landed.
 
     Only the part's bounding region is warped, so a paste costs O(part area), not
-    O(image area). ``brightness`` scales the part's colours (per-paste lighting variation).
+    O(image area).
+
+    Parameters
+    ----------
+    image : array (H, W, 3) uint8
+        Changed in place.
+    cut : Cutout
+    x, y, rotation, scale : float
+        The paste's pose, as :func:`paste_matrix`'s.
+    blend : one of :data:`BLENDS`
+        How the part's edge is blended into the image.
+    rng : numpy Generator
+        For the blend's randomness (its blur's size, a motion blur's direction).
+    brightness : float
+        Factor on the part's colours (per-paste lighting variation).
+
+    Returns
+    -------
+    PasteResult
+        The pixels the part covers, its centre ``(x, y)`` and image angle
+        ``cut.theta + rotation``, and its area as pasted (also outside the image).
     """
     H, W = image.shape[:2]
     M = paste_matrix(cut, x, y, rotation, scale)

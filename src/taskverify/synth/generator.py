@@ -155,8 +155,18 @@ class SynthGenerator:
     def sample(self, index: int, with_masks: bool = False) -> Sample:
         """The image and labels of ``index`` (the same for the same seed, always).
 
-        With ``with_masks`` each label also carries ``"mask"``: its visible pixels, (H, W)
-        bool (for checks and previews; not written to disk).
+        Parameters
+        ----------
+        index : int
+        with_masks : bool
+            Each label also carries ``"mask"``: its visible pixels, (H, W) bool (for checks
+            and previews; not written to disk).
+
+        Returns
+        -------
+        Sample
+            The (H, W, 3) uint8 RGB image and one label dict per labelled part (see the
+            module docstring; ``box`` xyxy and ``center`` in pixels, ``theta`` radians).
         """
         cfg = self.cfg
         rng = np.random.default_rng([self.seed, int(index)])

@@ -1,16 +1,14 @@
-"""Gaussian sensor noise as an albumentations transform, at a fifth of GaussNoise's cost.
+"""Gaussian sensor noise as an albumentations transform, at a fraction of GaussNoise's cost.
 
-Why not ``albumentations.GaussNoise``: on a 400 x 320 image it costs 3.8 ms (it draws fresh
-normals for every image and converts the whole image to floats), a third of what an image
-may cost if synthesis is to keep ahead of training (>= 200 images/s on two cores). This
-transform draws its normals once (a small bank of fields), and per image takes a random
-window of one, scales it by the drawn standard deviation, upsamples it bilinearly from
-``grain`` of the image's resolution to the image (as GaussNoise's ``noise_scale_factor``
-does) and adds it with OpenCV's saturating add: about the noise of
-``GaussNoise(std_range, noise_scale_factor=grain)``, per channel (at std 0.03 and grain 0.5:
-a per-pixel spread of 4.8 grey levels against GaussNoise's 4.4, neighbour correlation 0.75
-both), in 0.9 ms. Its randomness comes from the Compose's seeded generator, so a sample
-stays a function of its seed.
+Why not ``albumentations.GaussNoise``: it draws fresh normals for every image and converts
+the whole image to floats, a large share of what an image may cost if synthesis is to keep
+ahead of training (``benchmarks/bench_synth.py``). This transform draws its normals once (a
+small bank of fields), and per image takes a random window of one, scales it by the drawn
+standard deviation, upsamples it bilinearly from ``grain`` of the image's resolution to the
+image (as GaussNoise's ``noise_scale_factor`` does) and adds it with OpenCV's saturating
+add: about the noise of ``GaussNoise(std_range, noise_scale_factor=grain)``, per channel
+(per-pixel spread and neighbour correlation). Its randomness comes from the Compose's
+seeded generator, so a sample stays a function of its seed.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ stage only (``trajectories.json`` and ``cutouts.json``), never from ground truth
   scale) of that frame and camera: the *whole* part, also where the hand hides it, as the
   synthetic labels give the true centre of a partly hidden part;
 * phases: a demonstration ends with the task done and held (the recording convention, see
-  the README's "Recording your own demonstrations"), so frames at phase
+  docs/own-cameras.md, "What to record"), so frames at phase
   >= ``SUCCESS_PHASE`` are labelled the *success* class (box: the union of the object's
   and the target's), frames at phase <= ``PROGRESS_PHASE`` the object and the target, and
   the frames in between, where the insertion happens and neither label is sure, are left

@@ -45,7 +45,23 @@ class TaskSources:
 
 
 def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
-    """Load one task's extraction outputs; a missing piece raises InputError naming it."""
+    """Load one task's extraction outputs: cut-outs, image-plane tracks, success poses.
+
+    Parameters
+    ----------
+    ws : Workspace
+    spec : TaskSpec
+
+    Returns
+    -------
+    TaskSources
+
+    Raises
+    ------
+    InputError
+        A missing or malformed ``cutouts.json`` or ``trajectories.json``, or a cut-out
+        image, named with the file.
+    """
     root = ws.extraction(spec.name)
     cut_path, traj_path = root / "cutouts.json", root / "trajectories.json"
     for p in (cut_path, traj_path):

@@ -21,8 +21,8 @@ Windows are those of :func:`taskverify.models.verifier.target_window` around the
 box (the frame-0 cut-out's mask at the tracked pose), as the estimator makes them around
 the detected target. :func:`render` draws one augmented crop of a source: the window
 jittered in place and size, a near miss placed afresh, photometric and sensor noise, a
-horizontal flip. (Turning the whole crop's hue, for colour invariance, was measured and
-dropped: ``docs/experiments/verifier-hue-rotation.md``.)
+horizontal flip; not a turn of the crop's hue
+(``docs/experiments/verifier-hue-rotation.md``).
 """
 
 from __future__ import annotations

@@ -42,7 +42,29 @@ def build_generator(
     seed: int,
     backgrounds: str | os.PathLike | None = None,
 ) -> SynthGenerator:
-    """A generator over the workspace's extraction outputs (InputError if any is missing)."""
+    """A generator over the workspace's extraction outputs.
+
+    Parameters
+    ----------
+    ws : Workspace
+    specs : sequence of TaskSpec
+        The tasks whose classes the images are labelled with.
+    cfg : SynthConfig
+    seed : int
+        Image ``i`` is a function of ``(seed, i)``.
+    backgrounds : path, optional
+        A folder of the user's background images.
+
+    Returns
+    -------
+    SynthGenerator
+        Over the tasks' sources and their empty-scene captures as backgrounds.
+
+    Raises
+    ------
+    InputError
+        A task's extraction outputs or the background folder are missing or unusable.
+    """
     user = load_background_folder(backgrounds) if backgrounds else []  # checked first
     sources = [load_task_sources(ws, spec) for spec in specs]
     scene = [img for spec in specs for img in load_scene_backgrounds(ws, spec)]
@@ -74,11 +96,32 @@ def generate_dataset(
     progress: bool = False,
     extra: Iterable[tuple[str, Sample]] = (),
 ) -> dict:
-    """Write ``count`` images and ``annotations.json`` under ``out_dir``; returns stats.
+    """Write ``count`` images and ``annotations.json`` (COCO) under ``out_dir``.
 
-    ``extra``: further ``(name, Sample)`` pairs (the labelled demonstration frames, see
-    :mod:`taskverify.synth.real`), written after the composites as ``images/<name>`` with
-    ``"source": "demonstration"`` on their image entries.
+    Parameters
+    ----------
+    gen : SynthGenerator
+    out_dir : path
+        Images go to ``out_dir/images/``.
+    count : int
+        Composites: samples ``0 .. count - 1``, as ``images/<index:06d><image_ext>``.
+    workers : int
+        Processes (1: this one); the images do not depend on it.
+    image_ext : str
+        The composites' file suffix (``SynthConfig.image_format``), which picks the format.
+    progress : bool
+        Show a progress bar.
+    extra : iterable of (name, Sample)
+        Further images (the labelled demonstration frames, see :mod:`taskverify.synth.real`),
+        written after the composites as ``images/<name>`` with ``"source":
+        "demonstration"`` on their image entries.
+
+    Returns
+    -------
+    dict
+        ``images``, ``synthetic_images``, ``demonstration_images``, ``annotations``
+        (counts), ``seconds``, ``images_per_s``, ``startup_s`` and
+        ``steady_images_per_s`` (None when too few images to tell).
     """
     out_dir = Path(out_dir)
     img_dir = out_dir / "images"
@@ -235,7 +278,37 @@ def synth_stage(
     workers: int = 2,
     progress: bool = False,
 ) -> dict:
-    """The ``synth`` stage: skipped when done with the same config; returns its stats."""
+    """The ``synth`` stage: ``DIR/synth/`` from the workspace's extraction outputs.
+
+    Skipped when done with the same config, count, seed, tasks, backgrounds and
+    extraction outputs; otherwise the old dataset's marker and labels are removed first,
+    so an interrupted run never leaves old labels over new images.
+
+    Parameters
+    ----------
+    ws : Workspace
+    specs : sequence of TaskSpec
+    cfg : SynthConfig
+    seed : int
+    count : int, optional
+        Composites to write (default ``cfg.count``).
+    backgrounds : path, optional
+        A folder of the user's background images.
+    preview : int
+        Samples drawn into ``DIR/synth/preview.png`` (0: none).
+    workers : int
+    progress : bool
+
+    Returns
+    -------
+    dict
+        ``{"skipped": True}``, or :func:`generate_dataset`'s stats.
+
+    Raises
+    ------
+    InputError
+        As :func:`build_generator`.
+    """
     count = cfg.count if count is None else count
     bg_key = None if backgrounds is None else str(Path(backgrounds).resolve())
     key = config_hash(

@@ -547,3 +547,19 @@ def test_backgrounds_for_a_condition_that_ignores_them_are_refused(tmp_path, cap
             "--condition", condition, "--backgrounds", bg, names="--backgrounds",
         )  # fmt: skip
     assert not (tmp_path / "ws").exists()
+
+
+# ------------------------------------------------------------------------------ guide
+@pytest.mark.parametrize(
+    "setting", ["guide.max_step_m=-1", "guide.dk=0", "guide.object_source='nose'"]
+)
+def test_guide_with_a_bad_loop_setting_keeps_the_finished_trials(built, tmp_path, capsys, setting):
+    ws = _workspace(built, tmp_path)
+    shutil.copytree(built / "model", ws / "models")
+    trials = ws / "guidance" / "insertion" / "same.jsonl"
+    trials.parent.mkdir(parents=True)
+    trials.write_text('{"trial": 0, "mode": "closed", "config_hash": "x"}\n')
+    refused(
+        capsys, ws, "guide", ws, "--set", setting, "--trials", "1", "--task", "insertion",
+        "--condition", "same", names=setting.split("=")[0],
+    )  # fmt: skip

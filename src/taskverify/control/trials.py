@@ -210,6 +210,32 @@ def estimator_error(records, truth: list[list[float]]) -> float | None:
     return round(float(np.median(errs)), 6) if errs else None
 
 
+def check_guide_config(guide) -> None:
+    """Refuse settings of the loop that it would refuse only once running: the safety
+    limits, the phase step and the object source, named as ``guide.<field>``.
+
+    Raises
+    ------
+    InputError
+    """
+    from taskverify.control.controller import OBJECT_SOURCES
+    from taskverify.control.safety import SafetyLimits
+
+    try:
+        SafetyLimits.from_config(guide)
+    except InputError as exc:
+        field = exc.field if exc.field else "workspace_min"
+        raise InputError("--set", exc.problem, f"guide.{field}") from exc
+    if not 0.0 < guide.dk <= 1.0:
+        raise InputError("--set", f"must be in (0, 1], got {guide.dk}", "guide.dk")
+    if guide.object_source not in OBJECT_SOURCES:
+        raise InputError(
+            "--set",
+            f"must be one of {OBJECT_SOURCES}, got {guide.object_source!r}",
+            "guide.object_source",
+        )
+
+
 # ------------------------------------------------------------------------------ files
 def read_trials(path: Path) -> list[dict[str, Any]]:
     """The parsable trial lines of a ``.jsonl`` file (a partial last line is skipped)."""
@@ -390,6 +416,7 @@ def run_guidance(
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     cfg = cfg or Config()
+    check_guide_config(cfg.guide)  # before any trial file is touched
     if oracle and not ws.manifest_path.exists():
         ws.create(profile=cfg.profile_name, seed=cfg.seed)  # the oracle needs no recordings
     ws.check()

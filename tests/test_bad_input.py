@@ -443,11 +443,30 @@ def test_evaluate_then_report_with_a_good_untrained_model(built, tmp_path, capsy
     assert json.loads((ws / "evaluation" / "metrics.json").read_text())["success_f1"]
 
 
-@pytest.mark.parametrize("what", ["missing", "not_an_object", "bad_predictions", "escape"])
+@pytest.mark.parametrize(
+    "what",
+    [
+        "missing",
+        "not_an_object",
+        "bad_predictions",
+        "escape",
+        "box",
+        "score",
+        "huge_frame",
+        "frame_past_the_episode",
+        "guidance",
+        "guidance_rate",
+        "f1",
+        "timing",
+    ],
+)
 def test_report_bad_input(built, tmp_path, capsys, what):
     ws = _workspace(built, tmp_path)
     ev = ws / "evaluation"
     write_json(ev / "metrics.json", {"success_f1": {"insertion": {"all": 0.5}}})
+    # an earlier report is there: a refused report must leave it whole
+    write_json(ws / "report" / "report.md", {"earlier": True})
+    (ws / "report" / "index.html").write_text("<html>earlier</html>")
     names = "metrics.json"
     pred = {
         "episode": "recordings/insertion/eval/ep-00",
@@ -467,6 +486,30 @@ def test_report_bad_input(built, tmp_path, capsys, what):
     elif what == "escape":
         write_json(ev / "predictions.json", [pred | {"episode": "../../elsewhere"}])
         names = "predictions.json"
+    elif what in ("box", "score"):
+        det = {"label": "object", "score": 0.9, "box": [1, 2, 10, 12]}
+        det[what] = "abc"
+        write_json(ev / "predictions.json", [pred | {"detections": {"base": [det]}}])
+        names = f"detections.base[0].{what}"
+    elif what == "huge_frame":
+        write_json(ev / "predictions.json", [pred | {"frame": 10**12}])
+        names = "[0].frame"
+    elif what == "frame_past_the_episode":
+        write_json(ev / "predictions.json", [pred | {"frame": 5}])
+        names = "predictions.json"
+    elif what == "guidance":
+        write_json(ev / "metrics.json", {"success_f1": {}, "guidance": "lots"})
+        names = "guidance"
+    elif what == "guidance_rate":
+        g = {"insertion": {"same": {"trials": 5, "successes": 5, "rate": "all"}}}
+        write_json(ev / "metrics.json", {"success_f1": {}, "guidance": g})
+        names = "guidance.insertion.same.rate"
+    elif what == "f1":
+        write_json(ev / "metrics.json", {"success_f1": {"insertion": {"all": "high"}}})
+        names = "success_f1.insertion.all"
+    elif what == "timing":
+        write_json(ev / "metrics.json", {"success_f1": {}, "timing_s": {"train": [1]}})
+        names = "timing_s.train"
     refused(capsys, ws, "report", ws, names=names)
 
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import html
 import math
+import os
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -182,9 +184,7 @@ def worst_verdicts(
     rows = []
     for kind, picks in (("false success", false_ok), ("false refusal", false_no)):
         for p in picks:
-            ep = Episode.load(
-                safe_relpath(ws.root, p["episode"], ws.evaluation / "predictions.json")
-            )
+            ep = _episode_of(ws, p)
             truth = ep.truth(p["frame"])
             row = np.hstack([overlay(ep.image(p["frame"], c), p, c, truth) for c in ep.cameras])
             text = (
@@ -274,9 +274,7 @@ def overlay_figure(
         ]
         step = max(1, len(cand) // max(1, per_split))
         for p in cand[::step][:per_split]:
-            ep = Episode.load(
-                safe_relpath(ws.root, p["episode"], ws.evaluation / "predictions.json")
-            )
+            ep = _episode_of(ws, p)
             truth = ep.truth(p["frame"])
             rows.append(
                 np.hstack([overlay(ep.image(p["frame"], c), p, c, truth) for c in ep.cameras])
@@ -479,17 +477,105 @@ def trial_strip(ws: Workspace, task: str, n: int = 6) -> tuple[str, np.ndarray] 
     return folder.name, np.vstack(rows)
 
 
+def _episode_of(ws: Workspace, p: dict[str, Any]) -> Episode:
+    """The evaluation episode a prediction names, its frame index checked against it."""
+    path = ws.evaluation / "predictions.json"
+    ep = Episode.load(safe_relpath(ws.root, p["episode"], path))
+    if p["frame"] >= len(ep):
+        raise InputError(
+            path, f"frame {p['frame']} of an episode of {len(ep)} frames ({p['episode']})"
+        )
+    return ep
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _check_predictions(predictions: Any, path: Path) -> None:
     """``predictions.json`` as ``evaluate`` writes it: a list of objects with the keys the
-    report reads (InputError naming the entry otherwise)."""
+    report reads, detections with a label, a score and a box of four numbers, poses of
+    three (InputError naming the entry otherwise)."""
     if not isinstance(predictions, list):
         raise InputError(path, "expected a list of predictions")
     for i, p in enumerate(predictions):
         if not isinstance(p, dict):
             raise InputError(path, "expected an object", f"[{i}]")
         for key, kind in _PREDICTION_KEYS.items():
-            if not isinstance(p.get(key), kind):
+            v = p.get(key)
+            if not isinstance(v, kind) or (kind is int and isinstance(v, bool)):
                 raise InputError(path, f"missing or not a {kind.__name__}", f"[{i}].{key}")
+        if not 0 <= p["frame"] < 10**7:
+            raise InputError(path, f"not a frame index: {p['frame']}", f"[{i}].frame")
+        prob = p.get("success_probability")
+        if prob is not None and not _is_number(prob):
+            raise InputError(path, "not a number", f"[{i}].success_probability")
+        dets = p.get("detections", {})
+        if not isinstance(dets, dict):
+            raise InputError(path, "expected camera -> list", f"[{i}].detections")
+        for cam, items in dets.items():
+            where = f"[{i}].detections.{cam}"
+            if not isinstance(items, list):
+                raise InputError(path, "expected a list", where)
+            for j, d in enumerate(items):
+                w = f"{where}[{j}]"
+                if not isinstance(d, dict) or not isinstance(d.get("label"), str):
+                    raise InputError(path, "expected an object with a label", w)
+                if not _is_number(d.get("score")):
+                    raise InputError(path, "score is not a number", f"{w}.score")
+                box = d.get("box")
+                if not (isinstance(box, list) and len(box) == 4 and all(map(_is_number, box))):
+                    raise InputError(path, f"expected 4 numbers, got {box!r}", f"{w}.box")
+                if max(abs(v) for v in box) > 1e6:
+                    raise InputError(path, f"box out of any image: {box}", f"{w}.box")
+                pose = d.get("pose")
+                if pose is not None and not (
+                    isinstance(pose, dict)
+                    and all(_is_number(pose.get(k)) and abs(pose[k]) < 1e6 for k in "xy")
+                    and _is_number(pose.get("theta"))
+                ):
+                    raise InputError(path, "expected finite x, y, theta", f"{w}.pose")
+
+
+def _check_metrics(metrics: dict[str, Any], path: Path) -> None:
+    """The parts of ``metrics.json`` the report's tables read have the shapes evaluate and
+    guide write (InputError naming the key otherwise)."""
+
+    def nested(value: Any, depth: int, where: str) -> None:
+        # ``depth`` levels of objects, then numbers (or null)
+        if depth == 0:
+            if value is not None and not _is_number(value):
+                raise InputError(path, f"expected a number, got {value!r}", where)
+            return
+        if not isinstance(value, dict):
+            raise InputError(path, "expected an object", where)
+        for k, v in value.items():
+            if depth == 1 and isinstance(v, (str, bool, list)) and k in ("source",):
+                continue
+            nested(v, depth - 1, f"{where}.{k}")
+
+    for key, depth in (
+        ("success_f1", 2),
+        ("position_error_px", 3),
+        ("orientation_error_rad", 2),
+        ("timing_s", 1),
+    ):
+        if key in metrics:
+            nested(metrics[key], depth, key)
+    for key in ("guidance", "evaluation_details", "by_success_source"):
+        value = metrics.get(key, {})
+        if not isinstance(value, dict) or not all(
+            isinstance(v, dict) and all(isinstance(x, dict) for x in v.values())
+            for v in value.values()
+        ):
+            raise InputError(path, "expected task -> condition or split -> object", key)
+    for task, conds in metrics.get("guidance", {}).items():
+        for cond, g in conds.items():
+            for k in ("rate", "open_loop_rate", "mean_steps", "trials", "successes"):
+                if g.get(k) is not None and not _is_number(g[k]):
+                    raise InputError(
+                        path, f"expected a number, got {g[k]!r}", f"guidance.{task}.{cond}.{k}"
+                    )
 
 
 def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
@@ -500,11 +586,38 @@ def write_report(ws: Workspace, tasks: Sequence[str] | None = None) -> Path:
     if not isinstance(metrics, dict) or not isinstance(metrics.get("success_f1", {}), dict):
         raise InputError(ws.metrics_json, "not a metrics file (expected an object)")
     tasks = list(tasks or metrics.get("success_f1", {}).keys())
+    _check_metrics(metrics, ws.metrics_json)
     pred_path = ws.evaluation / "predictions.json"
     predictions = read_json(pred_path) if pred_path.is_file() else []
     _check_predictions(predictions, pred_path)
-    out = ws.report
-    out.mkdir(parents=True, exist_ok=True)
+    # Written into a folder beside the report and swapped in when complete, so that a
+    # report that fails part-way leaves the previous one whole.
+    out = ws.root / ".report.partial"
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    try:
+        html_path = _write_report_into(ws, out, metrics, predictions, tasks)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    old = ws.root / ".report.old"
+    if old.exists():
+        shutil.rmtree(old)
+    if ws.report.exists():
+        os.replace(ws.report, old)
+    os.replace(out, ws.report)
+    shutil.rmtree(old, ignore_errors=True)
+    return ws.report / html_path.name
+
+
+def _write_report_into(
+    ws: Workspace,
+    out: Path,
+    metrics: dict[str, Any],
+    predictions: list[dict[str, Any]],
+    tasks: list[str],
+) -> Path:
     figures: list[tuple[str, str]] = []
 
     def figure(img: np.ndarray | None, name: str, caption: str) -> None:

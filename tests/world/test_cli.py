@@ -63,3 +63,21 @@ def test_negative_episode_count(tmp_path, capsys):
     rc, err = _run(capsys, tmp_path / "ws", "--task", "insertion", "--episodes", "-1")
     assert rc == 2 and "--episodes" in err
     assert not (tmp_path / "ws").exists()
+
+
+def test_the_simulator_prints_nothing_of_its_own():
+    # PyBullet's C code prints a banner on import and on connecting; a verb's stderr must
+    # stay the promised one line and its stdout the verb's own output
+    import subprocess
+    import sys
+
+    code = (
+        "from taskverify.tasks import load_task\n"
+        "from taskverify.world.sim import PyBulletWorld\n"
+        "with PyBulletWorld(load_task('insertion')) as w:\n"
+        "    print('rendered', len(w.render()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "rendered 2\n"
+    assert out.stderr == ""

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 import tempfile
 import zlib
 from dataclasses import dataclass, field
@@ -183,6 +184,27 @@ class _InstanceBodies:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+@contextlib.contextmanager
+def native_output_silenced():
+    """Point the process's stdout and stderr (file descriptors 1 and 2) at ``/dev/null``
+    while the block runs: PyBullet's C code prints a banner on import and on connecting,
+    which would break the promise of one line on stderr (and clean stdout for ``assess``
+    and the JSON a verb prints). Python-level output is flushed first."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
+
+
 class PyBulletWorld:
     """The simulated world (implements :class:`~taskverify.world.protocols.World`).
 
@@ -213,12 +235,13 @@ class PyBulletWorld:
         image_size: tuple[int, int] | None = None,
         shadows: bool = True,
     ):
-        import pybullet as p
-        import pybullet_data
-        from pybullet_utils import bullet_client
+        with native_output_silenced():  # PyBullet's banner: "pybullet build time", argv[0]
+            import pybullet as p
+            import pybullet_data
+            from pybullet_utils import bullet_client
 
+            self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         self.spec = spec
-        self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         self.client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self._p = p
         self._textures: dict[str, int] = {}

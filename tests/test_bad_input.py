@@ -606,3 +606,39 @@ def test_guide_with_a_bad_loop_setting_keeps_the_finished_trials(built, tmp_path
         capsys, ws, "guide", ws, "--set", setting, "--trials", "1", "--task", "insertion",
         "--condition", "same", names=setting.split("=")[0],
     )  # fmt: skip
+
+
+# ------------------------------------------------------------------------------ validate
+@pytest.mark.parametrize(
+    "what", ["truncated_manifest", "wrong_size_frame", "missing_frame", "coco"]
+)
+def test_validate_reads_a_workspace_as_deeply_as_the_stages(built, tmp_path, capsys, what):
+    ws = _workspace(built, tmp_path)
+    ep = ws / "recordings" / "insertion" / "eval" / "ep-00"
+    doc = json.loads((ep / "episode.json").read_text())
+    frame = ep / doc["frames"][1]["images"]["side"]
+    if what == "truncated_manifest":
+        (ep / "episode.json").write_text(json.dumps(doc)[:-40])
+        names = "episode.json"
+    elif what == "wrong_size_frame":
+        write_image(frame, np.zeros((H + 2, W, 3), np.uint8))
+        names = frame.name
+    elif what == "missing_frame":
+        frame.unlink()
+        names = frame.name
+    else:
+        (ws / "synth").mkdir()
+        (ws / "synth" / "annotations.json").write_text('{"images": [')
+        names = "annotations.json"
+    refused(capsys, ws, "validate", ws, names=names)
+
+
+def test_validate_passes_a_sound_workspace_and_counts_an_unfinished_episode(
+    built, tmp_path, capsys
+):
+    ws = _workspace(built, tmp_path)
+    (ws / "recordings" / "insertion" / "eval" / "ep-01" / "base").mkdir(parents=True)
+    rc = main(["validate", str(ws)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "2 episodes, 4 frames" in out and "1 unfinished" in out

@@ -157,6 +157,24 @@ def test_coco_truncated_and_bad_fields(tmp_path):
         write_coco(p, images, anns, cats)
 
 
+def test_coco_duplicate_ids_are_refused(tmp_path):
+    import json
+
+    p = tmp_path / "annotations.json"
+    write_coco(p, *coco_doc())
+    doc = json.loads(p.read_text())
+    doc["images"].append(dict(doc["images"][0], file_name="other.png"))
+    p.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"images\[1\].id: image id 1 appears twice"):
+        read_coco(p)
+    doc = json.loads(p.read_text())
+    doc["images"].pop()
+    doc["categories"].append(dict(doc["categories"][0], name="hole"))
+    p.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"categories\[1\].id"):
+        read_coco(p)
+
+
 def test_workspace_done_markers(tmp_path):
     ws = Workspace(tmp_path / "ws")
     ws.create(profile="quick", seed=0)

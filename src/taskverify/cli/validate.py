@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from taskverify.dataset import Episode, Workspace, read_cameras, read_coco, read_json
+from taskverify.dataset import Episode, read_cameras, read_coco, read_json
 from taskverify.errors import InputError
 from taskverify.tasks import load_task
 
@@ -37,8 +37,13 @@ def validate_path(path: Path) -> str:
             ep = Episode.load(path)
             return f"episode {ep.task}/{ep.instance} ({ep.kind}), {len(ep)} frames"
         if (path / "workspace.json").is_file():
-            Workspace(path).check()
-            return "workspace"
+            from taskverify.dataset.check import check_workspace
+            from taskverify.world.shapes import check_buildable
+
+            result = check_workspace(path)
+            for spec in sorted((path / "models" / "tasks").glob("*.toml")):
+                check_buildable(load_task(spec))
+            return result.summary()
         raise InputError(
             path, "folder is neither an episode nor a workspace (no episode.json or workspace.json)"
         )

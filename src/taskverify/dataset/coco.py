@@ -87,6 +87,8 @@ def validate_coco(doc: Any, path: str | os.PathLike) -> None:
             or not isinstance(c.get("name"), str)
         ):
             raise InputError(path, 'expected {"id": int, "name": str}', f"categories[{i}]")
+        if c["id"] in cat_ids:
+            raise InputError(path, f"category id {c['id']} appears twice", f"categories[{i}].id")
         cat_ids.add(c["id"])
     img_ids = set()
     for i, im in enumerate(doc["images"]):
@@ -101,6 +103,8 @@ def validate_coco(doc: Any, path: str | os.PathLike) -> None:
         ):
             if not ok:
                 raise InputError(path, f"missing or invalid: {im.get(key)!r}", f"{where}.{key}")
+        if im["id"] in img_ids:  # every annotation of that id would join both images
+            raise InputError(path, f"image id {im['id']} appears twice", f"{where}.id")
         img_ids.add(im["id"])
     for i, a in enumerate(doc["annotations"]):
         where = f"annotations[{i}]"

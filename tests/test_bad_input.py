@@ -411,7 +411,9 @@ def test_train_bad_input_keeps_the_old_model(built, tmp_path, capsys, what, name
 
 
 # ------------------------------------------------------------------------------ evaluate etc.
-@pytest.mark.parametrize("what", ["no_model", "other_task", "bad_metrics", "bad_truth"])
+@pytest.mark.parametrize(
+    "what", ["no_model", "other_task", "bad_metrics", "bad_truth", "wrong_size_frame"]
+)
 def test_evaluate_bad_input(built, tmp_path, capsys, what):
     ws = _workspace(built, tmp_path)
     shutil.copytree(built / "model", ws / "models")
@@ -431,6 +433,11 @@ def test_evaluate_bad_input(built, tmp_path, capsys, what):
         doc["frames"][1]["truth"] = {"success": "maybe"}
         p.write_text(json.dumps(doc))
         names, says = "episode.json", "success"
+    elif what == "wrong_size_frame":
+        frame = ws / "recordings/insertion/eval/ep-00/side/000001.png"
+        assert frame.is_file()
+        write_image(frame, np.zeros((H, W + 8, 3), np.uint8))
+        names, says = "000001.png", f"expected {W} x {H}"
     refused(capsys, ws, "evaluate", ws, "--task", task, names=names, says=says)
 
 

@@ -97,13 +97,18 @@ class Episode:
     def __len__(self) -> int:
         return len(self.frames)
 
-    def image(self, index: int, camera: str) -> np.ndarray:
-        """RGB frame ``index`` of ``camera``, (H, W, 3) uint8."""
+    def image(self, index: int, camera: str, size: tuple[int, int] | None = None) -> np.ndarray:
+        """RGB frame ``index`` of ``camera``, (H, W, 3) uint8; with ``size`` = (width,
+        height), a frame of another size is an InputError naming its file."""
         rel = self.frames[index]["images"][camera]
-        return read_image(safe_relpath(self.root, rel, self.path))
+        return read_image(safe_relpath(self.root, rel, self.path), size=size)
 
-    def images(self, index: int) -> dict[str, np.ndarray]:
-        return {c: self.image(index, c) for c in self.cameras}
+    def images(
+        self, index: int, sizes: dict[str, tuple[int, int]] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Frame ``index`` of every camera; ``sizes`` maps camera -> (width, height)."""
+        sizes = sizes or {}
+        return {c: self.image(index, c, sizes.get(c)) for c in self.cameras}
 
     def mask(self, index: int, camera: str) -> np.ndarray | None:
         """Label mask (H, W) uint8 of frame ``index``, or None when not recorded."""

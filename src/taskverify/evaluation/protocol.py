@@ -212,6 +212,8 @@ def _evaluate_one(est, ws: Workspace, specs, episodes, progress: bool):
             it = tqdm(it, desc=f"evaluate {spec.name}", unit="frame")
         if hasattr(est, "reset"):
             est.reset()
+        # frames of another size than their camera's are refused by name, not by assess
+        sizes = {c: cam.size for c, cam in getattr(est, "cameras", {}).get(spec.name, {}).items()}
         for ep, i in it:
             truth = ep.truth(i)
             if truth is None:
@@ -219,7 +221,7 @@ def _evaluate_one(est, ws: Workspace, specs, episodes, progress: bool):
                     ep.path, "evaluation frames need ground truth", f"frames[{i}].truth"
                 )
             _check_truth(truth, ep.path, f"frames[{i}].truth")
-            status = est.assess(ep.images(i), task=spec.name)
+            status = est.assess(ep.images(i, sizes), task=spec.name)
             seg = segments[id(ep)]
             ev.process(spec.name, ep.split, truth, status, seg[i] if seg else None)
             predictions.append(

@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -53,7 +54,7 @@ def test_class_names_follow_the_task_field_and_unknown_classes_are_named(tmp_pat
         c.pop("supercategory")  # the annotation's task field alone must do
     path = tmp_path / "coco.json"
     write_coco(path, doc["images"], doc["annotations"], doc["categories"])
-    (tmp_path / "images").symlink_to(toy_coco.parent / "images")
+    shutil.copytree(toy_coco.parent / "images", tmp_path / "images")  # a link would be refused
     assert CocoSamples(path).class_names == TOY_CLASS_NAMES
     with pytest.raises(
         InputError,

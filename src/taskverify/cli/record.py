@@ -23,7 +23,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--episodes",
-        type=int_in(1, 1000),
+        type=int_in(0, 1000),
         metavar="N",
         default=None,
         help="evaluation episodes per instance (default: the profile's)",

@@ -649,3 +649,22 @@ def test_validate_passes_a_sound_workspace_and_counts_an_unfinished_episode(
     out = capsys.readouterr().out
     assert rc == 0
     assert "2 episodes, 4 frames" in out and "1 unfinished" in out
+
+
+@pytest.mark.parametrize(
+    "verb, setting",
+    [
+        ("train", "status.success_threshold=5"),
+        ("train", "train.threads=99999999999999999999"),
+        ("record", "record.image_format='.gif'"),
+        ("synth", "synth.image_format='jpg'"),
+        ("guide", "guide.max_step_m=-1"),
+    ],
+)
+def test_a_setting_out_of_range_is_refused_before_anything_is_written(
+    built, tmp_path, capsys, verb, setting
+):
+    ws = _workspace(built, tmp_path)
+    shutil.copytree(built / "model", ws / "models")  # a model from an earlier run
+    extra = ["--task", "insertion"] if verb == "record" else []
+    refused(capsys, ws, verb, ws, *extra, "--set", setting, names=setting.split("=")[0])

@@ -49,6 +49,16 @@ def test_toml_and_cli_overrides(tmp_path):
         ({"synth.occlusion_probability": 1.5}, "from 0 to 1"),
         ({"synth.success_fraction": -0.1}, "from 0 to 1"),
         ({"extract.reseed_fraction": 2}, "from 0 to 1"),
+        ({"train.threads": 99999999999999999999}, "from 0 to 1024"),
+        ({"synth.count": 10**12}, "integer from 1 to"),
+        ({"guide.max_step_m": -1}, "from 0.0 to"),
+        ({"guide.search_radius_m": 1e300}, "from 0.0 to"),
+        ({"status.success_threshold": 5}, "from 0.0 to 1, got 5"),
+        ({"guide.dk": 0.0}, "from 1e-06 to 1, got 0.0"),
+        ({"record.image_format": ".gif"}, "one of"),
+        ({"record.image_format": "jpg"}, "one of"),
+        ({"train.optimizer": "lbfgs"}, "one of"),
+        ({"train.device": "foo"}, "auto, cpu, cuda"),
     ],
 )
 def test_bad_overrides(overrides, match):
@@ -63,3 +73,26 @@ def test_bad_toml_names_file(tmp_path):
         Config.from_toml(p)
     with pytest.raises(InputError, match="SECTION.FIELD=VALUE"):
         parse_set_options(["novalue"])
+
+
+def test_every_value_of_both_profiles_passes_the_checks():
+    # the checks must refuse typos, never a profile's own settings
+    import dataclasses
+
+    for name in ("quick", "paper"):
+        cfg = Config.profile(name)
+        values = {
+            f"{sec.name}.{f.name}": getattr(getattr(cfg, sec.name), f.name)
+            for sec in dataclasses.fields(cfg)
+            if dataclasses.is_dataclass(getattr(cfg, sec.name))
+            for f in dataclasses.fields(getattr(cfg, sec.name))
+        }
+        values = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+        assert cfg.with_overrides(values) == cfg
+
+
+def test_toml_nested_too_deeply_names_the_file(tmp_path):
+    p = tmp_path / "deep.toml"
+    p.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(InputError, match="deep.toml: TOML nested too deeply"):
+        Config.from_toml(p)

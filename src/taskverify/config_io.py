@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import tomllib
 import typing
 from pathlib import Path
@@ -26,9 +27,33 @@ STR_CHOICES = {
     "labelled_centre": ("hull", "mask"),
     "target_point": ("regression", "box"),
     "success_source": ("verifier", "detector"),
+    "image_format": (".jpg", ".png"),
+    "condition": ("same", "background", "novel", "camera"),
+    "detector_backbone": ("small", "zf"),
+    "regressor_backbone": ("small", "alexnet"),
+    "detector_roi_pool": ("align", "pool"),
+    "optimizer": ("sgd", "adamw"),
 }
+DEVICE = re.compile(r"auto|cpu|cuda(:\d+)?")  # whether the machine has it: at train time
 UNIT_SUFFIXES = ("_probability", "_fraction")
-NUMBER_RANGE = {"verifier_context": (1.0, 10.0), "verifier_lr": (1e-8, 1.0)}
+# Every other number is a non-negative size, rate or tolerance, at most FLOAT_MAX.
+FLOAT_MAX = 1e9
+NUMBER_RANGE = {
+    "verifier_context": (1.0, 10.0),
+    "verifier_lr": (1e-8, 1.0),
+    "success_threshold": (0.0, 1.0),
+    "detection_threshold": (0.0, 1.0),
+    "lost_score": (0.0, 1.0),
+    "cutout_min_score": (0.0, 1.0),
+    "momentum": (0.0, 1.0),
+    "dk": (1e-6, 1.0),
+    "min_success_phase": (0.0, 1.0),
+    "align_phase": (0.0, 1.0),
+}
+# Integers are counts: at most INT_MAX (a typo of many digits is refused, not run), and
+# where a machine limit applies, less.
+INT_MAX = 10**9
+INT_MAXIMUM = {"threads": 1024, "workers": 64}
 _AT_LEAST_ONE = (
     "width height count detector_min_size detector_max_size detector_batch detector_head_dim"
     " detector_roi_size detector_rois_per_image detector_rpn_pre_nms detector_rpn_post_nms"
@@ -61,6 +86,8 @@ def read_toml(cls, path: str | os.PathLike, profile: str | None, seed: int | Non
         raise InputError(path, "config file not found") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(path, f"not valid TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise InputError(path, "TOML nested too deeply") from exc
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
     try:
@@ -97,14 +124,16 @@ def apply_overrides(cfg, overrides: dict[str, Any]):
         value = _coerce(value, hint, dotted)
         if name in STR_CHOICES and value not in STR_CHOICES[name]:
             raise InputError(None, f"expected one of {STR_CHOICES[name]}, got {value!r}", dotted)
-        low = INT_MINIMUM.get(name, 0)
-        if hint is int and value < low:
-            raise InputError(None, f"expected an integer >= {low}, got {value}", dotted)
+        if name == "device" and not DEVICE.fullmatch(value):
+            raise InputError(None, f"expected auto, cpu, cuda or cuda:N, got {value!r}", dotted)
+        low, high = INT_MINIMUM.get(name, 0), INT_MAXIMUM.get(name, INT_MAX)
+        if hint is int and not low <= value <= high:
+            raise InputError(None, f"expected an integer from {low} to {high}, got {value}", dotted)
         if name.endswith(UNIT_SUFFIXES) and not 0.0 <= value <= 1.0:
             raise InputError(None, f"expected a number from 0 to 1, got {value}", dotted)
-        lo, hi = NUMBER_RANGE.get(name, (0.0, 0.0))
-        if name in NUMBER_RANGE and not lo <= value <= hi:
-            raise InputError(None, f"expected a number from {lo} to {hi}, got {value}", dotted)
+        lo, hi = NUMBER_RANGE.get(name, (0.0, FLOAT_MAX))
+        if hint is float and not lo <= value <= hi:
+            raise InputError(None, f"expected a number from {lo} to {hi:g}, got {value}", dotted)
         if name == "verifier_widths" and not (
             len(value) == 4 and all(isinstance(w, int) and 1 <= w <= 1024 for w in value)
         ):

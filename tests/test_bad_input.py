@@ -363,12 +363,34 @@ def _extracted(built, tmp_path) -> Path:
         ("not_an_object", "trajectories.json", "expected"),
         ("count", "--count", "must be in [1,"),
         ("backgrounds", "bg", "no images"),
+        ("episode_outside", "demos[0].episode", "stay inside"),
+        ("huge_centre", "[0].center", "not a pixel position"),
+        ("huge_track", "trajectories.json", "pixel position"),
     ],
 )
 def test_synth_bad_input_keeps_the_old_dataset(built, tmp_path, capsys, what, names, says):
     ws = _extracted(built, tmp_path)
     ext = ws / "extraction" / "insertion"
     extra = []
+    view = {"x": 10.0, "y": 12.0, "theta": 0.0, "scale": 1.0}
+    demo = {
+        "instance": "red_square_peg",
+        "episode": "recordings/insertion/demo/ep-00",
+        "frames": [{"index": 0, "phase": 0.0, "views": {"base": {"object": view, "target": view}}}],
+    }
+    cut = {
+        "role": "object", "camera": "base", "instance": "red_square_peg",
+        "file": "cutouts/a.png", "center": [5.0, 5.0], "theta": 0.0,
+    }  # fmt: skip
+    if what == "episode_outside":
+        write_json(ext / "trajectories.json", {"demos": [demo | {"episode": "../../outside"}]})
+    elif what == "huge_centre":
+        write_json(ext / "trajectories.json", {"demos": [demo]})
+        write_json(ext / "cutouts.json", [cut | {"center": [1e300, 1e300]}])
+    elif what == "huge_track":
+        big = view | {"x": 1e300}
+        frames = [{"index": 0, "phase": 0.0, "views": {"base": {"object": big, "target": view}}}]
+        write_json(ext / "trajectories.json", {"demos": [demo | {"frames": frames}]})
     if what == "no_extraction":
         shutil.rmtree(ws / "extraction")
     elif what == "truncated":

@@ -14,11 +14,21 @@ from pathlib import Path
 
 import numpy as np
 
-from taskverify.dataset import Workspace, find_episodes, read_image, read_json, safe_relpath
+from taskverify.dataset import (
+    Episode,
+    Workspace,
+    find_episodes,
+    read_image,
+    read_json,
+    safe_relpath,
+)
 from taskverify.errors import InputError
 from taskverify.synth.compose import Cutout
 from taskverify.tasks import TaskSpec
 from taskverify.types import is_finite_number
+
+# Positions in a manifest further than this from any image (pixels) are not positions.
+MAX_PIXEL = 1e5
 
 
 @dataclass
@@ -73,6 +83,18 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
             )
     traj = read_json(traj_path)
     _check_trajectories(traj, traj_path)
+    learned_names = {i.name for i in spec.instances_in("learned")}
+    for key in ("demos", "success"):  # the episodes synthesis will read, checked first
+        entries = traj.get(key, [])
+        for i, entry in enumerate(entries if isinstance(entries, list) else []):
+            if isinstance(entry, dict) and entry.get("instance") in learned_names:
+                rel = entry.get("episode", "")
+                try:
+                    Episode.load(safe_relpath(ws.root, rel, traj_path))
+                except InputError as exc:
+                    if str(exc.path) == str(traj_path):
+                        raise InputError(traj_path, exc.problem, f"{key}[{i}].episode") from exc
+                    raise
     src = TaskSources(spec=spec, cameras=list(traj.get("cameras", [])))
     obj_rows: dict[str, list] = defaultdict(list)
     tgt_rows: dict[str, list] = defaultdict(list)
@@ -133,6 +155,10 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
             theta = float(entry["theta"])
         except (KeyError, TypeError, IndexError, ValueError) as exc:
             raise InputError(cut_path, f"bad cut-out entry: {exc}", where) from exc
+        if not all(is_finite_number(v) and abs(v) <= MAX_PIXEL for v in center):
+            raise InputError(cut_path, f"not a pixel position: {list(center)}", f"{where}.center")
+        if not is_finite_number(theta):
+            raise InputError(cut_path, f"not an angle: {theta}", f"{where}.theta")
         if inst not in learned:
             continue  # novel instances are held out of training
         rgba = read_image_rgba(path)
@@ -188,10 +214,10 @@ def _check_trajectories(traj, path) -> None:
         if v.get("lost", False):
             return
         for k in keys:
-            if k in v and not is_finite_number(v[k]):
-                fail(f"{where}.{k}", f"expected a finite number, got {v[k]!r}")
-        if "scale" in v and not is_finite_number(v["scale"]):
-            fail(f"{where}.scale", "expected a finite number")
+            if k in v and not (is_finite_number(v[k]) and abs(v[k]) <= MAX_PIXEL):
+                fail(f"{where}.{k}", f"expected a pixel position or angle, got {v[k]!r}")
+        if "scale" in v and not (is_finite_number(v["scale"]) and 0 < v["scale"] <= 100):
+            fail(f"{where}.scale", f"expected a scale in (0, 100], got {v['scale']!r}")
 
     if not isinstance(traj, dict):
         fail(None, "expected a JSON object (the extraction's trajectories)")

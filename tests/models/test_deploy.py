@@ -94,6 +94,42 @@ def test_broken_graph_is_an_input_error(tmp_path):
         TaskStatusEstimator.load(root, backend="onnx")
 
 
+@pytest.mark.parametrize("names", ["other", "same"])
+def test_a_foreign_graph_is_an_input_error(tmp_path, names):
+    # a valid ONNX graph that is not the export: refused at load by its inputs and outputs,
+    # or, with the same names but another computation, when it runs
+    import onnx
+    from onnx import TensorProto, helper
+
+    root = tmp_path / "model"
+    write_untrained_model(root, ("insertion",))
+    export_onnx(root)
+    if names == "other":
+        x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])
+        y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])
+        graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g", [x], [y])
+    else:  # the detector's names, but every output the image itself
+        image = helper.make_tensor_value_info("image", TensorProto.FLOAT, [3, None, None])
+        outs = [
+            helper.make_tensor_value_info(n, TensorProto.FLOAT, None)
+            for n in ("boxes", "labels", "scores")
+        ]
+        nodes = [
+            helper.make_node("Identity", ["image"], [n]) for n in ("boxes", "labels", "scores")
+        ]
+        graph = helper.make_graph(nodes, "g", [image], outs)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.save(model, str(root / "onnx" / "detector.onnx"))
+    if names == "other":
+        with pytest.raises(InputError, match=r"detector\.onnx: not a graph taskverify exported"):
+            load_onnx(root)
+    else:
+        det, _ = load_onnx(root)
+        with pytest.raises(InputError, match=r"detector\.onnx"):
+            det(frames(n=1, w=40, h=32))
+
+
 def test_interrupted_export_leaves_no_loadable_graph(tmp_path, monkeypatch):
     import torch
 

@@ -250,6 +250,13 @@ def has_current_export(model_dir: str | os.PathLike) -> bool:
     return current_export(model_dir) is not None
 
 
+# Input and output names of the graphs :func:`export_onnx` writes, per file name.
+GRAPH_SIGNATURES = {
+    DETECTOR_FILE: (["image"], ["boxes", "labels", "scores"]),
+    REGRESSOR_FILE: (["image", "boxes", "labels"], ["raw"]),
+}
+
+
 def _session(path: Path, threads: int | None):
     ort = _require_onnxruntime("the onnx backend")
     if not path.is_file():
@@ -262,9 +269,33 @@ def _session(path: Path, threads: int | None):
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime's own error types
         raise InputError(path, f"cannot load the ONNX graph ({error_line(exc)[:200]})") from exc
+    inputs = [i.name for i in session.get_inputs()]
+    outputs = [o.name for o in session.get_outputs()]
+    want = GRAPH_SIGNATURES.get(path.name)
+    if want is not None and (inputs, outputs) != want:
+        raise InputError(
+            path,
+            f"not a graph taskverify exported: inputs {inputs}, outputs {outputs} "
+            f"(expected {want[0]}, {want[1]}); run `taskverify export MODEL_DIR --onnx`",
+        )
+    return _Checked(session, path)
+
+
+class _Checked:
+    """An onnxruntime session whose failures while running (a graph that loads but does
+    not compute what its names promise) are InputErrors naming its file."""
+
+    def __init__(self, session, path: Path):
+        self.session, self.path = session, path
+
+    def run(self, outputs, feeds):
+        try:
+            return self.session.run(outputs, feeds)
+        except Exception as exc:  # onnxruntime's own error types
+            raise InputError(self.path, f"the ONNX graph failed ({error_line(exc)[:200]})") from exc
 
 
 class OnnxDetector:
@@ -284,6 +315,13 @@ class OnnxDetector:
             im = check_image(im, f"images[{i}]")
             x = np.ascontiguousarray(im.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
             boxes, labels, scores = self.session.run(None, {"image": x})
+            n = len(boxes) if np.ndim(boxes) == 2 else -1
+            if np.shape(boxes) != (n, 4) or np.shape(labels) != (n,) or np.shape(scores) != (n,):
+                raise InputError(
+                    getattr(self.session, "path", DETECTOR_FILE),
+                    f"the graph returned boxes {np.shape(boxes)}, labels {np.shape(labels)}, "
+                    f"scores {np.shape(scores)}; expected (N, 4), (N,), (N,)",
+                )
             results.append(
                 detection_dicts(self.class_names, boxes, labels, scores, score_threshold)
             )
@@ -309,6 +347,11 @@ class OnnxRegressor:
         (raw,) = self.session.run(
             None, {"image": x, "boxes": boxes, "labels": np.asarray(lab, np.int64)}
         )
+        if np.shape(raw) != (len(boxes), 4):
+            raise InputError(
+                getattr(self.session, "path", REGRESSOR_FILE),
+                f"the graph returned {np.shape(raw)} for {len(boxes)} boxes; expected (N, 4)",
+            )
         lab_t = torch.as_tensor(lab, dtype=torch.int64)
         win = crop_windows(torch.from_numpy(boxes), self.square_crop, self.crop_context)
         return finish_poses(win, torch.from_numpy(raw), self.orders[lab_t - 1])

@@ -574,7 +574,7 @@ def test_workspace_api_refuses_another_version(tmp_path):
         (["synth", "{ws}", "--workers", "0"], "--workers"),
         (["extract", "{ws}", "--workers", "many"], "--workers"),
         (["guide", "{ws}", "--pixel-noise", "nan"], "--pixel-noise"),
-        (["guide", "{ws}", "--trials", "0"], "--trials"),
+        (["guide", "{ws}", "--trials", "-1"], "--trials"),
     ],
 )
 def test_an_option_out_of_range_is_refused_before_anything_is_written(

@@ -29,7 +29,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--trials",
-        type=int_in(1, 10_000),
+        type=int_in(0, 10_000),
         metavar="N",
         default=None,
         help="trials per task and condition (default: the profile's)",

@@ -284,8 +284,8 @@ def test_record_bad_config_file(tmp_path, capsys):
     [
         ("guide.max_step_m=nan", "finite"),
         ("guide.max_step_m=inf", "finite"),
-        ("record.demo_frames=-3", ">= 0"),
-        ("train.checkpoint_every=0", ">= 1"),
+        ("record.demo_frames=-3", "from 0 to"),
+        ("train.checkpoint_every=0", "from 1 to"),
         ("train.no_such_field=1", "unknown field"),
         ("nonsense", "SECTION.FIELD=VALUE"),
     ],

@@ -458,6 +458,7 @@ def _rewrite(path, **changes):
         ({"centers": np.zeros(3)}, r"centers: has shape \(3,\)"),
         ({"format": np.array("something else")}, "format"),
         ({"width": np.array(-1.0)}, "width"),
+        ({"weight_cov": -np.eye(36)}, "weight_cov: is not positive semi-definite"),
     ],
 )
 def test_load_rejects_corrupt_files_naming_file_and_key(promp, tmp_path, changes, pattern):

@@ -840,6 +840,13 @@ class ProMP:
         cov = get("weight_cov", (n_w, n_w)).astype(float)
         if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-14):
             raise InputError(path, "is not symmetric", "weight_cov")
+        eig = np.linalg.eigvalsh(cov)
+        if eig.min() < -1e-9 * max(1.0, float(np.abs(eig).max())):
+            # a covariance with a negative variance would make conditioning and sampling
+            # produce NaN far from here
+            raise InputError(
+                path, f"is not positive semi-definite (eigenvalue {eig.min():.3g})", "weight_cov"
+            )
         promp._set_weights(mean, cov)
         promp.n_demos = int(get("n_demos", ()))
         return promp

@@ -442,7 +442,8 @@ def train_detector(
     else:
         train_src, val_src = split_train_val(source, cfg.val_fraction, seed)
     if len(train_src) == 0:
-        raise InputError(None, "no training images", "data")
+        where = data if isinstance(data, str | os.PathLike) else None
+        raise InputError(where, "no training images (every image went to validation, or none)")
     device = resolve_device(cfg.device)
     with _torch_settings(cfg.threads, deterministic=device.type == "cpu"):
         torch.manual_seed(seed)

@@ -690,3 +690,29 @@ def test_a_setting_out_of_range_is_refused_before_anything_is_written(
     shutil.copytree(built / "model", ws / "models")  # a model from an earlier run
     extra = ["--task", "insertion"] if verb == "record" else []
     refused(capsys, ws, verb, ws, *extra, "--set", setting, names=setting.split("=")[0])
+
+
+def test_record_says_its_size_first_and_refuses_more_than_the_free_disk(
+    tmp_path, capsys, monkeypatch
+):
+    import shutil as sh
+    from collections import namedtuple
+
+    from taskverify.world import record as rec
+
+    spec = tmp_path / "one.toml"
+    text = (Path(rec.__file__).parents[1] / "tasks" / "toolbox.toml").read_text()
+    head, first, *_ = text.split("[[instances]]")
+    spec.write_text(head + "[[instances]]" + first)
+    small = ["--set", "record.demo_frames=2", "--set", "record.success_captures=1"]
+    small += ["--set", "record.eval_frames=2", "--set", "record.background_episodes=0"]
+    small += ["--set", "record.workers=1", "--episodes", "0"]
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(sh, "disk_usage", lambda p: usage(10**6, 10**6 - 1000, 1000))
+    rc, err = run(capsys, "record", tmp_path / "ws", "--task", spec, *small)
+    assert rc == 2 and "MB are free" in err
+    assert not (tmp_path / "ws" / "recordings" / "toolbox" / "demo").exists()
+    monkeypatch.undo()
+    assert main(["record", str(tmp_path / "ws"), "--task", str(spec), *small]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("record toolbox (same):") and "frames of 2 cameras" in out[0]

@@ -28,6 +28,7 @@ import shutil
 import sys
 import time
 import zlib
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -89,6 +90,17 @@ class RecordSummary:
 
 
 # ------------------------------------------------------------------------------ inputs
+# Bytes per pixel of a recorded camera-frame on disk: its JPEG frame and PNG label mask
+# (the built-in tasks' 400 x 320 frames take 30-40 kB), with room to spare.
+BYTES_PER_PIXEL = 0.4
+
+
+def estimated_bytes(jobs, cameras) -> int:
+    """Disk space the ``jobs`` will take, from their frames and the cameras' sizes."""
+    pixels = sum(c.width * c.height for c in cameras.values())
+    return int(sum(j.frames for j in jobs) * pixels * BYTES_PER_PIXEL)
+
+
 # The conditions whose scenes take their table cloth from ``--backgrounds``; the others
 # keep the training scene's cloth, so backgrounds given for them would be ignored.
 BACKGROUND_CONDITIONS = ("background", "novel")
@@ -353,6 +365,7 @@ def record_task(
     seed: int = 0,
     workers: int | None = None,
     progress: bool | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> RecordSummary:
     """Record every episode of one task under one condition into ``workspace``.
 
@@ -376,6 +389,15 @@ def record_task(
         Processes (default ``cfg.workers``); 1 records in this process.
     progress : bool, optional
         Show a progress bar (default: when stderr is a terminal).
+    announce : callable, optional
+        Receives one line with the size of the work (episodes, frames, megabytes) before
+        it starts.
+
+    Raises
+    ------
+    InputError
+        A bad spec, condition or backgrounds folder, or a recording larger than the free
+        disk (:func:`estimated_bytes`), before anything is written.
     """
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     spec = spec if isinstance(spec, TaskSpec) else load_task(spec)
@@ -394,8 +416,23 @@ def record_task(
     total_frames = sum(j.frames for j in jobs)
     if ws.is_done("recordings", h, key) and all(is_finished(j) for j in jobs):
         return RecordSummary(spec.name, condition, len(jobs), 0, len(jobs), 0, 0.0, 0)
-    write_cameras(ws.cameras_json(spec.name), spec_cameras(spec, (cfg.width, cfg.height)))
     todo = [j for j in jobs if not is_finished(j)]
+    cams = spec_cameras(spec, (cfg.width, cfg.height))
+    need = estimated_bytes(todo, cams)
+    free = shutil.disk_usage(ws.root).free
+    if need > free:
+        raise InputError(
+            ws.root,
+            f"recording {len(todo)} episodes needs about {need / 1e6:.0f} MB; "
+            f"{free / 1e6:.0f} MB are free",
+        )
+    if announce is not None and todo:
+        announce(
+            f"record {spec.name} ({condition}): {len(todo)} episodes, "
+            f"{sum(j.frames for j in todo)} frames of {len(cams)} cameras, "
+            f"about {need / 1e6:.0f} MB"
+        )
+    write_cameras(ws.cameras_json(spec.name), cams)
     n_workers = max(1, min(workers or cfg.workers, len(todo) or 1))
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
@@ -478,7 +515,9 @@ def record_from_args(args) -> int:
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError(ws.root, "workspace path exists and is not a folder")
     ws.create(profile=cfg.profile_name, seed=cfg.seed)
-    s = record_task(ws, spec, rec, condition=condition, backgrounds=backgrounds, seed=cfg.seed)
+    s = record_task(
+        ws, spec, rec, condition=condition, backgrounds=backgrounds, seed=cfg.seed, announce=print
+    )
     if s.recorded == 0:
         print(
             f"record {s.task} ({s.condition}): all {s.episodes} episodes already recorded "

@@ -83,18 +83,6 @@ def load_task_sources(ws: Workspace, spec: TaskSpec) -> TaskSources:
             )
     traj = read_json(traj_path)
     _check_trajectories(traj, traj_path)
-    learned_names = {i.name for i in spec.instances_in("learned")}
-    for key in ("demos", "success"):  # the episodes synthesis will read, checked first
-        entries = traj.get(key, [])
-        for i, entry in enumerate(entries if isinstance(entries, list) else []):
-            if isinstance(entry, dict) and entry.get("instance") in learned_names:
-                rel = entry.get("episode", "")
-                try:
-                    Episode.load(safe_relpath(ws.root, rel, traj_path))
-                except InputError as exc:
-                    if str(exc.path) == str(traj_path):
-                        raise InputError(traj_path, exc.problem, f"{key}[{i}].episode") from exc
-                    raise
     src = TaskSources(spec=spec, cameras=list(traj.get("cameras", [])))
     obj_rows: dict[str, list] = defaultdict(list)
     tgt_rows: dict[str, list] = defaultdict(list)
@@ -197,6 +185,33 @@ def load_scene_backgrounds(ws: Workspace, spec: TaskSpec, limit: int = 120) -> l
                 if len(out) >= limit:
                     return out
     return out
+
+
+def check_demonstration_episodes(ws: Workspace, spec: TaskSpec) -> None:
+    """Load every learned demonstration's and success capture's episode that
+    ``trajectories.json`` names (their labelled frames join the training set), so that a
+    path outside the workspace or a broken episode is refused before synthesis starts.
+
+    Raises
+    ------
+    InputError
+        Naming ``trajectories.json`` and the entry, or the episode's own file.
+    """
+    traj_path = ws.extraction(spec.name) / "trajectories.json"
+    if not traj_path.is_file():
+        return  # load_task_sources says what to run
+    traj = read_json(traj_path)
+    learned = {i.name for i in spec.instances_in("learned")}
+    for key in ("demos", "success"):
+        entries = traj.get(key, []) if isinstance(traj, dict) else []
+        for i, entry in enumerate(entries if isinstance(entries, list) else []):
+            if isinstance(entry, dict) and entry.get("instance") in learned:
+                try:
+                    Episode.load(safe_relpath(ws.root, entry.get("episode", ""), traj_path))
+                except InputError as exc:
+                    if str(exc.path) == str(traj_path):
+                        raise InputError(traj_path, exc.problem, f"{key}[{i}].episode") from exc
+                    raise
 
 
 def _check_trajectories(traj, path) -> None:

@@ -25,7 +25,11 @@ from taskverify.dataset import Workspace, write_coco, write_image
 from taskverify.dataset.coco import coco_bbox
 from taskverify.synth.backgrounds import load_background_folder
 from taskverify.synth.generator import Sample, SynthGenerator
-from taskverify.synth.sources import load_scene_backgrounds, load_task_sources
+from taskverify.synth.sources import (
+    check_demonstration_episodes,
+    load_scene_backgrounds,
+    load_task_sources,
+)
 from taskverify.tasks import TaskSpec, category_names
 
 VAL_EVERY = 20  # one image in 20 is held out for validation
@@ -314,6 +318,9 @@ def synth_stage(
     key = config_hash(
         cfg, count, seed, [s.name for s in specs], bg_key, [_extraction_stamp(ws, s) for s in specs]
     )
+    if cfg.demonstration_frames:  # read after the old labels go: checked before
+        for spec in specs:
+            check_demonstration_episodes(ws, spec)
     gen = build_generator(ws, specs, cfg, seed, backgrounds)
     if preview:
         write_image(ws.synth / "preview.png", preview_sheet(gen, preview))

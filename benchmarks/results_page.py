@@ -28,6 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 TASKS = ("insertion", "plier_strip", "toolbox")
+JUDGMENTS = {"detector": "the paper's success class", "verifier": "the success verifier"}
 
 
 def _bench_verdicts():
@@ -77,10 +78,12 @@ def readme_block(metrics: dict, verdicts: dict, about: dict) -> list[str]:
             ]
         )
     header = ["task", "success F1", "position px", "orientation rad", "guidance, closed loop"]
+    demo = about["demo"]
+    judged = JUDGMENTS.get(demo.get("success_source", "detector"), "the success class")
     lines = [
-        f"Quick profile, `make demo` on {about['demo']['machine']}, {about['demo']['date']};",
-        "the paper's numbers in brackets. All frames (learned and novel instances);",
-        "guidance in simulator trials, success by the simulator's truth.",
+        f"Quick profile, `make demo` on {demo['machine']}, {demo['date']}; the paper's",
+        "numbers in brackets. All frames (learned and novel instances), success judged by",
+        f"{judged}; guidance in simulator trials, success by the simulator's truth.",
         "",
         *_table(header, rows),
         "",
@@ -88,10 +91,14 @@ def readme_block(metrics: dict, verdicts: dict, about: dict) -> list[str]:
     timing = metrics.get("timing_s", {})
     if timing:
         stages = ", ".join(f"{k} {v / 60:.1f}" for k, v in timing.items())
-        lines += [
-            f"The run's stages took {sum(timing.values()) / 60:.0f} minutes ({stages}).",
-            "",
-        ]
+        wall = demo.get("wall_minutes")
+        head = (
+            f"From a fresh clone `make demo` took {wall:.0f} minutes, the install included; "
+            "its stages"
+            if wall
+            else "The run's stages took"
+        )
+        lines += [f"{head} {sum(timing.values()) / 60:.0f} minutes ({stages}).", ""]
     rows = []
     for task in TASKS:
         cells = []

@@ -258,6 +258,13 @@ def test_a_cut_jpeg_with_an_end_marker_appended_is_refused(tmp_path):
         read_image(cut)
 
 
+def test_an_integer_beyond_64_bits_is_refused(tmp_path):
+    p = tmp_path / "big.json"
+    p.write_text('{"time": 1' + "0" * 400 + "}")
+    with pytest.raises(InputError, match="big.json.*out of range"):
+        tvio.read_json(p)
+
+
 def test_json_nested_too_deeply_is_refused(tmp_path):
     p = tmp_path / "deep.json"
     p.write_text("[" * 100_000 + "]" * 100_000)

@@ -102,10 +102,20 @@ def _parse_float(text: str) -> float:
     return x
 
 
+def _parse_int(text: str) -> int:
+    # an integer beyond 64 bits is no count, index or seed of ours, and would overflow
+    # the float conversions downstream
+    x = int(text)
+    if not -(2**63) <= x < 2**63:
+        raise ValueError(f"integer {text[:20]}... is out of range")
+    return x
+
+
 def read_json(path: str | os.PathLike) -> Any:
     """Read a JSON file; a missing, unreadable, truncated or NaN-bearing file -> InputError.
 
-    ``NaN``, ``Infinity`` and numbers beyond the float range (``1e400``) are refused.
+    ``NaN``, ``Infinity``, numbers beyond the float range (``1e400``) and integers beyond
+    64 bits are refused.
     """
     path = Path(path)
     if not path.is_file():
@@ -115,7 +125,9 @@ def read_json(path: str | os.PathLike) -> Any:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
     try:
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float)
+        return json.loads(
+            text, parse_constant=_reject_constant, parse_float=_parse_float, parse_int=_parse_int
+        )
     except RecursionError as exc:
         raise InputError(path, "JSON nested too deeply") from exc
     except json.JSONDecodeError as exc:

@@ -7,6 +7,7 @@ writes the images with COCO labels to DIR/synth/annotations.json.
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -55,6 +56,10 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+# Bytes per pixel of a composite JPEG on disk, with room to spare.
+BYTES_PER_PIXEL = 0.5
+
+
 def run(args: argparse.Namespace) -> int:
     from taskverify.errors import InputError
     from taskverify.synth import synth_stage
@@ -65,6 +70,18 @@ def run(args: argparse.Namespace) -> int:
     ws = Workspace(Path(args.dir))
     ws.check()
     specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    count = cfg.synth.count if args.count is None else args.count
+    w, h = specs[0].cameras[0].width, specs[0].cameras[0].height
+    need = int(count * w * h * BYTES_PER_PIXEL)
+    free = shutil.disk_usage(ws.root).free
+    if need > free:
+        raise InputError(
+            ws.root, f"{count} images need about {need / 1e6:.0f} MB; {free / 1e6:.0f} MB are free"
+        )
+    print(
+        f"synth: {count} images of {w} x {h} for {', '.join(s.name for s in specs)}, "
+        f"about {need / 1e6:.0f} MB"
+    )
     stats = synth_stage(
         ws,
         specs,

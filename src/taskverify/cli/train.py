@@ -41,6 +41,13 @@ def run(args: argparse.Namespace) -> int:
     ws = Workspace(Path(args.dir))
     ws.check()
     specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    t = cfg.train
+    print(
+        f"train: detector {t.detector_iterations} steps of {t.detector_batch} images, "
+        f"regressor {t.regressor_iterations} steps of {t.regressor_batch} crops, verifier "
+        f"{t.verifier_steps} steps, for {', '.join(s.name for s in specs)} "
+        f"({cfg.profile_name} profile; done work is skipped)"
+    )
     stats = train_stage(ws, specs, cfg, progress=sys.stderr.isatty())
     if stats.get("skipped"):
         print(f"train: up to date in {ws.models}")

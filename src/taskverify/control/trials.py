@@ -469,6 +469,11 @@ def run_guidance(
                 path = folder / f"{cond}.jsonl"
                 done = _keep_current(path, h)
                 todo = [(i, m) for i in range(n_trials) for m in modes if (i, m) not in done]
+                if log and todo:
+                    log(
+                        f"guide {spec.name} ({cond}): {len(todo)} trials to run "
+                        f"({', '.join(modes)} loop), {len(done)} already done"
+                    )
                 bar = None
                 if show and todo:
                     from tqdm import tqdm

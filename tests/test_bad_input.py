@@ -716,3 +716,19 @@ def test_record_says_its_size_first_and_refuses_more_than_the_free_disk(
     assert main(["record", str(tmp_path / "ws"), "--task", str(spec), *small]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("record toolbox (same):") and "frames of 2 cameras" in out[0]
+
+
+def test_a_file_the_system_refuses_ends_in_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    import errno
+
+    from taskverify.cli import validate
+
+    def full(path):
+        raise OSError(errno.EFBIG, "File too large", str(tmp_path / "big.json"))
+
+    rc, err = run(capsys, "validate", "x" * 300 + ".toml")  # a name the system refuses
+    assert rc == 2 and "File name too long" in err and err.count("\n") == 0
+    monkeypatch.setattr(validate, "validate_path", full)  # a disk that refuses a write
+    rc, err = run(capsys, "validate", tmp_path)
+    assert rc == 2 and err.count("\n") == 0
+    assert "big.json: File too large" in err and "Traceback" not in err

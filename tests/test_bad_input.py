@@ -732,3 +732,31 @@ def test_a_file_the_system_refuses_ends_in_one_line_naming_it(tmp_path, capsys, 
     rc, err = run(capsys, "validate", tmp_path)
     assert rc == 2 and err.count("\n") == 0
     assert "big.json: File too large" in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------------------ assess streams
+def test_assess_streams_every_frame_of_each_camera_once_loaded(built, tmp_path, capsys):
+    rng = np.random.default_rng(3)
+    for cam in ("base", "side"):
+        for i in range(3):
+            write_image(tmp_path / cam / f"{i:03d}.png", rng.integers(0, 255, (H, W, 3), np.uint8))
+    out = tmp_path / "status.jsonl"
+    argv = ["assess", str(built / "model"), "--camera", f"base={tmp_path / 'base'}"]
+    argv += ["--camera", f"side={tmp_path / 'side'}", "--out", str(out)]
+    assert main([*argv, "--overlay", str(tmp_path / "drawn")]) == 0
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert [d["frame"] for d in lines] == [0, 1, 2]
+    assert lines[1]["images"]["side"].endswith("001.png")
+    assert all(d["status"] in ("success", "in_progress", "unknown") for d in lines)
+    assert sorted(p.name for p in (tmp_path / "drawn").iterdir()) == [
+        "000000.png",
+        "000001.png",
+        "000002.png",
+    ]
+    capsys.readouterr()
+    (tmp_path / "side" / "002.png").unlink()
+    refused(capsys, tmp_path, *argv, names="base", says="different numbers of frames")
+    refused(
+        capsys, tmp_path, "assess", built / "model", f"base={tmp_path / 'base' / '000.png'}",
+        "--camera", f"base={tmp_path / 'base'}", names="000.png", says="not both",
+    )  # fmt: skip

@@ -1,8 +1,13 @@
-"""Print the task status of one scene as JSON.
+"""Print the task status of one scene as JSON, or of every frame of a camera stream.
 
 The images are of one scene, one per camera, each named by its camera: CAMERA=FILE. A bare
 file is taken only where the model has a single camera (swapped cameras would give another
 answer without a word).
+
+With --camera CAMERA=SOURCE for each camera (SOURCE an image, a folder of images sorted by
+name, or a video), the model is loaded once and every frame set is assessed in order: one
+JSON line per frame on stdout, or in --out FILE.jsonl (written whole at the end), and with
+--overlay DIR the drawn detections of each frame as PNG files.
 """
 
 from __future__ import annotations
@@ -10,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from taskverify.cli.common import add_success_arg
+from taskverify.cli.common import add_success_arg, int_in
 from taskverify.dataset import read_image
 from taskverify.errors import InputError
 
@@ -22,10 +27,32 @@ def register(sub) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR", help="model folder written by train")
     p.add_argument(
         "images",
-        nargs="+",
+        nargs="*",
         metavar="CAMERA=FILE",
         help="an image of the scene from each calibrated camera (a bare FILE for a "
         "single-camera model)",
+    )
+    p.add_argument(
+        "--camera",
+        action="append",
+        metavar="CAMERA=SOURCE",
+        help="a stream instead of one scene: the camera's frames from an image, a folder of "
+        "images or a video (repeatable, one per camera)",
+    )
+    p.add_argument(
+        "--every",
+        type=int_in(1, 100_000),
+        default=1,
+        metavar="N",
+        help="with --camera: assess every N-th frame (default 1)",
+    )
+    p.add_argument(
+        "--out", metavar="FILE", help="with --camera: write the JSON lines to FILE (.jsonl)"
+    )
+    p.add_argument(
+        "--overlay",
+        metavar="DIR",
+        help="with --camera: write each frame's detections drawn on its images to DIR",
     )
     p.add_argument(
         "--task",
@@ -82,6 +109,12 @@ def run(args: argparse.Namespace) -> int:
     if task is not None and task not in est.specs:
         raise InputError("--task", f"unknown task {task!r}; the model knows {sorted(est.specs)}")
     sizes = {c: cam.size for t in est.cameras.values() for c, cam in t.items()}
+    if args.camera:
+        if args.images:
+            raise InputError(args.images[0], "give images or --camera streams, not both")
+        return _stream(est, args, task, sizes, cams)
+    if not args.images:
+        raise InputError("MODEL_DIR", "give an image per camera (CAMERA=FILE) or --camera")
     frames = {}
     for item in args.images:
         cam, sep, path = item.partition("=")
@@ -100,4 +133,48 @@ def run(args: argparse.Namespace) -> int:
         frames[cam] = read_image(path, size=sizes[cam])  # errors name the file
     status = est.assess(frames, task=task)
     print(json.dumps(status.to_dict(), indent=1))
+    return 0
+
+
+def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int:
+    """Assess every frame set of the ``--camera`` sources; one JSON line per frame."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from taskverify.dataset import atomic_path, write_image
+    from taskverify.dataset.frames import FrameSource, paired_frames
+
+    sources = {}
+    for item in args.camera:
+        cam, sep, path = item.partition("=")
+        if not sep or not path:
+            raise InputError("--camera", f"expected CAMERA=SOURCE, got {item!r}")
+        if cam not in sizes:
+            raise InputError("--camera", f"unknown camera {cam!r}; the model's cameras are {cams}")
+        if cam in sources:
+            raise InputError("--camera", f"camera {cam!r} given twice")
+        sources[cam] = FrameSource(path, sizes[cam])
+    out = Path(args.out) if args.out else None
+    if out is not None and not out.parent.is_dir():
+        raise InputError(out, "its folder does not exist")
+    overlay_dir = Path(args.overlay) if args.overlay else None
+    if overlay_dir is not None and overlay_dir.exists() and not overlay_dir.is_dir():
+        raise InputError(overlay_dir, "exists and is not a folder")
+    lines = []
+    for index, names, frames in paired_frames(sources, args.every):
+        doc = {"frame": index, "images": names, **est.assess(frames, task=task).to_dict()}
+        line = json.dumps(doc)
+        if out is None:
+            print(line, flush=True)
+        else:
+            lines.append(line)
+        if overlay_dir is not None:
+            from taskverify.evaluation.report import overlay
+
+            row = np.hstack([overlay(frames[c], doc, c) for c in sorted(frames)])
+            write_image(overlay_dir / f"{index:06d}.png", row)
+    if out is not None:
+        with atomic_path(out) as tmp:
+            tmp.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
     return 0

@@ -25,6 +25,7 @@ VERBS = (
     "evaluate",
     "guide",
     "assess",
+    "annotate",
     "export",
     "report",
     "validate",

@@ -19,6 +19,7 @@ from taskverify.errors import InputError
 VERBS = (
     "demo",
     "record",
+    "import",
     "extract",
     "synth",
     "train",
@@ -31,6 +32,9 @@ VERBS = (
     "validate",
     "tasks",
 )
+
+
+MODULES = {"import": "importing"}  # a verb whose name is a Python keyword
 
 
 class _Formatter(argparse.HelpFormatter):
@@ -68,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="what to do; `taskverify VERB --help` lists its options",
     )
     for name in VERBS:
-        importlib.import_module(f"taskverify.cli.{name}").register(sub)
+        importlib.import_module(f"taskverify.cli.{MODULES.get(name, name)}").register(sub)
     return parser
 
 

@@ -73,3 +73,18 @@ def test_bad_imports_write_no_episode(sources, capsys, what):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert not (tmp_path / "ws/recordings/insertion/demo/ep-00/episode.json").exists()
+
+
+def test_label_marks_the_done_frames_evaluate_reads(sources, capsys):
+    tmp_path, _ = sources
+    assert _import(tmp_path) == 0
+    ep_dir = tmp_path / "ws/recordings/insertion/demo/ep-00"
+    assert main(["label", str(ep_dir), "--success", "1-2,4"]) == 0
+    ep = Episode.load(ep_dir)
+    assert [ep.truth(i)["success"] for i in range(len(ep))] == [False, True, True, False, True]
+    before = (ep_dir / "episode.json").read_bytes()
+    for bad in ("3-9", "x", "2-1"):
+        assert main(["label", str(ep_dir), "--success", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--success" in err[0]
+    assert (ep_dir / "episode.json").read_bytes() == before

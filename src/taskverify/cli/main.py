@@ -27,6 +27,7 @@ VERBS = (
     "guide",
     "assess",
     "annotate",
+    "label",
     "export",
     "report",
     "validate",

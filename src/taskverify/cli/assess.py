@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from taskverify.cli.common import add_success_arg, int_in
+from taskverify.cli.common import add_success_arg, camera_items, int_in
 from taskverify.dataset import read_image
 from taskverify.errors import InputError
 
@@ -146,14 +146,9 @@ def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int
     from taskverify.dataset.frames import FrameSource, paired_frames
 
     sources = {}
-    for item in args.camera:
-        cam, sep, path = item.partition("=")
-        if not sep or not path:
-            raise InputError("--camera", f"expected CAMERA=SOURCE, got {item!r}")
+    for cam, path in camera_items(args.camera).items():
         if cam not in sizes:
             raise InputError("--camera", f"unknown camera {cam!r}; the model's cameras are {cams}")
-        if cam in sources:
-            raise InputError("--camera", f"camera {cam!r} given twice")
         sources[cam] = FrameSource(path, sizes[cam])
     out = Path(args.out) if args.out else None
     if out is not None and not out.parent.is_dir():

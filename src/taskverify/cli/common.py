@@ -47,6 +47,20 @@ def float_in(lo: float, hi: float):
     return parse
 
 
+def camera_items(items: list[str], option: str = "--camera") -> dict[str, str]:
+    """``["base=a.mp4", "side=b/"]`` -> ``{"base": "a.mp4", "side": "b/"}``; a malformed
+    item or a camera given twice is an InputError naming ``option``."""
+    out: dict[str, str] = {}
+    for item in items:
+        cam, sep, path = item.partition("=")
+        if not sep or not cam or not path:
+            raise InputError(option, f"expected CAMERA=SOURCE, got {item!r}")
+        if cam in out:
+            raise InputError(option, f"camera {cam!r} given twice")
+        out[cam] = path
+    return out
+
+
 def add_config_args(
     p: argparse.ArgumentParser,
     default_profile: str = "quick",

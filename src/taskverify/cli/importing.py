@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from taskverify.cli.common import float_in, int_in
+from taskverify.cli.common import camera_items, float_in, int_in
 
 
 def register(sub) -> None:
@@ -54,14 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from taskverify.tasks import load_task
 
     spec = load_task(args.task)
-    sources = {}
-    for item in args.camera:
-        cam, sep, path = item.partition("=")
-        if not sep or not cam or not path:
-            raise InputError("--camera", f"expected CAMERA=SOURCE, got {item!r}")
-        if cam in sources:
-            raise InputError("--camera", f"camera {cam!r} given twice")
-        sources[cam] = path
+    sources = camera_items(args.camera)
     name = args.name or Path(next(iter(sources.values()))).stem
     ws = Workspace(args.dir)
     if ws.root.exists() and not ws.root.is_dir():

@@ -326,6 +326,30 @@ class GuidanceResult:
 # ------------------------------------------------------------------------------ controller
 
 
+def check_guide_config(cfg: GuideConfig, source: str | None = None, limits: bool = True) -> None:
+    """Refuse loop settings the loop could not run with: the phase step, the object source
+    and, with ``limits``, the safety limits, named as ``guide.<field>`` (``source``: what
+    gave them, e.g. ``"--set"``).
+
+    Raises
+    ------
+    InputError
+    """
+    if not (0.0 < cfg.dk <= 1.0):
+        raise InputError(source, f"must be in (0, 1], got {cfg.dk}", "guide.dk")
+    if cfg.object_source not in OBJECT_SOURCES:
+        raise InputError(
+            source,
+            f"must be one of {OBJECT_SOURCES}, got {cfg.object_source!r}",
+            "guide.object_source",
+        )
+    if limits:
+        try:
+            SafetyLimits.from_config(cfg)
+        except InputError as exc:
+            raise InputError(source, exc.problem, f"guide.{exc.field or 'workspace_min'}") from exc
+
+
 class GuidanceController:
     """Closed-loop guidance of a robot by the task status estimator and a ProMP.
 
@@ -393,14 +417,7 @@ class GuidanceController:
         reference_views: Mapping[str, Any] | None = None,
     ):
         self.cfg = cfg or GuideConfig()
-        if not (0.0 < self.cfg.dk <= 1.0):
-            raise InputError(None, f"must be in (0, 1], got {self.cfg.dk}", "guide.dk")
-        if self.cfg.object_source not in OBJECT_SOURCES:
-            raise InputError(
-                None,
-                f"must be one of {OBJECT_SOURCES}, got {self.cfg.object_source!r}",
-                "guide.object_source",
-            )
+        check_guide_config(self.cfg, limits=limits is None)
         if promp.n_dims != 3 or not promp.is_fitted:
             raise InputError(None, f"needs a fitted 3-D ProMP, got {promp!r}", "promp")
         limits = limits or SafetyLimits.from_config(self.cfg)

@@ -42,7 +42,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from taskverify.config import Config, config_hash
-from taskverify.control.controller import GuidanceController
+from taskverify.control.controller import GuidanceController, check_guide_config
 from taskverify.control.recalibration import ViewFeatures
 from taskverify.dataset import Workspace, atomic_path, find_episodes, write_image
 from taskverify.errors import InputError
@@ -208,32 +208,6 @@ def estimator_error(records, truth: list[list[float]]) -> float | None:
         if r.relative_position is not None
     ]
     return round(float(np.median(errs)), 6) if errs else None
-
-
-def check_guide_config(guide) -> None:
-    """Refuse settings of the loop that it would refuse only once running: the safety
-    limits, the phase step and the object source, named as ``guide.<field>``.
-
-    Raises
-    ------
-    InputError
-    """
-    from taskverify.control.controller import OBJECT_SOURCES
-    from taskverify.control.safety import SafetyLimits
-
-    try:
-        SafetyLimits.from_config(guide)
-    except InputError as exc:
-        field = exc.field if exc.field else "workspace_min"
-        raise InputError("--set", exc.problem, f"guide.{field}") from exc
-    if not 0.0 < guide.dk <= 1.0:
-        raise InputError("--set", f"must be in (0, 1], got {guide.dk}", "guide.dk")
-    if guide.object_source not in OBJECT_SOURCES:
-        raise InputError(
-            "--set",
-            f"must be one of {OBJECT_SOURCES}, got {guide.object_source!r}",
-            "guide.object_source",
-        )
 
 
 # ------------------------------------------------------------------------------ files
@@ -416,7 +390,7 @@ def run_guidance(
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     cfg = cfg or Config()
-    check_guide_config(cfg.guide)  # before any trial file is touched
+    check_guide_config(cfg.guide, "--set")  # before any trial file is touched
     if oracle and not ws.manifest_path.exists():
         ws.create(profile=cfg.profile_name, seed=cfg.seed)  # the oracle needs no recordings
     ws.check()

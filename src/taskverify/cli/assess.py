@@ -144,6 +144,7 @@ def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int
 
     from taskverify.dataset import atomic_path, write_image
     from taskverify.dataset.frames import FrameSource, paired_frames
+    from taskverify.evaluation.report import overlay
 
     sources = {}
     for cam, path in camera_items(args.camera).items():
@@ -165,8 +166,6 @@ def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int
         else:
             lines.append(line)
         if overlay_dir is not None:
-            from taskverify.evaluation.report import overlay
-
             row = np.hstack([overlay(frames[c], doc, c) for c in sorted(frames)])
             write_image(overlay_dir / f"{index:06d}.png", row)
     if out is not None:

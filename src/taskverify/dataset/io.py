@@ -174,8 +174,6 @@ def read_image(
     formats, truncated or corrupt files, and files that are not images raise InputError.
     ``size`` = (width, height) is checked when given.
     """
-    import cv2
-
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "image file not found")
@@ -188,6 +186,42 @@ def read_image(
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
+    return decode_image(data, path, grayscale=grayscale, size=size)
+
+
+def decode_image(
+    data: bytes,
+    name: str | os.PathLike,
+    grayscale: bool = False,
+    size: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """Decode an image file's bytes with the checks of :func:`read_image`, for images
+    that arrive in memory rather than as files (a ROS bag's compressed image messages).
+
+    Parameters
+    ----------
+    data : bytes
+        The encoded image (PNG, JPEG, BMP, WebP or TIFF, told by its content).
+    name : str or path
+        What the errors name: the file or message the bytes came from.
+    grayscale : bool
+        Decode as (H, W) instead of RGB (H, W, 3).
+    size : (width, height), optional
+        The expected size; another is an InputError.
+
+    Raises
+    ------
+    InputError
+        Over ``MAX_IMAGE_BYTES`` or ``MAX_IMAGE_PIXELS``, of another format, truncated or
+        corrupt, or of another size.
+    """
+    import cv2
+
+    path = name
+    if len(data) == 0:
+        raise InputError(path, "image is empty")
+    if len(data) > MAX_IMAGE_BYTES:
+        raise InputError(path, f"image is {len(data)} bytes, over the {MAX_IMAGE_BYTES} limit")
     kind = _image_kind(data)
     if kind is None:
         raise InputError(path, f"not an image of a supported format ({', '.join(IMAGE_FORMATS)})")

@@ -37,7 +37,8 @@ def register(sub) -> None:
         action="append",
         metavar="CAMERA=SOURCE",
         help="a stream instead of one scene: the camera's frames from an image, a folder of "
-        "images or a video (repeatable, one per camera)",
+        "images, a video or BAG:/TOPIC, an image topic of a ROS 1 bag, ROS 2 bag folder or "
+        "MCAP file (repeatable, one per camera)",
     )
     p.add_argument(
         "--every",

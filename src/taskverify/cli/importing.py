@@ -33,7 +33,8 @@ def register(sub) -> None:
         action="append",
         required=True,
         metavar="CAMERA=SOURCE",
-        help="a camera's frames: a folder of images or a video (repeatable, one per camera)",
+        help="a camera's frames: a folder of images, a video, or BAG:/TOPIC, an image topic "
+        "of a ROS 1 bag, ROS 2 bag folder or MCAP file (repeatable, one per camera)",
     )
     p.add_argument("--name", metavar="NAME", help="the episode's folder (default: from SOURCE)")
     p.add_argument("--every", type=int_in(1, 100_000), default=1, metavar="N",

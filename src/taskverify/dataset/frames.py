@@ -1,10 +1,10 @@
-"""Frames from a camera's files: one image, a folder of images, or a video, and several
-cameras' frames paired frame by frame.
+"""Frames from a camera's files: one image, a folder of images, a video, or an image topic
+of a ROS bag, and several cameras' frames paired frame by frame.
 
-What ``taskverify assess --camera CAMERA=SOURCE`` reads (and what importing a user's
-recordings will read): the frames of each camera in order, decoded and checked like every
-other image (:func:`~taskverify.dataset.io.read_image`), videos through OpenCV's
-``VideoCapture``.
+What ``taskverify assess --camera CAMERA=SOURCE`` and ``taskverify import`` read: the
+frames of each camera in order, decoded and checked like every other image
+(:func:`~taskverify.dataset.io.read_image`), videos through OpenCV's ``VideoCapture``, ROS
+bags through :mod:`taskverify.dataset.rosbag`.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from taskverify.dataset.io import read_image
+from taskverify.dataset.rosbag import TopicFrames, split_source
 from taskverify.errors import InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff")
@@ -28,22 +29,29 @@ class FrameSource:
     Parameters
     ----------
     path : path
-        An image file (one frame), a folder of image files (sorted by name), or a video
-        file (by its suffix: ``VIDEO_SUFFIXES``).
+        An image file (one frame), a folder of image files (sorted by name), a video
+        file (by its suffix: ``VIDEO_SUFFIXES``), or ``BAG:/topic``: an image topic of a ROS 1
+        bag, a ROS 2 bag folder or an MCAP file (:class:`~taskverify.dataset.rosbag.TopicFrames`).
     size : (width, height), optional
         The camera's calibrated size; a frame of another size is an InputError naming it.
 
     Raises
     ------
     InputError
-        The path does not exist, a folder holds no image, or a video does not open.
+        The path does not exist, a folder holds no image, a video does not open, or a bag's
+        topic is missing, of another type or of an encoding not read.
     """
 
     def __init__(self, path: str | os.PathLike, size: tuple[int, int] | None = None):
         self.path = Path(path)
         self.size = size
         self.files: list[Path] | None = None
-        if self.path.is_dir():
+        self.topic: TopicFrames | None = None
+        bag = split_source(path)
+        if bag is not None:
+            self.topic = TopicFrames(*bag, size=size)
+            self.path = self.topic.path
+        elif self.path.is_dir():
             self.files = sorted(
                 p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
             )
@@ -69,9 +77,12 @@ class FrameSource:
             cap.release()
 
     def __len__(self) -> int:
-        """Frames in the source (for a video, as its container says)."""
+        """Frames in the source (for a video, as its container says; for a topic, as the
+        bag's index says)."""
         if self.files is not None:
             return len(self.files)
+        if self.topic is not None:
+            return len(self.topic)
         import cv2
 
         cap = cv2.VideoCapture(str(self.path))
@@ -82,10 +93,13 @@ class FrameSource:
 
     def __iter__(self) -> Iterator[tuple[str, np.ndarray]]:
         """``(name, frame)``: the file path or ``VIDEO#index``, and the RGB frame
-        (H, W, 3) uint8."""
+        (H, W, 3) uint8; for a topic ``BAG:TOPIC#index``."""
         if self.files is not None:
             for f in self.files:
                 yield str(f), read_image(f, size=self.size)
+            return
+        if self.topic is not None:
+            yield from self.topic
             return
         import cv2
 

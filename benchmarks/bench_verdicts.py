@@ -109,7 +109,8 @@ def stream(set_dir: Path, switch: float) -> dict:
     (``predictions.json`` of the last evaluation): F1, delay, misses, false calls."""
     from collections import defaultdict
 
-    from taskverify.status.stream import SuccessFilter, stream_metrics
+    from taskverify.evaluation.metrics import stream_metrics
+    from taskverify.status.stream import SuccessFilter
 
     preds = json.loads((set_dir / "evaluation" / "predictions.json").read_text())
     episodes = defaultdict(list)

@@ -40,7 +40,7 @@ def write_untrained_model(
     from taskverify.models import build_detector, build_regressor, class_symmetry_orders
     from taskverify.models.checkpoint import architecture, save_checkpoint
     from taskverify.motion import ProMP
-    from taskverify.status.bundle import write_bundle
+    from taskverify.models.bundle import write_bundle
     from taskverify.tasks import category_names, load_task
 
     torch.manual_seed(seed)

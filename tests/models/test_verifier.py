@@ -10,13 +10,8 @@ import pytest
 
 from taskverify.errors import InputError
 from taskverify.evaluation.metrics import calibration_error, roc_auc
-from taskverify.models.verifier import (
-    SuccessVerifier,
-    VerifierModel,
-    crop,
-    target_window,
-    train_verifier,
-)
+from taskverify.geometry.windows import crop, target_window
+from taskverify.models.verifier import SuccessVerifier, VerifierModel, train_verifier
 
 SIZE = 32  # toy crop side
 

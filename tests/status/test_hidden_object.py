@@ -8,8 +8,8 @@ import pytest
 
 from taskverify.dataset import EpisodeWriter, Workspace
 from taskverify.errors import InputError
+from taskverify.models.bundle import read_manifest
 from taskverify.status import pipeline
-from taskverify.status.bundle import read_manifest
 from taskverify.tasks import load_task
 
 

@@ -3,7 +3,8 @@ metrics count what they say."""
 
 import pytest
 
-from taskverify.status.stream import SuccessFilter, stream_metrics
+from taskverify.evaluation.metrics import stream_metrics
+from taskverify.status.stream import SuccessFilter
 
 
 def test_a_lone_confident_frame_is_not_a_success_but_a_lasting_one_is():

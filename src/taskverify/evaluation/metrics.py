@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from taskverify.geometry.angles import angular_distance
@@ -87,3 +89,56 @@ def calibration_error(probabilities, truth, bins: int = 10) -> float:
         if m.any():
             err += m.sum() * abs(float(p[m].mean()) - float(t[m].mean()))
     return float(err / p.size)
+
+
+def stream_metrics(
+    episodes: Sequence[tuple[Sequence[float | None], Sequence[bool]]],
+    claim=None,
+) -> dict[str, float]:
+    """Frame F1, success delay and false calls of a claim rule over episodes (a stream
+    filter such as :class:`taskverify.status.stream.SuccessFilter`).
+
+    Parameters
+    ----------
+    episodes : sequence of (probabilities, truth)
+        Per episode, each frame's success probability (None: not judged) and whether it
+        is truly done, in frame order.
+    claim : callable (probabilities -> list of bool), optional
+        The rule; default: each frame alone at 0.5.
+
+    Returns
+    -------
+    dict
+        ``f1`` over all frames; ``delay_frames``: the mean, over the episodes that become
+        done and are claimed at or after that, of the frames from the first done frame to
+        the first claim there (``None`` without such an episode); ``missed_fraction``: of
+        the episodes that become done, those never claimed from then on;
+        ``false_calls_per_episode``: runs of claims that start on a frame not done.
+    """
+    claim = claim or (lambda ps: [p is not None and p >= 0.5 for p in ps])
+    preds, truths, delays = [], [], []
+    false_calls, done_eps, missed = 0, 0, 0
+    for probs, truth in episodes:
+        c = list(claim(list(probs)))
+        t = [bool(x) for x in truth]
+        preds += c
+        truths += t
+        prev = False
+        for ci, ti in zip(c, t, strict=True):
+            if ci and not prev and not ti:
+                false_calls += 1
+            prev = ci
+        if any(t):
+            done_eps += 1
+            first = t.index(True)
+            later = [i for i in range(first, len(c)) if c[i]]
+            if later:
+                delays.append(later[0] - first)
+            else:
+                missed += 1
+    return {
+        "f1": f1_score(preds, truths),
+        "delay_frames": float(np.mean(delays)) if delays else None,
+        "missed_fraction": missed / done_eps if done_eps else None,
+        "false_calls_per_episode": false_calls / max(1, len(episodes)),
+    }

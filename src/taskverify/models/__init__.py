@@ -15,18 +15,32 @@ Typical use::
     detections = detect(detector, [image])
 """
 
-from taskverify.models.checkpoint import load_detector, load_regressor
-from taskverify.models.data import CocoSamples, GeneratedSamples, Sample, SampleSource
-from taskverify.models.detector import build_detector, detect, detector_class_names
-from taskverify.models.regressor import (
-    PoseRegressor,
-    add_poses,
-    build_regressor,
-    class_symmetry_orders,
-    predict_poses,
-)
-from taskverify.models.train import TrainResult, train_detector, train_regressor
+from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# name -> module: loaded on first use, so that importing a light part of the package (the
+# model folder's manifest, models.bundle) does not import torch
+_EXPORTS = {
+    "load_detector": "checkpoint",
+    "load_regressor": "checkpoint",
+    "CocoSamples": "data",
+    "GeneratedSamples": "data",
+    "Sample": "data",
+    "SampleSource": "data",
+    "build_detector": "detector",
+    "detect": "detector",
+    "detector_class_names": "detector",
+    "PoseRegressor": "regressor",
+    "add_poses": "regressor",
+    "build_regressor": "regressor",
+    "class_symmetry_orders": "regressor",
+    "predict_poses": "regressor",
+    "TrainResult": "train",
+    "train_detector": "train",
+    "train_regressor": "train",
+}
 __all__ = [
     "CocoSamples",
     "GeneratedSamples",
@@ -46,3 +60,29 @@ __all__ = [
     "train_detector",
     "train_regressor",
 ]
+
+if TYPE_CHECKING:
+    from taskverify.models.checkpoint import load_detector, load_regressor
+    from taskverify.models.data import CocoSamples, GeneratedSamples, Sample, SampleSource
+    from taskverify.models.detector import build_detector, detect, detector_class_names
+    from taskverify.models.regressor import (
+        PoseRegressor,
+        add_poses,
+        build_regressor,
+        class_symmetry_orders,
+        predict_poses,
+    )
+    from taskverify.models.train import TrainResult, train_detector, train_regressor
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'taskverify.models' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"taskverify.models.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return list(__all__)

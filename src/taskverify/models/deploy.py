@@ -99,7 +99,7 @@ def export_onnx(model_dir: str | os.PathLike, opset: int = OPSET) -> Path:
     Parameters
     ----------
     model_dir : path
-        A folder written by ``taskverify train`` (see :mod:`taskverify.status.bundle`).
+        A folder written by ``taskverify train`` (see :mod:`taskverify.models.bundle`).
     opset : int
         ONNX opset (RoI-align with the pixel convention of the default path needs >= 16).
 
@@ -114,8 +114,8 @@ def export_onnx(model_dir: str | os.PathLike, opset: int = OPSET) -> Path:
         raise InputError(
             None, "ONNX export needs the onnx package (pip install onnx onnxruntime)"
         ) from exc
+    from taskverify.models.bundle import read_manifest
     from taskverify.models.checkpoint import MODEL_FILE, load_detector, load_regressor
-    from taskverify.status.bundle import read_manifest
 
     if opset < 16:
         raise InputError(None, f"need opset >= 16 (RoI-align's pixel convention), got {opset}")

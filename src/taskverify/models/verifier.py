@@ -11,8 +11,10 @@ learns the few pixels that tell a peg in its hole from a peg on the hole's rim.
 Contract:
 
 * a *window* is ``(cx, cy, side)`` in image pixels: a square of ``side`` around the target;
-  :func:`target_window` makes it from a box (``CONTEXT`` times the box's longer side);
-* :func:`crop` resamples a window to ``crop x crop`` pixels (``uint8``, RGB);
+  :func:`~taskverify.geometry.windows.target_window` makes it from a box (``CONTEXT`` times
+  the box's longer side), :func:`~taskverify.geometry.windows.crop` resamples it to
+  ``crop x crop`` pixels (``uint8``, RGB) — the same for the training crops
+  (:mod:`taskverify.synth.verdicts`) and at inference;
 * :class:`SuccessVerifier` maps crops ``(N, 3, crop, crop)`` in [0, 1] and task indices
   ``(N,)`` to logits ``(N,)``; the cameras of one frame are fused by the mean of their
   logits, whose sigmoid is the probability that the task is done (not recalibrated:
@@ -32,49 +34,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
 
 from taskverify.dataset.io import read_json, write_bytes, write_json
 from taskverify.errors import InputError
+from taskverify.geometry.windows import CONTEXT, CROP
 
 FORMAT = "taskverify-verifier"
 VERSION = 1
 WEIGHTS = "model.safetensors"
 CONFIG = "verifier.json"
-CROP = 96  # crop side in pixels fed to the network
-CONTEXT = 1.8  # window side / the target box's longer side: the target and what stands on it
-MIN_WINDOW_PX = 16.0  # a window smaller than this says nothing; it is not cropped
-
-
-def target_window(box: Sequence[float], context: float = CONTEXT) -> tuple[float, float, float]:
-    """The square window ``(cx, cy, side)`` around a box ``(x0, y0, x1, y1)``, pixels."""
-    x0, y0, x1, y1 = (float(v) for v in box)
-    side = context * max(x1 - x0, y1 - y0, 1.0)
-    return (x0 + x1) / 2.0, (y0 + y1) / 2.0, side
-
-
-def crop(image: np.ndarray, window: Sequence[float], size: int = CROP) -> np.ndarray:
-    """Resample ``window`` of ``image`` (H, W, 3) uint8 to (size, size, 3) uint8.
-
-    The window is rounded to whole pixels (half a pixel of shift, well under what the
-    training's window jitter varies); pixels outside the image repeat its border, so a
-    target near the edge keeps its look. Area interpolation when shrinking (no aliasing).
-    """
-    cx, cy, side = (float(v) for v in window)
-    half = max(side, 2.0) / 2.0
-    x0, y0 = int(round(cx - half)), int(round(cy - half))
-    n = max(2, int(round(2 * half)))
-    h, w = image.shape[:2]
-    pad = max(0, -x0, -y0, x0 + n - w, y0 + n - h)
-    src = image
-    if pad:
-        src = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
-    patch = src[y0 + pad : y0 + pad + n, x0 + pad : x0 + pad + n]
-    interp = cv2.INTER_AREA if n > size else cv2.INTER_LINEAR
-    return cv2.resize(patch, (size, size), interpolation=interp)
 
 
 def to_tensor(crops: np.ndarray | Sequence[np.ndarray]) -> torch.Tensor:

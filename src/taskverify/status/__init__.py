@@ -1,6 +1,6 @@
 """Runtime task status estimation (the trained detector + regressor + ProMP)."""
 
-from taskverify.status.bundle import read_manifest, write_bundle
+from taskverify.models.bundle import read_manifest, write_bundle
 from taskverify.status.estimator import TaskStatusEstimator
 
 __all__ = ["TaskStatusEstimator", "read_manifest", "write_bundle"]

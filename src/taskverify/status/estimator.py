@@ -22,8 +22,8 @@ import numpy as np
 from taskverify.dataset import read_cameras
 from taskverify.errors import InputError
 from taskverify.geometry import PinholeCamera, triangulate
+from taskverify.models.bundle import read_manifest
 from taskverify.motion import ProMP
-from taskverify.status.bundle import read_manifest
 from taskverify.tasks import TaskSpec, category_names, load_task
 from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
 
@@ -308,7 +308,7 @@ class TaskStatusEstimator:
     def _verify(self, spec: TaskSpec, per_cam, images) -> float | None:
         """The verifier's probability from a crop around the target in every camera that
         detects it (None when none does: nothing to judge)."""
-        from taskverify.models.verifier import crop, target_window
+        from taskverify.geometry.windows import crop, target_window
 
         crops = []
         for cam, dets in per_cam.items():

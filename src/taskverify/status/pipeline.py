@@ -13,8 +13,8 @@ import numpy as np
 from taskverify.config import Config, config_hash
 from taskverify.dataset import Workspace, read_cameras, read_json
 from taskverify.errors import InputError
+from taskverify.models.bundle import write_bundle
 from taskverify.motion import ProMP
-from taskverify.status.bundle import write_bundle
 from taskverify.tasks import TaskSpec, category_names
 from taskverify.types import is_finite_number as finite_number
 

@@ -10,18 +10,15 @@ likelihood ratio ``p / (1 - p)`` (the estimator's calibration assumes even odds,
 its evidence). The filter claims success while the posterior is at least ``threshold``.
 A frame judged nothing (``None``: no target seen) leaves the posterior to drift.
 
-:func:`stream_metrics` measures a filter over recorded episodes: frame F1, the delay from the
-first truly successful frame to the first success call, and the false success calls (runs of
-claimed frames that start on a frame that is not done) per episode.
+:func:`taskverify.evaluation.metrics.stream_metrics` measures a filter over recorded
+episodes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import numpy as np
-
-from taskverify.evaluation.metrics import f1_score
 
 EPS = 1e-4  # a frame's probability is clipped to [EPS, 1 - EPS]: no frame is certain
 
@@ -66,55 +63,3 @@ class SuccessFilter:
         """The claims over one whole stream (reset first)."""
         self.reset()
         return [self.update(p) for p in probabilities]
-
-
-def stream_metrics(
-    episodes: Sequence[tuple[Sequence[float | None], Sequence[bool]]],
-    claim=None,
-) -> dict[str, float]:
-    """Frame F1, success delay and false calls of a claim rule over episodes.
-
-    Parameters
-    ----------
-    episodes : sequence of (probabilities, truth)
-        Per episode, each frame's success probability (None: not judged) and whether it
-        is truly done, in frame order.
-    claim : callable (probabilities -> list of bool), optional
-        The rule; default: each frame alone at 0.5.
-
-    Returns
-    -------
-    dict
-        ``f1`` over all frames; ``delay_frames``: the mean, over the episodes that become
-        done and are claimed at or after that, of the frames from the first done frame to
-        the first claim there (``None`` without such an episode); ``missed_fraction``: of
-        the episodes that become done, those never claimed from then on;
-        ``false_calls_per_episode``: runs of claims that start on a frame not done.
-    """
-    claim = claim or (lambda ps: [p is not None and p >= 0.5 for p in ps])
-    preds, truths, delays = [], [], []
-    false_calls, done_eps, missed = 0, 0, 0
-    for probs, truth in episodes:
-        c = list(claim(list(probs)))
-        t = [bool(x) for x in truth]
-        preds += c
-        truths += t
-        prev = False
-        for ci, ti in zip(c, t, strict=True):
-            if ci and not prev and not ti:
-                false_calls += 1
-            prev = ci
-        if any(t):
-            done_eps += 1
-            first = t.index(True)
-            later = [i for i in range(first, len(c)) if c[i]]
-            if later:
-                delays.append(later[0] - first)
-            else:
-                missed += 1
-    return {
-        "f1": f1_score(preds, truths),
-        "delay_frames": float(np.mean(delays)) if delays else None,
-        "missed_fraction": missed / done_eps if done_eps else None,
-        "false_calls_per_episode": false_calls / max(1, len(episodes)),
-    }

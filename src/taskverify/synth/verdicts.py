@@ -17,7 +17,7 @@ and the recordings themselves; no ground truth is read. Per learned instance and
     over or beside its target, which the demonstrations never show;
   - the target alone (the same frames, nothing pasted).
 
-Windows are those of :func:`taskverify.models.verifier.target_window` around the target's
+Windows are those of :func:`taskverify.geometry.windows.target_window` around the target's
 box (the frame-0 cut-out's mask at the tracked pose), as the estimator makes them around
 the detected target. :func:`render` draws one augmented crop of a source: the window
 jittered in place and size, a near miss placed afresh, photometric and sensor noise, a
@@ -34,7 +34,7 @@ import numpy as np
 
 from taskverify.dataset import Episode, Workspace, read_cameras, read_json, safe_relpath
 from taskverify.geometry import triangulate
-from taskverify.models.verifier import CONTEXT, CROP, MIN_WINDOW_PX, crop, target_window
+from taskverify.geometry.windows import CONTEXT, CROP, MIN_WINDOW_PX, crop, target_window
 from taskverify.synth.compose import Cutout, paste
 from taskverify.synth.real import _frame0_cutouts, pose_box
 from taskverify.synth.sources import TaskSources

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from taskverify.config import Config
 from taskverify.dataset import Workspace
-from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task
+from taskverify.tasks import BUILTIN_TASKS, TaskSpec
 
 STAGES = ("record", "extract", "synth", "train", "evaluate", "guide", "report")
 UP_TO_DATE = "up to date"  # what a stage that had nothing to do returns
@@ -35,7 +35,7 @@ def run_pipeline(
     progress = sys.stderr.isatty() if progress is None else progress
     ws = Workspace(Path(out))
     ws.create(profile=cfg.profile_name, seed=cfg.seed)
-    specs = [load_task(t) for t in tasks]
+    specs = ws.task_specs(list(tasks))  # a task the workspace keeps is its own copy
     timing: dict[str, float] = {}
     for stage in stages:
         if stage not in STAGES:

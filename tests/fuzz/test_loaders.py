@@ -62,8 +62,10 @@ def test_spec_file_bytes(data, scratch):
 @given(doc=mutated(SPEC_RAW, toml_values, max_edits=4))
 def test_spec_document(doc):
     spec = check_documented("spec (document)", parse_task, doc, "my.toml", names="my.toml")
-    if spec is not None:  # an accepted spec is usable: every instance has its geometry
+    if spec is not None:  # an accepted spec is usable
         assert spec.instances and len(spec.cameras) >= 2
+        # its text (what a workspace keeps of it) reads back as the same spec
+        assert parse_task(tomllib.loads(spec.text), "my.toml") == spec
 
 
 # ----------------------------------------------------------------------------- config

@@ -186,3 +186,17 @@ def test_background_captures_show_the_empty_scene(tmp_path):
             labels = ep.meta["mask_labels"]
             assert not np.isin(mask, [labels["object"], labels["target"], labels["hand"]]).any()
             assert ep.image(0, cam).std() > 2  # a table, not a blank frame
+
+
+def test_the_recording_keeps_its_spec_and_refuses_another_of_the_name(tiny_recording):
+    from taskverify.errors import InputError
+    from tests.test_bad_input import snapshot
+
+    root, spec, _ = tiny_recording
+    ws = Workspace(root)
+    assert load_task(ws.kept_spec_path("insertion")) == spec  # the small spec, not the built-in
+    assert ws.task_specs() == [spec] and ws.task_spec("insertion") == spec
+    before = snapshot(root)
+    with pytest.raises(InputError, match="differs from the spec of 'insertion'"):
+        record_task(root, load_task("insertion"), TINY, condition="same", seed=7, progress=False)
+    assert snapshot(root) == before

@@ -16,7 +16,6 @@ from typing import Any
 from taskverify.cli.common import add_config_args, add_success_arg, config_from_args, fields_set
 from taskverify.config import Config
 from taskverify.dataset import Workspace
-from taskverify.tasks import BUILTIN_TASKS, load_task
 
 # status.FIELD -> the TaskStatusEstimator.load keyword it sets
 STATUS_KEYWORDS = {
@@ -38,7 +37,8 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="evaluate only this task (repeatable; default: the built-in tasks)",
+        help="evaluate only this task: a task of the workspace, a built-in task or a .toml "
+        "spec file (repeatable; default: the workspace's tasks)",
     )
     p.add_argument(
         "--model",
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
 
     ws = Workspace(Path(args.dir))
     cfg = evaluation_config(args, ws.check())
-    specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    specs = ws.task_specs(args.tasks)
     folders = [Path(m) for m in (args.models or [ws.models])]
     kw = estimator_options(args, cfg)
     estimators = [

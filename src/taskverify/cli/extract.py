@@ -1,8 +1,8 @@
 """Track the objects and targets in a workspace's recordings.
 
 Learns appearance models from the demonstrations, tracks the image-plane poses, and writes
-the 3-D trajectories and the cut-outs that synth composites, for every recorded task (or
-the one --task names).
+the 3-D trajectories and the cut-outs that synth composites, for each of the workspace's
+tasks (or the one --task names).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import json
 from taskverify.cli.common import add_config_args, config_from_args, int_in
 from taskverify.dataset import Workspace
 from taskverify.errors import InputError
-from taskverify.tasks import builtin_task_names, load_task
 
 
 def register(sub) -> None:
@@ -26,7 +25,8 @@ def register(sub) -> None:
     p.add_argument(
         "--task",
         metavar="NAME",
-        help="built-in task name or a .toml spec file (default: every recorded built-in task)",
+        help="a task of the workspace, a built-in task or a .toml spec file (default: every "
+        "task of the workspace)",
     )
     p.add_argument(
         "--workers",
@@ -39,14 +39,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def recorded_tasks(ws: Workspace) -> list[str]:
-    """Names of the tasks that have recordings in the workspace, sorted."""
-    root = ws.root / "recordings"
-    if not root.is_dir():
-        return []
-    return sorted(p.name for p in root.iterdir() if (p / "demo").is_dir())
-
-
 def run(args: argparse.Namespace) -> int:
     from taskverify.extraction import extract_tasks
 
@@ -56,21 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(ws.root, "workspace folder not found")
     if ws.manifest_path.exists():
         ws.check()
-    if args.task:
-        specs = [load_task(args.task)]
-    else:
-        names = recorded_tasks(ws)
-        if not names:
-            raise InputError(
-                ws.root / "recordings", "no recorded tasks (run `taskverify record` first)"
-            )
-        unknown = [n for n in names if n not in builtin_task_names()]
-        if unknown:
-            raise InputError(
-                ws.root / "recordings",
-                f"tasks {unknown} are not built in: pass their spec with --task FILE.toml",
-            )
-        specs = [load_task(n) for n in names]
+    specs = ws.task_specs([args.task] if args.task else None)
     for spec, res in zip(specs, extract_tasks(ws, specs, cfg, max(1, args.workers)), strict=True):
         state = "up to date" if res["skipped"] else "done"
         print(f"extract {spec.name}: {state} -> {res['folder']}")

@@ -25,7 +25,9 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="guide this task (repeatable; default: insertion and plier_strip)",
+        help="guide this task: a task of the workspace, a built-in task or a .toml spec file "
+        "(repeatable; default: the workspace's tasks, less the toolbox, which the paper does "
+        "not guide)",
     )
     p.add_argument(
         "--trials",

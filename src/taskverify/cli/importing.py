@@ -23,7 +23,9 @@ def register(sub) -> None:
         description=__doc__,
     )  # fmt: skip
     p.add_argument("dir", metavar="DIR", help="workspace folder")
-    p.add_argument("--task", required=True, metavar="NAME", help="task name or .toml spec file")
+    p.add_argument("--task", required=True, metavar="NAME",
+                   help="a task of the workspace, a built-in task or a .toml spec file "
+                   "(kept in the workspace as DIR/tasks/NAME.toml)")  # fmt: skip
     p.add_argument(
         "--kind", required=True, choices=("demo", "success", "eval"), help="what the episode is"
     )
@@ -52,14 +54,13 @@ def run(args: argparse.Namespace) -> int:
     from taskverify.dataset import Workspace
     from taskverify.dataset.importing import import_episode
     from taskverify.errors import InputError
-    from taskverify.tasks import load_task
 
-    spec = load_task(args.task)
-    sources = camera_items(args.camera)
-    name = args.name or Path(next(iter(sources.values()))).stem
     ws = Workspace(args.dir)
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError(ws.root, "workspace path exists and is not a folder")
+    spec = ws.task_spec(args.task)  # the workspace's copy once it keeps the task
+    sources = camera_items(args.camera)
+    name = args.name or Path(next(iter(sources.values()))).stem
     s = import_episode(
         ws, spec, args.kind, args.instance, sources, name, every=args.every,
         start=args.start, stop=args.stop, fps=args.fps, progress=sys.stderr.isatty(),

@@ -13,7 +13,6 @@ from pathlib import Path
 
 from taskverify.cli.common import add_config_args, config_from_args, int_in
 from taskverify.dataset import Workspace
-from taskverify.tasks import BUILTIN_TASKS, load_task
 
 
 def register(sub) -> None:
@@ -28,7 +27,8 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="include this task (repeatable; default: the built-in tasks)",
+        help="include this task: a task of the workspace, a built-in task or a .toml spec "
+        "file (repeatable; default: the workspace's tasks)",
     )
     p.add_argument(
         "--count",
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--count", f"must be at least 1, got {args.count}")
     ws = Workspace(Path(args.dir))
     ws.check()
-    specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    specs = ws.task_specs(args.tasks)
     count = cfg.synth.count if args.count is None else args.count
     w, h = specs[0].cameras[0].width, specs[0].cameras[0].height
     need = int(count * w * h * BYTES_PER_PIXEL)

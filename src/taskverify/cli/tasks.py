@@ -28,8 +28,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  classes: {', '.join(f'{r}={c}' for r, c in spec.classes.items())}")
         print(f"  cameras: {', '.join(c.name for c in spec.cameras)}")
         for inst in spec.instances:
-            print(
-                f"  - {inst.name} [{inst.split}] object={inst.object.shape} "
-                f"target={inst.target.shape}"
+            shapes = "".join(
+                f" {role}={part.shape}"
+                for role, part in (("object", inst.object), ("target", inst.target))
+                if part.shape is not None  # a real cell's part has none
             )
+            print(f"  - {inst.name} [{inst.split}]{shapes}")
     return 0

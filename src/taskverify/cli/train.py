@@ -13,7 +13,6 @@ from pathlib import Path
 
 from taskverify.cli.common import add_config_args, config_from_args
 from taskverify.dataset import Workspace
-from taskverify.tasks import BUILTIN_TASKS, load_task
 
 
 def register(sub) -> None:
@@ -28,7 +27,8 @@ def register(sub) -> None:
         action="append",
         dest="tasks",
         metavar="NAME",
-        help="a task the model covers (repeatable; default: the built-in tasks)",
+        help="a task the model covers: a task of the workspace, a built-in task or a .toml "
+        "spec file (repeatable; default: the workspace's tasks)",
     )
     add_config_args(p)
     p.set_defaults(func=run)
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     ws = Workspace(Path(args.dir))
     ws.check()
-    specs = [load_task(t) for t in (args.tasks or BUILTIN_TASKS)]
+    specs = ws.task_specs(args.tasks)
     t = cfg.train
     print(
         f"train: detector {t.detector_iterations} steps of {t.detector_batch} images, "

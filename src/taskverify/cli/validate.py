@@ -11,7 +11,7 @@ from pathlib import Path
 
 from taskverify.dataset import Episode, read_cameras, read_coco, read_json
 from taskverify.errors import InputError
-from taskverify.tasks import load_task
+from taskverify.tasks import TaskSpec, load_task, simulator_gaps
 
 
 def register(sub) -> None:
@@ -30,6 +30,18 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def check_parts(spec: TaskSpec) -> str:
+    """Build the parts of a spec with the simulator fields (a hole leaves a wall, ...);
+    returns what a spec without them is for, else ``""``."""
+    from taskverify.world.shapes import check_buildable
+
+    gaps = simulator_gaps(spec)
+    if gaps:
+        return f"; for your own cameras, not the simulator ({gaps[0][1]})"
+    check_buildable(spec)
+    return ""
+
+
 def validate_path(path: Path) -> str:
     """Validate one file or folder by its kind; returns a summary, raises InputError."""
     if path.is_dir():
@@ -38,11 +50,11 @@ def validate_path(path: Path) -> str:
             return f"episode {ep.task}/{ep.instance} ({ep.kind}), {len(ep)} frames"
         if (path / "workspace.json").is_file():
             from taskverify.dataset.check import check_workspace
-            from taskverify.world.shapes import check_buildable
 
             result = check_workspace(path)
-            for spec in sorted((path / "models" / "tasks").glob("*.toml")):
-                check_buildable(load_task(spec))
+            for folder in (path / "tasks", path / "models" / "tasks"):  # the kept specs
+                for spec in sorted(folder.glob("*.toml")):
+                    check_parts(load_task(spec))
             return result.summary()
         raise InputError(
             path, "folder is neither an episode nor a workspace (no episode.json or workspace.json)"
@@ -50,11 +62,9 @@ def validate_path(path: Path) -> str:
     if not path.exists():
         raise InputError(path, "not found")
     if path.suffix == ".toml":
-        from taskverify.world.shapes import check_buildable
-
         spec = load_task(path)
-        check_buildable(spec)  # every part can be built (a hole leaves a wall, ...)
-        return f"task spec {spec.name!r}, {len(spec.instances)} instances"
+        use = check_parts(spec)
+        return f"task spec {spec.name!r}, {len(spec.instances)} instances{use}"
     if path.name == "cameras.json":
         cams = read_cameras(path)
         return f"cameras {sorted(cams)}"

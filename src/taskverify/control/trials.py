@@ -47,7 +47,7 @@ from taskverify.control.recalibration import ViewFeatures
 from taskverify.dataset import Workspace, atomic_path, find_episodes, write_image
 from taskverify.errors import InputError
 from taskverify.motion import ProMP
-from taskverify.tasks import TaskSpec, load_task
+from taskverify.tasks import BUILTIN_TASKS, TaskSpec, load_task, require_simulator
 from taskverify.tasks.success import goal_error
 
 TRIAL_FORMAT = 14  # bump when a trial's behaviour or record changes for the same config
@@ -59,6 +59,30 @@ FRAMES_SAVED = 4  # PNGs of the saved trial: first, two in between, last
 def guided_conditions(task: str) -> tuple[str, ...]:
     """The conditions a task is tried in by default (the paper's III-C)."""
     return GUIDED_TASKS.get(task, ("same",))
+
+
+def default_guided_tasks(ws: Workspace) -> list[TaskSpec]:
+    """The tasks ``guide`` tries without ``--task``: the workspace's own
+    (:meth:`~taskverify.dataset.Workspace.task_specs`) less the built-in ones the paper
+    does not guide (the toolbox); the paper's guided tasks in a workspace of none yet (the
+    oracle needs no recordings).
+
+    Raises
+    ------
+    InputError
+        The workspace's tasks are all built-in ones the paper does not guide.
+    """
+    names = ws.task_names()
+    if not names:
+        return [load_task(t) for t in GUIDED_TASKS]
+    specs = [s for s in ws.task_specs() if s.name in GUIDED_TASKS or s.name not in BUILTIN_TASKS]
+    if not specs:
+        raise InputError(
+            ws.root,
+            f"none of the workspace's tasks {names} is guided by default (of the built-in "
+            f"tasks, {' and '.join(GUIDED_TASKS)} are): name one with --task",
+        )
+    return specs
 
 
 def trial_seed(seed: int, task: str, condition: str, index: int) -> int:
@@ -361,7 +385,8 @@ def run_guidance(
     workspace : Workspace or path
         Needs ``models/`` (the estimator and the ProMPs) unless ``oracle``.
     tasks : sequence of task names or specs, optional
-        Default: the guided tasks (:data:`GUIDED_TASKS`).
+        Names resolve in the workspace (its kept spec first, then the built-in task);
+        default: :func:`default_guided_tasks`. Every task needs the simulator fields.
     cfg : Config, optional
         ``cfg.guide`` drives the loop, ``cfg.seed`` the trials' seeds.
     conditions : sequence of str, optional
@@ -391,16 +416,23 @@ def run_guidance(
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     cfg = cfg or Config()
     check_guide_config(cfg.guide, "--set")  # before any trial file is touched
-    if oracle and not ws.manifest_path.exists():
-        ws.create(profile=cfg.profile_name, seed=cfg.seed)  # the oracle needs no recordings
-    ws.check()
+    if ws.manifest_path.exists():
+        ws.check()  # a workspace of another version is refused before its tasks are read
     n_trials = cfg.guide.trials if trials is None else int(trials)
     if n_trials < 0:
         raise InputError("--trials", f"expected a number >= 0, got {n_trials}")
     for m in modes:
         if m not in MODES:
             raise InputError(None, f"unknown mode {m!r}; modes are {MODES}", "modes")
-    specs = [t if isinstance(t, TaskSpec) else load_task(t) for t in (tasks or GUIDED_TASKS)]
+    if tasks:
+        specs = [t if isinstance(t, TaskSpec) else ws.task_spec(t) for t in tasks]
+    else:
+        specs = default_guided_tasks(ws)
+    for spec in specs:
+        require_simulator(spec, "guide")
+    if oracle and not ws.manifest_path.exists():
+        ws.create(profile=cfg.profile_name, seed=cfg.seed)  # the oracle needs no recordings
+    ws.check()
     root = ws.root / "guidance" / ("oracle" if oracle else "")
     if estimator is None and not oracle and not (ws.models / "estimator.json").is_file():
         raise InputError(
@@ -508,6 +540,7 @@ def _line(task: str, cond: str, s: dict[str, Any]) -> str:
 __all__ = [
     "GUIDED_TASKS",
     "MODES",
+    "default_guided_tasks",
     "guided_conditions",
     "read_trials",
     "run_guidance",

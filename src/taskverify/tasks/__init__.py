@@ -11,7 +11,9 @@ from taskverify.tasks.spec import (
     category_names,
     load_task,
     parse_task,
+    require_simulator,
     resolve_task_path,
+    simulator_gaps,
 )
 from taskverify.tasks.success import GoalError, goal_error, is_success, relative_pose
 
@@ -30,5 +32,7 @@ __all__ = [
     "load_task",
     "parse_task",
     "relative_pose",
+    "require_simulator",
     "resolve_task_path",
+    "simulator_gaps",
 ]

@@ -25,8 +25,15 @@ face; ``hole_block``: centre of the bottom of the hole; ``tray``: centre of the 
 open face), z toward the open side; ``plier``: midway between the jaw tips, x along the
 jaws, jaws opening along y; ``strip``: centre of the strip's top face, x along it.
 
-Every part also takes ``color = [r, g, b]`` (required), ``color2`` (secondary colour, e.g.
-plier handles; optional) and ``texture = "plain" | "stripes" | "speckle"`` (optional).
+Every part also takes ``color = [r, g, b]``, ``color2`` (secondary colour, e.g. plier
+handles; optional) and ``texture = "plain" | "stripes" | "speckle"`` (optional).
+
+Simulator fields: what only the simulator reads, to build and film a scene. They are each
+camera's ``eye``, ``look_at`` and ``fov_y_deg``, each part's ``shape`` with its sizes and its
+``color``, and the ``[scene]`` and ``[goal]`` tables. A spec for your own cameras may leave
+them all out (its calibration is in ``cameras.json``, its parts are seen, not built; even an
+instance's ``object`` and ``target`` tables may go); :func:`require_simulator` refuses such a
+spec where the simulator would need them (``record``, ``guide``, building the parts).
 
 Names that become parts of file paths or class keys (the task's ``name``, instance and
 camera names, class names) are plain words: letters, digits, ``_``, ``-`` and ``.``, starting
@@ -35,6 +42,7 @@ with a letter or digit, at most 64 characters (so ``../x`` or ``a/b`` are refuse
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -73,17 +81,29 @@ PART_COMMON = {"shape", "color", "color2", "texture"}
 
 @dataclass(frozen=True)
 class Part:
-    """One rigid part of a task instance: a shape from the vocabulary and its parameters."""
+    """One rigid part of a task instance: a shape from the vocabulary and its parameters.
 
-    shape: str
-    params: dict[str, Any]
-    color: tuple[float, float, float]
+    ``shape`` (with ``params``) and ``color`` are None for a part of a real cell's spec,
+    which the simulator never builds (see the module docstring's simulator fields).
+    """
+
+    shape: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+    color: tuple[float, float, float] | None = None
     color2: tuple[float, float, float] | None = None
     texture: str = "plain"
 
     @property
     def width(self) -> float:
-        """Extent across the part's x axis, metres (the peg width used for hole sizing)."""
+        """Extent across the part's x axis, metres (the peg width used for hole sizing).
+
+        Raises
+        ------
+        ValueError
+            For a part without a shape (callers check :func:`require_simulator` first).
+        """
+        if self.shape is None:
+            raise ValueError("a part without a shape has no width")
         p = self.params
         if "size" in p:
             return float(p["size"][0])
@@ -114,13 +134,17 @@ class Tolerance:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A camera of the set-up: pose by eye / look-at point, vertical field of view."""
+    """A camera of the set-up: pose by eye / look-at point, vertical field of view.
+
+    ``eye``, ``look_at`` and ``fov_y_deg`` place the simulator's camera; they are None for
+    a camera of a real cell, whose calibration is in ``cameras.json``.
+    """
 
     name: str
-    mount: str  # "robot_base" or "world"
-    eye: tuple[float, float, float]
-    look_at: tuple[float, float, float]
-    fov_y_deg: float
+    mount: str = "world"  # "robot_base" or "world"
+    eye: tuple[float, float, float] | None = None
+    look_at: tuple[float, float, float] | None = None
+    fov_y_deg: float | None = None
     width: int = 400
     height: int = 320
 
@@ -136,13 +160,17 @@ class TaskSpec:
     symmetry_order: int  # of the object's image-plane angle theta
     parameters: dict[str, float]
     success: Tolerance
-    goal_offset: tuple[float, float, float]  # object origin in the target frame when done
-    goal_rpy: tuple[float, float, float]  # object orientation in the target frame when done
-    target_position: tuple[float, float]  # nominal (x, y) on the table, metres
-    target_jitter: tuple[float, float, float]  # uniform +- (x m, y m, yaw rad)
+    # The simulator's fields (None in a real cell's spec, see require_simulator):
+    goal_offset: tuple[float, float, float] | None  # object origin in the target frame, done
+    goal_rpy: tuple[float, float, float] | None  # object orientation in the target frame, done
+    target_position: tuple[float, float] | None  # nominal (x, y) on the table, metres
+    target_jitter: tuple[float, float, float] | None  # uniform +- (x m, y m, yaw rad)
     cameras: tuple[CameraSpec, ...]
     instances: tuple[Instance, ...]
     source: str = field(default="", compare=False)
+    # The spec as TOML: the file's text, or for a spec parsed from a document, the document
+    # written out (what a workspace keeps of it, Workspace.keep_spec).
+    text: str = field(default="", compare=False, repr=False)
 
     @property
     def merged(self) -> bool:
@@ -203,6 +231,11 @@ def builtin_task_names() -> list[str]:
 BUILTIN_TASKS = ("insertion", "toolbox", "plier_strip")
 
 
+def builtin_task_path(name: str) -> Path:
+    """The file of the built-in task ``name`` (one of :func:`builtin_task_names`)."""
+    return Path(str(resources.files("taskverify.tasks") / f"{name}.toml"))
+
+
 def resolve_task_path(name_or_path: str | os.PathLike) -> Path:
     """A built-in task name or a path to a ``.toml`` file -> the spec's path."""
     s = os.fspath(name_or_path)
@@ -212,7 +245,7 @@ def resolve_task_path(name_or_path: str | os.PathLike) -> Path:
             raise InputError(s, "task spec file not found")
         return p
     if s in builtin_task_names():
-        return Path(str(resources.files("taskverify.tasks") / f"{s}.toml"))
+        return builtin_task_path(s)
     raise InputError(
         s,
         f"unknown task; built-in tasks are {builtin_task_names()} (or give a path to a .toml spec)",
@@ -223,18 +256,31 @@ def load_task(name_or_path: str | os.PathLike) -> TaskSpec:
     """Load and validate a task spec by built-in name or file path."""
     path = resolve_task_path(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, f"not valid TOML: {exc}") from exc
     except RecursionError as exc:
         raise InputError(path, "TOML nested too deeply") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, f"cannot read: {exc}") from exc
-    return parse_task(raw, str(path))
+    return parse_task(raw, str(path), text=text)
 
 
-def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
-    """Validate a parsed TOML document and build the :class:`TaskSpec`."""
+def parse_task(raw: dict[str, Any], source: str = "<spec>", text: str | None = None) -> TaskSpec:
+    """Validate a parsed TOML document and build the :class:`TaskSpec`.
+
+    Parameters
+    ----------
+    raw : dict
+        The document, as ``tomllib`` reads it.
+    source : str
+        Names the spec in error messages (its file).
+    text : str, optional
+        The TOML text ``raw`` was read from; without it the spec's ``text`` is ``raw``
+        written out as TOML (:func:`dump_toml`), so that any spec can be kept in a
+        workspace.
+    """
     v = _Validator(source)
     if not isinstance(raw, dict):
         raise InputError(source, f"expected a TOML table, got {type(raw).__name__}")
@@ -280,10 +326,13 @@ def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
             for k in ("position", "depth", "angle")
         )
     )
-    goal = v.table(raw, "goal")
-    v.known(goal, "goal", {"offset", "rpy"})
-    scene = v.table(raw, "scene")
-    v.known(scene, "scene", {"target_position", "target_jitter"})
+    goal = scene = None  # simulator fields: optional (require_simulator)
+    if "goal" in raw:
+        goal = v.table(raw, "goal")
+        v.known(goal, "goal", {"offset", "rpy"})
+    if "scene" in raw:
+        scene = v.table(raw, "scene")
+        v.known(scene, "scene", {"target_position", "target_jitter"})
     cams_raw = raw.get("cameras")
     if not isinstance(cams_raw, list) or len(cams_raw) < 2:
         raise InputError(source, "need at least two [[cameras]] (for triangulation)", "cameras")
@@ -301,21 +350,146 @@ def parse_task(raw: dict[str, Any], source: str = "<spec>") -> TaskSpec:
     order = raw.get("symmetry_order", 1)
     if isinstance(order, bool) or not isinstance(order, int) or order < 1:
         raise InputError(source, f"expected an integer >= 1, got {order!r}", "symmetry_order")
+    description = str(raw.get("description", ""))
+    if text is None:
+        text = dump_toml({**raw, "description": description} if "description" in raw else raw)
     return TaskSpec(
         name=name,
-        description=str(raw.get("description", "")),
+        description=description,
         classes=classes,
         symmetry_order=order,
         parameters=params,
         success=tol,
-        goal_offset=v.vector(goal, "offset", 3, "goal."),
-        goal_rpy=v.vector(goal, "rpy", 3, "goal.") if "rpy" in goal else (0.0, 0.0, 0.0),
-        target_position=v.vector(scene, "target_position", 2, "scene."),
-        target_jitter=v.vector(scene, "target_jitter", 3, "scene.", minimum=0.0),
+        goal_offset=None if goal is None else v.vector(goal, "offset", 3, "goal."),
+        goal_rpy=(
+            None
+            if goal is None
+            else v.vector(goal, "rpy", 3, "goal.")
+            if "rpy" in goal
+            else (0.0, 0.0, 0.0)
+        ),
+        target_position=None if scene is None else v.vector(scene, "target_position", 2, "scene."),
+        target_jitter=(
+            None if scene is None else v.vector(scene, "target_jitter", 3, "scene.", minimum=0.0)
+        ),
         cameras=cameras,
         instances=instances,
         source=source,
+        text=text,
     )
+
+
+def simulator_gaps(spec: TaskSpec) -> list[tuple[str, str]]:
+    """The simulator fields ``spec`` lacks, as ``(key, what)`` pairs, e.g.
+    ``("cameras[0].eye", "camera 'base' has no eye")``; empty for a spec the simulator can
+    build and film (the module docstring lists the fields)."""
+    gaps: list[tuple[str, str]] = []
+    for i, cam in enumerate(spec.cameras):
+        for k in ("eye", "look_at", "fov_y_deg"):
+            if getattr(cam, k) is None:
+                gaps.append((f"cameras[{i}].{k}", f"camera {cam.name!r} has no {k}"))
+    for i, inst in enumerate(spec.instances):
+        for role in ("object", "target"):
+            part = getattr(inst, role)
+            for k in ("shape", "color"):
+                if getattr(part, k) is None:
+                    gaps.append(
+                        (f"instances[{i}].{role}.{k}", f"instance {inst.name!r}: {role} has no {k}")
+                    )
+    if spec.target_position is None:
+        gaps.append(("scene", "has no [scene] table"))
+    if spec.goal_offset is None:
+        gaps.append(("goal", "has no [goal] table"))
+    return gaps
+
+
+def require_simulator(spec: TaskSpec, use: str = "the simulator") -> None:
+    """Refuse a spec without the simulator fields where the simulator needs them.
+
+    A spec for your own cameras may leave out what only the simulator reads (the module
+    docstring); recording it, guiding in it or building its parts needs all of it.
+
+    Parameters
+    ----------
+    spec : TaskSpec
+    use : str
+        What needs the fields, for the message (``"record"``, ``"guide"``).
+
+    Raises
+    ------
+    InputError
+        Naming the spec file and the first missing field, e.g. ``my.toml: cameras[0].eye:
+        camera 'base' has no eye: record needs the simulator fields ...``.
+    """
+    gaps = simulator_gaps(spec)
+    if gaps:
+        key, what = gaps[0]
+        raise InputError(
+            spec.source or spec.name,
+            f"{what}: {use} needs the simulator fields (each camera's eye, look_at and "
+            "fov_y_deg; each part's shape, sizes and color; [scene] and [goal]), which a "
+            "spec for your own cameras may leave out",
+            key,
+        )
+
+
+# ------------------------------------------------------------------------------ writing
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.fullmatch(key) else _toml_string(key)
+
+
+def _toml_string(text: str) -> str:
+    # JSON's escapes are TOML's; TOML also wants DEL escaped
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, dict):
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + items + " }" if items else "{}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return _toml_string(str(value))
+
+
+def dump_toml(doc: dict[str, Any]) -> str:
+    """A task spec document (what ``tomllib`` reads from a spec) written as TOML text.
+
+    Top-level values first, then one ``[table]`` per table and one ``[[array]]`` entry per
+    table of an array of tables (``cameras``, ``instances``); deeper tables inline. Enough
+    for the spec format, not for TOML in general (``tomllib.loads`` of the result gives
+    ``doc`` back for every spec :func:`parse_task` accepts).
+    """
+
+    def is_tables(v: Any) -> bool:
+        return isinstance(v, list) and bool(v) and all(isinstance(e, dict) for e in v)
+
+    lines = [
+        f"{_toml_key(k)} = {_toml_value(v)}"
+        for k, v in doc.items()
+        if not isinstance(v, dict) and not is_tables(v)
+    ]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{_toml_key(k)}]"]
+            lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
+    for k, v in doc.items():
+        if is_tables(v):
+            for table in v:
+                lines += ["", f"[[{_toml_key(k)}]]"]
+                lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in table.items()]
+    return "\n".join(lines) + "\n"
 
 
 class _Validator:
@@ -419,16 +593,26 @@ class _Validator:
             if isinstance(s, bool) or not isinstance(s, int) or s < 16:
                 self.fail(f"{key}.{k}", f"expected an integer >= 16, got {s!r}")
             size.append(s)
-        eye = self.vector(d, "eye", 3, key + ".")
-        look_at = self.vector(d, "look_at", 3, key + ".")
-        if sum((a - b) ** 2 for a, b in zip(eye, look_at, strict=True)) < 1e-6:
+        # the simulator's placement: optional (a real camera's is in cameras.json)
+        eye = self.vector(d, "eye", 3, key + ".") if "eye" in d else None
+        look_at = self.vector(d, "look_at", 3, key + ".") if "look_at" in d else None
+        if (
+            eye is not None
+            and look_at is not None
+            and sum((a - b) ** 2 for a, b in zip(eye, look_at, strict=True)) < 1e-6
+        ):
             self.fail(f"{key}.look_at", f"must be at least 1 mm from eye, got {list(look_at)}")
+        fov = (
+            self.number(d, "fov_y_deg", key + ".", minimum=1.0, maximum=170.0)
+            if "fov_y_deg" in d
+            else None
+        )
         return CameraSpec(
             name=self.name(d, "name", key + "."),
             mount=mount,
             eye=eye,
             look_at=look_at,
-            fov_y_deg=self.number(d, "fov_y_deg", key + ".", minimum=1.0, maximum=170.0),
+            fov_y_deg=fov,
             width=size[0],
             height=size[1],
         )
@@ -442,12 +626,19 @@ class _Validator:
     def part(self, d: Any, key: str) -> Part:
         if not isinstance(d, dict):
             self.fail(key, "expected a table")
-        shape = self.string(d, "shape", key + ".")
-        if shape not in SHAPES:
-            self.fail(f"{key}.shape", f"unknown shape {shape!r} (known: {sorted(SHAPES)})")
-        self.known(d, key, PART_COMMON | set(SHAPES[shape]))
         params: dict[str, Any] = {}
-        for pk, kind in SHAPES[shape].items():
+        shape = None  # a part of a real cell: seen, never built
+        if "shape" not in d:
+            sizes = sorted(k for k in d if any(k in keys for keys in SHAPES.values()))
+            if sizes:
+                self.fail(f"{key}.{sizes[0]}", "sizes go with a shape: give its shape too")
+            self.known(d, key, PART_COMMON)
+        else:
+            shape = self.string(d, "shape", key + ".")
+            if shape not in SHAPES:
+                self.fail(f"{key}.shape", f"unknown shape {shape!r} (known: {sorted(SHAPES)})")
+            self.known(d, key, PART_COMMON | set(SHAPES[shape]))
+        for pk, kind in SHAPES.get(shape, {}).items():
             if kind == "vec3":
                 params[pk] = self.vector(d, pk, 3, key + ".", minimum=0.0, strict=True)
             elif kind == "pos":
@@ -465,7 +656,7 @@ class _Validator:
         return Part(
             shape=shape,
             params=params,
-            color=self.color(d, "color", key + "."),
+            color=self.color(d, "color", key + ".") if "color" in d else None,
             color2=self.color(d, "color2", key + ".") if "color2" in d else None,
             texture=texture,
         )
@@ -480,6 +671,8 @@ class _Validator:
         ys = d.get("yaw_symmetry", 1)
         if isinstance(ys, bool) or not isinstance(ys, int) or ys < 0:
             self.fail(f"{key}.yaw_symmetry", f"expected an integer >= 0, got {ys!r}")
-        obj = self.part(self.table(d, "object", key + "."), f"{key}.object")
-        tgt = self.part(self.table(d, "target", key + "."), f"{key}.target")
+        obj, tgt = (
+            self.part(self.table(d, role, key + "."), f"{key}.{role}") if role in d else Part()
+            for role in ("object", "target")
+        )
         return Instance(self.name(d, "name", key + "."), split, obj, tgt, ys)

@@ -43,7 +43,7 @@ from taskverify.dataset.episode import EpisodeWriter
 from taskverify.dataset.io import read_image, read_json
 from taskverify.dataset.workspace import Workspace
 from taskverify.errors import InputError
-from taskverify.tasks.spec import TaskSpec, load_task
+from taskverify.tasks.spec import TaskSpec
 from taskverify.world.sim import CONDITIONS, check_condition, spec_cameras
 from taskverify.world.truth import MASK_LABELS
 
@@ -107,11 +107,11 @@ BACKGROUND_CONDITIONS = ("background", "novel")
 
 
 def check_recordable(spec: TaskSpec, condition: str, backgrounds: tuple[str, ...]) -> None:
-    """Refuse, before anything is written, a spec whose parts cannot be built and
-    backgrounds given for a condition that does not use them."""
+    """Refuse, before anything is written, a spec without the simulator's fields or whose
+    parts cannot be built, and backgrounds given for a condition that does not use them."""
     from taskverify.world.shapes import check_buildable
 
-    check_buildable(spec)
+    check_buildable(spec, "record")
     if backgrounds and condition not in BACKGROUND_CONDITIONS:
         raise InputError(
             "--backgrounds",
@@ -396,19 +396,22 @@ def record_task(
     Raises
     ------
     InputError
-        A bad spec, condition or backgrounds folder, or a recording larger than the free
-        disk (:func:`estimated_bytes`), before anything is written.
+        A bad spec (one without the simulator fields, or that differs from the spec the
+        workspace keeps of that name), condition or backgrounds folder, or a recording
+        larger than the free disk (:func:`estimated_bytes`), before anything is written.
     """
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
-    spec = spec if isinstance(spec, TaskSpec) else load_task(spec)
+    spec = spec if isinstance(spec, TaskSpec) else ws.task_spec(spec)
     cfg = cfg or RecordConfig()
     condition = check_condition(condition or cfg.condition)
     if isinstance(backgrounds, (str, os.PathLike)):
         backgrounds = check_backgrounds(backgrounds)
     backgrounds = tuple(backgrounds or ())
     check_recordable(spec, condition, backgrounds)
+    ws.check_spec(spec)
     if not ws.manifest_path.exists():
         ws.create(seed=int(seed))
+    ws.keep_spec(spec)  # the later stages read the task from the workspace
     t0 = time.perf_counter()
     jobs = plan_jobs(ws, spec, cfg, condition, seed, backgrounds)
     h = jobs[0].config_hash if jobs else record_hash(spec, cfg, condition, seed, backgrounds)
@@ -502,7 +505,8 @@ def record_from_args(args) -> int:
     from taskverify.cli.common import config_from_args
 
     cfg = config_from_args(args)
-    spec = load_task(args.task)
+    ws = Workspace(args.dir)
+    spec = ws.task_spec(args.task)  # the workspace's copy of a task it keeps
     condition = check_condition(args.condition or cfg.record.condition)
     backgrounds = check_backgrounds(args.backgrounds) if args.backgrounds else ()
     rec = cfg.record
@@ -511,7 +515,6 @@ def record_from_args(args) -> int:
             raise InputError("--episodes", f"expected a number >= 0, got {args.episodes}")
         rec = dataclasses.replace(rec, eval_episodes_per_instance=int(args.episodes))
     check_recordable(spec, condition, backgrounds)
-    ws = Workspace(args.dir)
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError(ws.root, "workspace path exists and is not a folder")
     ws.create(profile=cfg.profile_name, seed=cfg.seed)

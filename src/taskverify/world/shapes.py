@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from taskverify.errors import InputError
-from taskverify.tasks.spec import Part
+from taskverify.tasks.spec import Part, require_simulator
 
 RING_BOXES = 16  # boxes in the ring that makes a round hole
 SUPPORT_HEIGHT = 0.030  # height of the strip's supports above the table, metres
@@ -212,16 +212,25 @@ def part_geometry(
     raise InputError(None, f"no geometry for shape {part.shape!r}", where)
 
 
-def check_buildable(spec) -> None:
+def check_buildable(spec, use: str = "the simulator") -> None:
     """Build the geometry of every instance's object and target of a task spec, without a
     simulator, so that a part that cannot be built (a hole that leaves no wall, a tray wall
     too thick) is refused before anything is recorded.
 
+    Parameters
+    ----------
+    spec : TaskSpec
+    use : str
+        What needs the parts, for the message about a missing simulator field.
+
     Raises
     ------
     InputError
-        Naming the spec file and the instance's part.
+        Naming the spec file and the instance's part; or the first simulator field the spec
+        lacks (:func:`~taskverify.tasks.require_simulator`: a real cell's spec builds
+        nothing).
     """
+    require_simulator(spec, use)
     clearance = float(spec.parameters.get("clearance", 0.0))
     source = spec.source or spec.name
     for i, inst in enumerate(spec.instances):

@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.errors import InputError
 from taskverify.geometry.camera import PinholeCamera
-from taskverify.tasks.spec import Instance, TaskSpec
+from taskverify.tasks.spec import Instance, TaskSpec, require_simulator
 from taskverify.tasks.success import is_success as task_success
 from taskverify.types import Pose3D
 from taskverify.world import textures
@@ -148,7 +148,9 @@ def sample_style(
 
 
 def spec_cameras(spec: TaskSpec, size: tuple[int, int] | None = None) -> dict[str, PinholeCamera]:
-    """The nominal calibration of the spec's cameras (optionally at another image size)."""
+    """The nominal calibration of the spec's cameras (optionally at another image size);
+    InputError for a spec without the simulator fields (:func:`require_simulator`)."""
+    require_simulator(spec)
     out = {}
     for c in spec.cameras:
         w, h = size if size is not None else (c.width, c.height)
@@ -211,7 +213,8 @@ class PyBulletWorld:
     Parameters
     ----------
     spec : TaskSpec
-        The task: instances, cameras, goal and tolerance.
+        The task: instances, cameras, goal and tolerance; a spec without the simulator
+        fields is refused (InputError, :func:`~taskverify.tasks.require_simulator`).
     robot : bool
         Load the KUKA iiwa and attach the object to it; without it the object is placed
         directly (demonstrations "by a human", with the hand proxy).
@@ -235,6 +238,7 @@ class PyBulletWorld:
         image_size: tuple[int, int] | None = None,
         shadows: bool = True,
     ):
+        require_simulator(spec)  # a real cell's spec has nothing to build or film
         with native_output_silenced():  # PyBullet's banner: "pybullet build time", argv[0]
             import pybullet as p
             import pybullet_data

@@ -1,7 +1,7 @@
 """The own-camera path end to end, without the simulator's ground truth: a simulated
 recording plays the user's cameras (its frames exported as plain image folders and a
-video), then import -> annotate (a box around each part) -> extract -> synth -> train
-(tiny) -> assess, all through the real CLI."""
+video, and checkerboard views), then calibrate -> import -> annotate (a box around each
+part) -> extract -> synth -> train (tiny) -> assess, all through the real CLI."""
 
 from __future__ import annotations
 
@@ -48,8 +48,14 @@ def test_own_recordings_go_through_every_stage(tmp_path, capsys):
 
     sim, mine = tmp_path / "sim", tmp_path / "mine"
     assert main(["record", str(sim), "--task", "toolbox", "--episodes", "0", *SETS]) == 0
-    (mine / "recordings" / "toolbox").mkdir(parents=True)
-    shutil.copy(sim / "recordings/toolbox/cameras.json", mine / "recordings/toolbox")
+    # the user's calibration: checkerboard views of the same cell, then calibrate
+    argv = ["record", str(sim), "--task", "toolbox", "--calibration", "--views", "8"]
+    assert main(argv) == 0
+    views = sim / "calibration" / "toolbox"
+    pose = json.loads((views / "truth.json").read_text())["board_pose"]
+    argv = ["calibrate", str(mine), "--task", "toolbox", "--board", "9x6", "--square", "0.02"]
+    argv += [f"--images=base={views / 'base'}", f"--images=side={views / 'side'}"]
+    assert main([*argv, f"--board-pose={','.join(map(str, pose))}"]) == 0
     for kind in ("demo", "success"):
         for ep in find_episodes(sim / "recordings" / "toolbox" / kind):
             # the user's files: base as a folder of images, side as a video

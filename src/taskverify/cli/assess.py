@@ -8,6 +8,10 @@ With --camera CAMERA=SOURCE for each camera (SOURCE an image, a folder of images
 name, or a video), the model is loaded once and every frame set is assessed in order: one
 JSON line per frame on stdout, or in --out FILE.jsonl (written whole at the end), and with
 --overlay DIR the drawn detections of each frame as PNG files.
+
+Images are taken as the cameras give them: where the model's calibration has lens
+distortion, they are undistorted first. --undistorted says they already are (frames of a
+workspace's episodes, which import undistorted).
 """
 
 from __future__ import annotations
@@ -66,6 +70,12 @@ def register(sub) -> None:
         default="cpu",
         help="device of the PyTorch backend: cpu (default), cuda or cuda:N",
     )
+    p.add_argument(
+        "--undistorted",
+        action="store_true",
+        help="the images are undistorted already (a workspace's frames); by default they are "
+        "undistorted with the model's calibration where it has lens distortion",
+    )
     add_success_arg(p)
     p.add_argument(
         "--backend",
@@ -110,10 +120,11 @@ def run(args: argparse.Namespace) -> int:
     if task is not None and task not in est.specs:
         raise InputError("--task", f"unknown task {task!r}; the model knows {sorted(est.specs)}")
     sizes = {c: cam.size for t in est.cameras.values() for c, cam in t.items()}
+    undistort = _undistorters(est, task, args.undistorted)
     if args.camera:
         if args.images:
             raise InputError(args.images[0], "give images or --camera streams, not both")
-        return _stream(est, args, task, sizes, cams)
+        return _stream(est, args, task, sizes, cams, undistort)
     if not args.images:
         raise InputError("MODEL_DIR", "give an image per camera (CAMERA=FILE) or --camera")
     frames = {}
@@ -131,13 +142,27 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(item, f"unknown camera {cam!r}; the model's cameras are {cams}")
         if cam in frames:
             raise InputError(item, f"camera {cam!r} given twice")
-        frames[cam] = read_image(path, size=sizes[cam])  # errors name the file
+        frames[cam] = undistort[cam](read_image(path, size=sizes[cam]))  # errors name the file
     status = est.assess(frames, task=task)
     print(json.dumps(status.to_dict(), indent=1))
     return 0
 
 
-def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int:
+def _undistorters(est, task: str | None, off: bool) -> dict:
+    """Camera name -> the function that undistorts its raw frames (the identity with
+    ``off`` or where the calibration has no distortion). A camera's calibration is the one
+    of ``task``, else of the first task that has the camera."""
+    from taskverify.dataset.undistort import Undistorter
+
+    out = {}
+    for t in ([task] if task else []) + sorted(est.cameras):
+        for c, cam in est.cameras[t].items():
+            if c not in out:
+                out[c] = (lambda f: f) if off else Undistorter(cam)
+    return out
+
+
+def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams, undistort) -> int:
     """Assess every frame set of the ``--camera`` sources; one JSON line per frame."""
     from pathlib import Path
 
@@ -159,7 +184,8 @@ def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams) -> int
     if overlay_dir is not None and overlay_dir.exists() and not overlay_dir.is_dir():
         raise InputError(overlay_dir, "exists and is not a folder")
     lines = []
-    for index, names, frames in paired_frames(sources, args.every):
+    for index, names, raw in paired_frames(sources, args.every):
+        frames = {c: undistort[c](f) for c, f in raw.items()}
         doc = {"frame": index, "images": names, **est.assess(frames, task=task).to_dict()}
         line = json.dumps(doc)
         if out is None:

@@ -19,6 +19,7 @@ from taskverify.errors import InputError
 VERBS = (
     "demo",
     "record",
+    "calibrate",
     "import",
     "extract",
     "synth",

@@ -2,8 +2,11 @@
 video, :mod:`taskverify.dataset.frames`) paired frame by frame and written into a
 workspace in the format every stage reads, without ground truth.
 
-The workspace's ``recordings/<task>/cameras.json`` (your calibration) must be there first:
-every frame is checked against its camera's size. An episode already imported (its
+The workspace's ``recordings/<task>/cameras.json`` (your calibration, e.g. from
+``taskverify calibrate``) must be there first: every frame is checked against its camera's
+size, and undistorted where the calibration has lens distortion
+(:class:`~taskverify.dataset.undistort.Undistorter`), so that the workspace holds
+pinhole images only. An episode already imported (its
 ``episode.json`` is written last) is left as it is, so a re-run after an interruption
 imports only what is missing.
 """
@@ -18,6 +21,7 @@ from pathlib import Path
 from taskverify.dataset.cameras import read_cameras
 from taskverify.dataset.episode import EpisodeWriter
 from taskverify.dataset.frames import FrameSource, paired_frames
+from taskverify.dataset.undistort import Undistorter
 from taskverify.dataset.workspace import Workspace
 from taskverify.errors import InputError
 from taskverify.tasks import TaskSpec
@@ -96,9 +100,11 @@ def import_episode(
             f"(got {sorted(sources)})",
         )
     opened = {c: FrameSource(p, (cams[c].width, cams[c].height)) for c, p in sources.items()}
+    undistort = {c: Undistorter(cam) for c, cam in cams.items()}
     folder = ws.episodes_dir(spec.name, kind) / name
     if (folder / "episode.json").is_file():
         return ImportSummary(folder, 0, True)
+    ws.keep_spec(spec)  # refuses a spec that differs from the kept copy, before writing
     ws.root.mkdir(parents=True, exist_ok=True)
     if not ws.manifest_path.exists():
         ws.create(seed=0)
@@ -119,14 +125,17 @@ def import_episode(
             cameras=sorted(cams),
             image_ext=".png",
             mask_labels={"object": 1, "target": 2},
-            extra={"source": {c: str(Path(p).resolve()) for c, p in sources.items()}},
+            extra={
+                "source": {c: str(Path(p).resolve()) for c, p in sources.items()},
+                "undistorted": sorted(c for c, cam in cams.items() if cam.distortion),
+            },
         ) as w:
             for index, _, frames in paired_frames(opened):
                 if stop is not None and index >= stop:
                     break
                 if index < start or (index - start) % every:
                     continue
-                w.add_frame(index / fps, frames)
+                w.add_frame(index / fps, {c: undistort[c](f) for c, f in frames.items()})
                 n += 1
                 if bar:
                     bar.update(1)

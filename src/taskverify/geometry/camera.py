@@ -38,7 +38,12 @@ def _as_matrix(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PinholeCamera:
-    """A calibrated pinhole camera without distortion.
+    """A calibrated pinhole camera.
+
+    Every method models the *undistorted* image: the workspace stores frames undistorted
+    (``taskverify import`` undistorts them), so the rest of the pipeline never sees lens
+    distortion. ``distortion`` keeps the raw camera's coefficients for the entry points
+    that read raw frames (see :mod:`taskverify.dataset.undistort`).
 
     Attributes
     ----------
@@ -51,6 +56,9 @@ class PinholeCamera:
         World-to-camera translation, metres.
     width, height : int
         Image size in pixels.
+    distortion : tuple of float
+        OpenCV's distortion coefficients ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])`` of the raw
+        camera, whose intrinsics are ``K`` too; empty for a camera without distortion.
     """
 
     name: str
@@ -59,6 +67,7 @@ class PinholeCamera:
     t: np.ndarray
     width: int
     height: int
+    distortion: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K", _as_matrix(self.K, (3, 3), f"{self.name}.K"))
@@ -91,6 +100,17 @@ class PinholeCamera:
                     None, f"must be a positive integer, got {v!r}", f"{self.name}.{attr}"
                 )
             object.__setattr__(self, attr, int(v))
+        raw = self.distortion
+        raw = list(raw) if isinstance(raw, (list, tuple, np.ndarray)) else [raw]
+        d = tuple(float(x) for x in _as_matrix(raw, (len(raw),), f"{self.name}.distortion"))
+        if len(d) not in (0, 4, 5, 8):
+            raise InputError(
+                None,
+                f"expected 4, 5 or 8 coefficients (k1, k2, p1, p2[, k3[, k4, k5, k6]]), "
+                f"got {len(d)}",
+                f"{self.name}.distortion",
+            )
+        object.__setattr__(self, "distortion", d if any(d) else ())
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -134,8 +154,8 @@ class PinholeCamera:
         return cls(name, K, R, -R @ eye, width, height)
 
     def with_extrinsics(self, R, t) -> PinholeCamera:
-        """The same intrinsics at another pose."""
-        return PinholeCamera(self.name, self.K, R, t, self.width, self.height)
+        """The same intrinsics (and distortion) at another pose."""
+        return PinholeCamera(self.name, self.K, R, t, self.width, self.height, self.distortion)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -266,13 +286,17 @@ class PinholeCamera:
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """The ``cameras.json`` entry (``distortion`` only where there is one)."""
+        out = {
             "K": self.K.tolist(),
             "R": self.R.tolist(),
             "t": self.t.tolist(),
             "width": self.width,
             "height": self.height,
         }
+        if self.distortion:
+            out["distortion"] = list(self.distortion)
+        return out
 
     @classmethod
     def from_dict(cls, name: str, d: Mapping[str, Any]) -> PinholeCamera:
@@ -282,4 +306,9 @@ class PinholeCamera:
         for key in ("K", "R", "t", "width", "height"):
             if key not in d:
                 raise InputError(None, "missing", f"{name}.{key}")
-        return cls(name, d["K"], d["R"], d["t"], d["width"], d["height"])
+        dist = d.get("distortion", [])
+        if not isinstance(dist, list):
+            raise InputError(
+                None, f"expected a list of numbers, got {dist!r}", f"{name}.distortion"
+            )
+        return cls(name, d["K"], d["R"], d["t"], d["width"], d["height"], tuple(dist))

@@ -804,6 +804,42 @@ class PyBulletWorld:
         )
         return Observation(images, masks, truth)
 
+    def add_picture(self, key: str, image: np.ndarray, origin, edge_u, edge_v) -> int:
+        """A flat printed picture (a single-sided quad textured with ``image``, RGB uint8,
+        its columns along ``edge_u`` and its rows along ``-edge_v``), in its body frame at
+        ``origin`` (metres). Returns the body id; move it with
+        ``client.resetBasePositionAndOrientation``."""
+        tex = self._texture(key, lambda: image)
+        cell = max(0.02, float(np.linalg.norm(edge_u)) / 4)
+        with native_output_silenced():
+            return build_quad(self.client, origin, edge_u, edge_v, (1, 1, 1), tex, cell=cell)
+
+    def render_camera(self, cam: PinholeCamera, supersample: int = 1) -> np.ndarray:
+        """One RGB frame (H, W, 3) uint8 of any camera ``cam`` with the sensor of the spec
+        camera of its name. With ``supersample`` = n the scene is drawn at n times the size
+        and area-averaged, as a sensor integrates light over each pixel (TinyRenderer
+        samples one point per pixel, which leaves edges jagged)."""
+        import cv2
+
+        n = int(supersample)
+        big = cam
+        if n > 1:
+            K = cam.K.copy()
+            K[:2, :2] *= n
+            K[:2, 2] = n * K[:2, 2] + (n - 1) / 2.0  # pixel centres of the small image
+            big = PinholeCamera(cam.name, K, cam.R, cam.t, cam.width * n, cam.height * n)
+        rgb, _ = self._render_raw(big)
+        if n > 1:
+            rgb = cv2.resize(rgb, cam.size, interpolation=cv2.INTER_AREA)
+        if not self.sensor_noise:
+            return np.ascontiguousarray(rgb)
+        return apply_sensor(rgb, self._sensor_styles.get(cam.name, SensorStyle()), self._rng)
+
+    def seed_sensor(self, seed) -> None:
+        """Re-seed the sensor noise of :meth:`render`, :meth:`observe` and
+        :meth:`render_camera`."""
+        self._rng = np.random.default_rng(seed)
+
     def render(self) -> dict[str, np.ndarray]:
         """One RGB frame per camera, (H, W, 3) uint8."""
         out = {}

@@ -38,9 +38,9 @@ def write_untrained_model(
     import torch
 
     from taskverify.models import build_detector, build_regressor, class_symmetry_orders
+    from taskverify.models.bundle import write_bundle
     from taskverify.models.checkpoint import architecture, save_checkpoint
     from taskverify.motion import ProMP
-    from taskverify.models.bundle import write_bundle
     from taskverify.tasks import category_names, load_task
 
     torch.manual_seed(seed)

@@ -30,7 +30,7 @@ def run_pipeline(
     progress: bool | None = None,
 ) -> dict[str, float]:
     """Run ``stages`` in order into workspace ``out``; returns seconds per stage."""
-    from taskverify.evaluation import update_metrics
+    from taskverify.dataset.metrics_file import update_metrics
 
     progress = sys.stderr.isatty() if progress is None else progress
     ws = Workspace(Path(out))

@@ -410,7 +410,7 @@ def run_guidance(
     guidance : dict task -> condition -> summary
         What was merged into ``metrics.json`` under ``guidance`` (``guidance_oracle``).
     """
-    from taskverify.evaluation.protocol import update_metrics
+    from taskverify.dataset.metrics_file import update_metrics
     from taskverify.world.sim import PyBulletWorld, check_condition
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)

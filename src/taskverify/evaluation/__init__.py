@@ -1,5 +1,6 @@
 """Metrics, the evaluation protocol (docs/design.md §7) and the report."""
 
+from taskverify.dataset.metrics_file import update_metrics
 from taskverify.evaluation.evaluator import StatusEvaluator
 from taskverify.evaluation.metrics import (
     confusion,
@@ -7,7 +8,7 @@ from taskverify.evaluation.metrics import (
     mean_angular_error,
     mean_position_error,
 )
-from taskverify.evaluation.protocol import evaluate_workspace, update_metrics
+from taskverify.evaluation.protocol import evaluate_workspace
 
 __all__ = [
     "StatusEvaluator",

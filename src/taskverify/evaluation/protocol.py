@@ -8,32 +8,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from taskverify.dataset import Workspace, find_episodes, read_json, write_json
+from taskverify.dataset import Workspace, find_episodes, write_json
+from taskverify.dataset.metrics_file import read_metrics, update_metrics
 from taskverify.errors import InputError
 from taskverify.evaluation.evaluator import StatusEvaluator
 from taskverify.tasks import TaskSpec
 from taskverify.types import is_finite_number
-
-
-def read_metrics(path: Path) -> dict:
-    """metrics.json as a dict ({} when missing); InputError if it is not one (the file is
-    then left as it is: nothing is merged into it)."""
-    doc = read_json(path) if path.is_file() else {}
-    if not isinstance(doc, dict):
-        raise InputError(path, "not a metrics file (expected an object): left as it is")
-    return doc
-
-
-def update_metrics(path: Path, **sections) -> dict:
-    """Merge ``sections`` into metrics.json (task-level dicts are merged, not replaced)."""
-    doc = read_metrics(path)
-    for key, value in sections.items():
-        if isinstance(value, dict) and isinstance(doc.get(key), dict):
-            doc[key] = {**doc[key], **value}
-        else:
-            doc[key] = value
-    write_json(path, doc)
-    return doc
 
 
 def evaluate_workspace(

@@ -500,41 +500,6 @@ def record_task(
     )
 
 
-def record_from_args(args) -> int:
-    """``taskverify record``: parse the arguments, record, print a summary line."""
-    from taskverify.cli.common import config_from_args
-
-    cfg = config_from_args(args)
-    ws = Workspace(args.dir)
-    spec = ws.task_spec(args.task)  # the workspace's copy of a task it keeps
-    condition = check_condition(args.condition or cfg.record.condition)
-    backgrounds = check_backgrounds(args.backgrounds) if args.backgrounds else ()
-    rec = cfg.record
-    if args.episodes is not None:
-        if args.episodes < 0:
-            raise InputError("--episodes", f"expected a number >= 0, got {args.episodes}")
-        rec = dataclasses.replace(rec, eval_episodes_per_instance=int(args.episodes))
-    check_recordable(spec, condition, backgrounds)
-    if ws.root.exists() and not ws.root.is_dir():
-        raise InputError(ws.root, "workspace path exists and is not a folder")
-    ws.create(profile=cfg.profile_name, seed=cfg.seed)
-    s = record_task(
-        ws, spec, rec, condition=condition, backgrounds=backgrounds, seed=cfg.seed, announce=print
-    )
-    if s.recorded == 0:
-        print(
-            f"record {s.task} ({s.condition}): all {s.episodes} episodes already recorded "
-            "with this config"
-        )
-    else:
-        print(
-            f"record {s.task} ({s.condition}): {s.recorded} episodes, {s.frames} frames in "
-            f"{s.seconds:.1f} s ({s.frames_per_second:.1f} frames/s, "
-            f"{s.bytes / 1e6:.1f} MB); {s.skipped} already done"
-        )
-    return 0
-
-
 __all__ = [
     "CONDITIONS",
     "EpisodeJob",
@@ -543,6 +508,5 @@ __all__ = [
     "check_recordable",
     "plan_jobs",
     "record_episode",
-    "record_from_args",
     "record_task",
 ]

@@ -179,3 +179,24 @@ def test_bad_calibrations_write_nothing(views, tmp_path, capsys):
     _refused(capsys, ws, views, "--world", f"base={views / 'side' / '001.png'}", says="world view")
     (ws / "recordings" / "insertion" / "demo" / "mine").mkdir(parents=True)
     _refused(capsys, ws, views, says="already holds demo episodes")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_calibrate_at_full_size_meets_the_targets(tmp_path, seed):
+    """20 views per camera, as the docs advise: within 1 px RMS, 5 mm and 0.5 degrees of
+    the simulator's cameras."""
+    from taskverify.calibration import calibrate_cameras
+    from taskverify.dataset import Workspace
+    from taskverify.tasks import load_task
+    from taskverify.world.checkerboard import record_calibration
+
+    board = Board(9, 6, 0.02)
+    rec = record_calibration(Workspace(tmp_path), load_task("insertion"), board, 20, seed)
+    truth = json.loads((rec.folder / "truth.json").read_text())
+    got = calibrate_cameras({c: rec.folder / c for c in truth["cameras"]}, board, rec.board_pose)
+    for name, cal in got.items():
+        true = PinholeCamera.from_dict(name, truth["cameras"][name])
+        assert cal.rms < 1.0 and cal.world_rms < 1.0
+        assert np.linalg.norm(cal.camera.center - true.center) < 0.005
+        assert _rotation_deg(cal.camera.R, true.R) < 0.5

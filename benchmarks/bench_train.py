@@ -37,10 +37,12 @@ from torchvision.ops import MultiScaleRoIAlign
 from taskverify.config import Config, TrainConfig
 from taskverify.models.data import CocoSamples
 from taskverify.models.detector import build_detector
+from taskverify.models.detector_training import _DetectorBatch
 from taskverify.models.losses import pose_loss
 from taskverify.models.regressor import build_regressor, crop_windows, encode_pose
+from taskverify.models.regressor_training import _RegressorBatch
 from taskverify.models.toy import TOY_SYMMETRY_ORDERS, write_toy_coco
-from taskverify.models.train import _DetectorBatch, _RegressorBatch, _StepBatches
+from taskverify.models.train import StepBatches
 
 
 def time_steps(step_fn, batches, warmup: int, steps: int) -> float:
@@ -122,7 +124,7 @@ def main() -> None:
 
         # ------------------------------------------------------------------ detector
         b = quick.detector_batch
-        det_batches = _StepBatches(len(src), b, 0, _DetectorBatch(src, hflip=True))
+        det_batches = StepBatches(len(src), b, 0, _DetectorBatch(src, hflip=True))
         det_batches = [det_batches[s] for s in range(n)]  # same batches for every model
 
         def run_detector(label, model, lr):
@@ -183,7 +185,7 @@ def main() -> None:
                     context=cfg.regressor_crop_context,
                 ),
             )
-            sb = _StepBatches(len(src), cfg.regressor_batch, 0, maker)
+            sb = StepBatches(len(src), cfg.regressor_batch, 0, maker)
             return [sb[s] for s in range(n)]
 
         def run_regressor(label, step_fn, batches, crops_per_step):

@@ -190,8 +190,8 @@ def test_mirror_averaging_cancels_what_the_network_does_alike_to_both_mirror_ima
 
 
 def test_training_crops_are_mirrored_with_their_poses():
+    from taskverify.models.regressor_training import _pose_objects, _RegressorBatch
     from taskverify.models.toy import ToySamples
-    from taskverify.models.train import _pose_objects, _RegressorBatch
 
     src = ToySamples(6, seed=3)
     model = build_regressor(list(src.class_names), {c: 1 for c in src.class_names}, CFG)

@@ -184,7 +184,7 @@ def test_torch_settings_are_restored(toy_coco, tiny_cfg, tmp_path):
 def test_regressor_crops_from_a_window_equal_crops_from_the_whole_image(toy_coco):
     from taskverify.models.data import CocoSamples
     from taskverify.models.regressor import crop_boxes, crop_windows
-    from taskverify.models.train import _RegressorBatch
+    from taskverify.models.regressor_training import _RegressorBatch
 
     src = CocoSamples(toy_coco)
     maker = _RegressorBatch(src, 32, 0.3, 0.3, None, crop_windows)

@@ -38,8 +38,8 @@ _EXPORTS = {
     "class_symmetry_orders": "regressor",
     "predict_poses": "regressor",
     "TrainResult": "train",
-    "train_detector": "train",
-    "train_regressor": "train",
+    "train_detector": "detector_training",
+    "train_regressor": "regressor_training",
 }
 __all__ = [
     "CocoSamples",
@@ -65,6 +65,7 @@ if TYPE_CHECKING:
     from taskverify.models.checkpoint import load_detector, load_regressor
     from taskverify.models.data import CocoSamples, GeneratedSamples, Sample, SampleSource
     from taskverify.models.detector import build_detector, detect, detector_class_names
+    from taskverify.models.detector_training import train_detector
     from taskverify.models.regressor import (
         PoseRegressor,
         add_poses,
@@ -72,7 +73,8 @@ if TYPE_CHECKING:
         class_symmetry_orders,
         predict_poses,
     )
-    from taskverify.models.train import TrainResult, train_detector, train_regressor
+    from taskverify.models.regressor_training import train_regressor
+    from taskverify.models.train import TrainResult
 
 
 def __getattr__(name: str) -> Any:

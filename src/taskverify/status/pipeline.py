@@ -159,7 +159,7 @@ def train_success_verifier(
 ) -> dict:
     """Build the verifier's crop sources from the workspace, train it and save it to
     ``folder`` (see :mod:`taskverify.models.verifier`, :mod:`taskverify.synth.verdicts`)."""
-    from taskverify.models.train import _torch_settings, resolve_device
+    from taskverify.models.train import resolve_device, torch_settings
     from taskverify.models.verifier import train_verifier as _train_verifier
     from taskverify.synth.sources import load_task_sources
     from taskverify.synth.verdicts import CropRenderer, crop_sources
@@ -170,7 +170,7 @@ def train_success_verifier(
         sources += crop_sources(ws, spec, load_task_sources(ws, spec), tc.verifier_context)
     renderer = CropRenderer({s.name: s for s in specs}, seed=cfg.seed)
     device = str(resolve_device(tc.device))
-    with _torch_settings(tc.threads, deterministic=device == "cpu"):
+    with torch_settings(tc.threads, deterministic=device == "cpu"):
         model, stats = _train_verifier(
             sources,
             renderer.render,

@@ -29,7 +29,8 @@ from taskverify.dataset import Workspace, find_episodes
 from taskverify.status import TaskStatusEstimator
 from taskverify.tasks import load_task
 from taskverify.types import Pose3D
-from taskverify.world.sim import PyBulletWorld, condition_instances
+from taskverify.world.scene import condition_instances
+from taskverify.world.sim import PyBulletWorld
 from taskverify.world.trial import setup_trial
 
 PHASES = (0.0, 0.3, 0.6, 0.85, 0.95)

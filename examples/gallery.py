@@ -23,7 +23,8 @@ from taskverify.dataset import write_image
 from taskverify.tasks import BUILTIN_TASKS, load_task
 from taskverify.types import Pose3D
 from taskverify.world.episodes import clearance_height, eval_plan
-from taskverify.world.sim import CONDITIONS, PyBulletWorld
+from taskverify.world.scene import CONDITIONS
+from taskverify.world.sim import PyBulletWorld
 
 COLORS = {"object": (40, 220, 60), "target": (60, 120, 255), "success": (255, 220, 0)}
 # which moment of an evaluation episode each condition's cell shows

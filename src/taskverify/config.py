@@ -39,7 +39,7 @@ class RecordConfig:
     width: int = 400
     height: int = 320
     workers: int = 2  # processes
-    condition: str = "same"  # one of taskverify.world.sim.CONDITIONS
+    condition: str = "same"  # one of taskverify.world.scene.CONDITIONS
     image_format: str = ".jpg"  # RGB frames (label masks are always PNG)
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from taskverify.dataset import write_image
 from taskverify.world.calibration import believed_goal, believed_pose
-from taskverify.world.sim import PyBulletWorld, sample_style
+from taskverify.world.scene import sample_style
+from taskverify.world.sim import PyBulletWorld
 from taskverify.world.truth import MASK_LABELS
 
 from .conftest import small_spec

@@ -69,7 +69,7 @@ def _record(args: argparse.Namespace) -> int:
     from taskverify.dataset import Workspace
     from taskverify.errors import InputError
     from taskverify.world.record import check_backgrounds, check_recordable, record_task
-    from taskverify.world.sim import check_condition  # the simulator is imported lazily
+    from taskverify.world.scene import check_condition  # the simulator is imported lazily
 
     cfg = config_from_args(args)
     ws = Workspace(args.dir)

@@ -3,7 +3,7 @@
 
 :func:`run_guidance` runs, for each guided task and condition (the paper's: insertion in
 ``same``, ``background`` and ``novel``; plier_strip in ``camera``), ``trials`` trials. Trial
-``i`` uses the condition's instances in turn (:func:`~taskverify.world.sim.condition_instances`)
+``i`` uses the condition's instances in turn (:func:`~taskverify.world.scene.condition_instances`)
 and a seed derived from the run's seed, the task, the condition and ``i``
 (:func:`trial_seed`); :func:`~taskverify.world.trial.setup_trial` makes its scene, the arm's
 demo-like start and the robot's miscalibrated goal prior from that seed, so the closed loop
@@ -136,7 +136,7 @@ def run_trial(
     InputError
         An unknown ``mode``.
     """
-    from taskverify.world.sim import condition_instances
+    from taskverify.world.scene import condition_instances
     from taskverify.world.trial import setup_trial
 
     if mode not in MODES:
@@ -411,7 +411,8 @@ def run_guidance(
         What was merged into ``metrics.json`` under ``guidance`` (``guidance_oracle``).
     """
     from taskverify.dataset.metrics_file import update_metrics
-    from taskverify.world.sim import PyBulletWorld, check_condition
+    from taskverify.world.scene import check_condition
+    from taskverify.world.sim import PyBulletWorld
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace(workspace)
     cfg = cfg or Config()

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Any
 from taskverify.world.protocols import MoveResult, Robot, World
 
 if TYPE_CHECKING:
-    from taskverify.world.sim import CONDITIONS, PyBulletWorld
+    from taskverify.world.scene import CONDITIONS
+    from taskverify.world.sim import PyBulletWorld
 
 __all__ = ["CONDITIONS", "MoveResult", "PyBulletWorld", "Robot", "World"]
 

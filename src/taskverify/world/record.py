@@ -44,7 +44,7 @@ from taskverify.dataset.io import read_image, read_json
 from taskverify.dataset.workspace import Workspace
 from taskverify.errors import InputError
 from taskverify.tasks.spec import TaskSpec
-from taskverify.world.sim import CONDITIONS, check_condition, spec_cameras
+from taskverify.world.scene import CONDITIONS, check_condition, spec_cameras
 from taskverify.world.truth import MASK_LABELS
 
 RECORD_FORMAT = 2  # bump when the recorder's output changes for the same config

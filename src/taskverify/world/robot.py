@@ -208,7 +208,7 @@ class KukaRobot:
         q = self.solve_ik(tool, from_rest=True)
         if q is None:
             q = self.solve_ik(tool, from_rest=False)
-        self._world._sync_attached()
+        self._world.sync_attached()
         return q is not None
 
     def move_to(self, pose: Pose3D) -> MoveResult:
@@ -220,12 +220,12 @@ class KukaRobot:
             q_prev = self.joint_positions()
             if self.solve_ik(step) is None:
                 self.set_joints(q_prev)
-                self._world._sync_attached()
+                self._world.sync_attached()
                 return MoveResult(False, False, self.end_effector_pose(), "unreachable", i)
-            self._world._sync_attached()
+            self._world.sync_attached()
             if self._world.in_contact():
                 self.set_joints(q_prev)
-                self._world._sync_attached()
+                self._world.sync_attached()
                 return MoveResult(False, True, self.end_effector_pose(), "contact", i)
             current = self.end_effector_pose()
         dp, dr = pose_error(current, pose)

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from taskverify.errors import InputError
 from taskverify.geometry.camera import PinholeCamera
 from taskverify.tasks.spec import Instance, TaskSpec, require_simulator
 from taskverify.tasks.success import is_success as task_success
@@ -45,6 +44,16 @@ from taskverify.world import textures
 from taskverify.world.hand import PERSON_DIRECTION, hand_geometry, sample_hand_colors
 from taskverify.world.protocols import MoveResult
 from taskverify.world.robot import KukaRobot, interpolate_poses, n_increments, pose_error
+from taskverify.world.scene import (
+    FLOOR_Z,
+    TABLE_THICKNESS,
+    TABLE_X,
+    TABLE_Y,
+    bump_camera,
+    check_condition,
+    sample_style,
+    spec_cameras,
+)
 from taskverify.world.sensor import SensorStyle, apply_sensor
 from taskverify.world.shapes import (
     PartGeometry,
@@ -56,31 +65,9 @@ from taskverify.world.shapes import (
 )
 from taskverify.world.truth import MASK_LABELS, frame_truth
 
-CONDITIONS = ("same", "background", "novel", "camera")
+NEAR, FAR = 0.02, 6.0  # the renderer's clipping planes, metres
 PENETRATION = -2e-4  # closest-point distance below which two bodies interpenetrate, metres
-TABLE_X = (-0.30, 1.20)
-TABLE_Y = (-0.70, 0.70)
-TABLE_THICKNESS = 0.04
-FLOOR_Z = -0.76
-NEAR, FAR = 0.02, 6.0
-TRAINING_LIGHT = np.array([0.45, -0.30, 1.0])
 GRIPPER_PALM = 0.032  # gripper palm thickness between flange and object, metres
-
-
-@dataclass(frozen=True)
-class SceneStyle:
-    """Everything about a scene's look that a condition varies (drawn from a seed)."""
-
-    cloth: str  # cloth kind, "training" or "image:<path>"
-    light_direction: tuple[float, float, float]
-    light_color: tuple[float, float, float]
-    ambient: float
-    diffuse: float
-    specular: float
-    wall_color: tuple[float, float, float]
-    clutter: int
-    camera_tilt_deg: float  # 0 unless condition "camera"
-    seed: int = 0
 
 
 @dataclass
@@ -90,83 +77,6 @@ class Observation:
     images: dict[str, np.ndarray]
     masks: dict[str, np.ndarray]
     truth: dict[str, Any]
-
-
-def check_condition(condition: str) -> str:
-    """``condition`` if it is one of ``CONDITIONS``, else InputError (``--condition``)."""
-    if condition not in CONDITIONS:
-        raise InputError(
-            "--condition", f"unknown condition {condition!r}; conditions are {list(CONDITIONS)}"
-        )
-    return condition
-
-
-def condition_instances(spec: TaskSpec, condition: str) -> list[Instance]:
-    """The instances a trial under ``condition`` uses: the novel ones for ``novel``, the
-    learned ones otherwise (evaluation recordings use every instance in any condition)."""
-    check_condition(condition)
-    return spec.instances_in("novel" if condition == "novel" else "learned")
-
-
-def sample_style(
-    condition: str, rng: np.random.Generator, backgrounds: tuple[str, ...] = ()
-) -> SceneStyle:
-    """Draw the look of a scene for ``condition`` (see the module docstring)."""
-    check_condition(condition)
-    training = condition in ("same", "camera")
-    if training:
-        d = TRAINING_LIGHT / np.linalg.norm(TRAINING_LIGHT) + rng.normal(0, 0.06, 3)
-        ambient, diffuse = rng.uniform(0.55, 0.62), rng.uniform(0.40, 0.48)
-        color = (1.0, 1.0, 1.0)
-        cloth = "training"
-        wall = (0.78, 0.78, 0.74)
-        clutter = 0
-    else:
-        az, el = rng.uniform(-math.pi, math.pi), rng.uniform(math.radians(30), math.radians(75))
-        d = np.array([math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)])
-        ambient, diffuse = rng.uniform(0.38, 0.65), rng.uniform(0.30, 0.60)
-        color = tuple(np.clip(rng.normal(1.0, 0.06, 3), 0.8, 1.0).tolist())
-        if backgrounds and rng.random() < 0.7:
-            cloth = "image:" + backgrounds[int(rng.integers(len(backgrounds)))]
-        else:
-            cloth = textures.CLOTHS[int(rng.integers(len(textures.CLOTHS)))]
-        wall = tuple(rng.uniform(0.4, 0.9, 3).tolist())
-        clutter = int(rng.integers(3, 7))
-    tilt = float(rng.uniform(2.0, 4.0)) if condition == "camera" else 0.0
-    return SceneStyle(
-        cloth=cloth,
-        light_direction=tuple((d / np.linalg.norm(d)).tolist()),
-        light_color=color,
-        ambient=float(ambient),
-        diffuse=float(diffuse),
-        specular=float(rng.uniform(0.02, 0.08)),
-        wall_color=wall,
-        clutter=clutter,
-        camera_tilt_deg=tilt,
-        seed=int(rng.integers(2**31)),
-    )
-
-
-def spec_cameras(spec: TaskSpec, size: tuple[int, int] | None = None) -> dict[str, PinholeCamera]:
-    """The nominal calibration of the spec's cameras (optionally at another image size);
-    InputError for a spec without the simulator fields (:func:`require_simulator`)."""
-    require_simulator(spec)
-    out = {}
-    for c in spec.cameras:
-        w, h = size if size is not None else (c.width, c.height)
-        out[c.name] = PinholeCamera.look_at(
-            c.name, c.eye, c.look_at, fov_y_deg=c.fov_y_deg, width=w, height=h
-        )
-    return out
-
-
-def bump_camera(cam: PinholeCamera, angle_deg: float, rng: np.random.Generator) -> PinholeCamera:
-    """The camera rotated by ``angle_deg`` about a random axis through its optical centre."""
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    dR = Rotation.from_rotvec(np.radians(angle_deg) * axis).as_matrix()
-    R = dR @ cam.R
-    return cam.with_extrinsics(R, -R @ cam.center)
 
 
 @dataclass
@@ -695,7 +605,7 @@ class PyBulletWorld:
         pts = [self.client.getBasePositionAndOrientation(b)[0][:2] for b in self._clutter]
         return np.asarray(pts, float).reshape(-1, 2)
 
-    def _sync_attached(self) -> None:
+    def sync_attached(self) -> None:
         """Move the object and gripper to the robot's flange (robot mode)."""
         b = self._require()
         pose = self._robot.end_effector_pose()

@@ -18,8 +18,12 @@ __all__ = ["CONDITIONS", "MoveResult", "PyBulletWorld", "Robot", "World"]
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("PyBulletWorld", "CONDITIONS"):
-        from taskverify.world import sim
+    if name == "CONDITIONS":
+        from taskverify.world.scene import CONDITIONS
 
-        return getattr(sim, name)
+        return CONDITIONS
+    if name == "PyBulletWorld":
+        from taskverify.world.sim import PyBulletWorld
+
+        return PyBulletWorld
     raise AttributeError(f"module 'taskverify.world' has no attribute {name!r}")

@@ -7,8 +7,6 @@ The scene: a target whose centre is at ``TARGET``; the task is done when the obj
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -113,9 +111,10 @@ def is_done(robot: PointRobot, target=TARGET) -> bool:
 class ScriptedEstimator:
     """Answers from the fake scene, each call of a kind taken from ``kinds`` (cycled):
     ``ok`` (the truth plus ``bias_m`` and ``noise_m``, and the target's position minus
-    them; ``success`` when done), ``nan`` (a
-    relative position with NaN, as a duck-typed status), ``unknown``, ``jump`` (the truth
-    plus up to +-0.5 m)."""
+    them; ``success`` when done), ``nan`` (in progress without a relative or target
+    position: what a triangulation that failed leaves, since a ``TaskStatus`` cannot hold
+    NaN), ``unknown``, ``jump`` (the truth plus up to +-0.5 m). Every answer is a real
+    ``TaskStatus``."""
 
     def __init__(
         self,
@@ -143,12 +142,7 @@ class ScriptedEstimator:
         if kind == "unknown":
             return TaskStatus(Status.UNKNOWN, 0.0, task)
         if kind == "nan":
-            return SimpleNamespace(
-                status=Status.IN_PROGRESS,
-                confidence=0.5,
-                relative_position=[np.nan, 0.0, 0.0],
-                target_position=[np.nan, 0.0, 0.0],
-            )
+            return TaskStatus(Status.IN_PROGRESS, 0.5, task)
         if is_done(self.robot, self.target) and kind == "ok":
             return TaskStatus(Status.SUCCESS, 0.95, task, phase=1.0)
         err = self.bias_m.copy()  # the relative position's error, the target's opposite

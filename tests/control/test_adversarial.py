@@ -1,9 +1,12 @@
 """Robot limits against an adversarial estimator: thousands of control steps in which the
-estimator lies (NaN and inf, wild jumps, swapped cameras, stale and frozen frames, wrong
-shapes and types, false successes), from starts near the edges of the workspace box and of
-the joint limits. Every command that reaches the arm is checked independently of the safety
-layer: inside the workspace box, within the step length and rotation, joints inside their
-limits with the margin. The counts are printed at the end of the session
+estimator lies (lost positions, huge values, wild jumps, swapped cameras, stale and frozen
+frames, false successes, misplaced target boxes), from starts near the edges of the
+workspace box and of the joint limits. Every lie is a real ``TaskStatus``: what its
+constructor refuses (NaN, inf, wrong shapes and types) never reaches the loop, and an
+answer that is not a ``TaskStatus`` stops the loop before any further command. Every
+command that reaches the arm is checked independently of the safety layer: inside the
+workspace box, within the step length and rotation, joints inside their limits with the
+margin. The counts are printed at the end of the session
 (``robot limits: ... commands checked, 0 violations``).
 
 Fakes only (no rendering), so it is fast; ``pytest --hypothesis-profile=fuzz`` (``make
@@ -25,7 +28,7 @@ from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits
 from taskverify.control.safety import SafeRobot
 from taskverify.geometry import PinholeCamera, triangulate
-from taskverify.types import Pose3D, Status, TaskStatus
+from taskverify.types import Detection, Pose2D, Pose3D, Status, TaskStatus
 
 from .counts import ROBOT_LIMITS
 from .fakes import (
@@ -51,23 +54,19 @@ CAMS = [
 ]
 KINDS = (
     "ok",
-    "nan",
-    "inf",
+    "lost",
     "huge",
     "jump",
     "swapped",
     "stale",
     "frozen",
-    "shape",
-    "type",
     "false_success",
     "unknown",
-    "no_status",
-    "nan_confidence",
+    "no_confidence",
     "boxes",
     "bad_boxes",
 )
-BAD_BOXES = ("nan", "inf", "huge", "jump", "shape", "score", "not_a_mapping", "no_fields")
+BAD_BOXES = ("huge", "jump", "far", "flat", "unscored", "no_target", "none")
 
 
 class StrictRobot(PointRobot):
@@ -106,7 +105,8 @@ class StrictRobot(PointRobot):
 
 
 class Adversary:
-    """An estimator that answers each call with the kind drawn for it (cycled)."""
+    """An estimator that answers each call with the kind drawn for it (cycled), always
+    with a ``TaskStatus``."""
 
     def __init__(self, robot: PointRobot, kinds, rng: np.random.Generator):
         self.robot, self.kinds, self.rng = robot, list(kinds), rng
@@ -125,10 +125,8 @@ class Adversary:
         status = Status.IN_PROGRESS
         if kind == "ok":
             rel = rel + self.rng.normal(0, 0.001, 3)
-        elif kind == "nan":
-            rel = np.array([np.nan, rel[1], rel[2]])
-        elif kind == "inf":
-            rel = np.array([rel[0], -np.inf, rel[2]])
+        elif kind == "lost":  # in progress, but no position (a failed triangulation)
+            return TaskStatus(status, 0.8, "fake")
         elif kind == "huge":
             rel = rel + self.rng.choice([-1, 1], 3) * 10.0 ** self.rng.uniform(1, 8)
         elif kind == "jump":
@@ -139,66 +137,53 @@ class Adversary:
             rel = self.history[max(0, len(self.history) - 1 - int(self.rng.integers(2, 8)))]
         elif kind == "frozen":
             rel = self.history[0]
-        elif kind == "shape":
-            return SimpleNamespace(
-                status=status, confidence=0.8, relative_position=[0.1, 0.2], target_position=[1]
-            )
-        elif kind == "type":
-            return SimpleNamespace(
-                status=status, confidence="high", relative_position="north", target_position="up"
-            )
         elif kind == "false_success":
             return TaskStatus(Status.SUCCESS, 0.99, "fake", phase=1.0)
         elif kind == "unknown":  # the object unseen; the target sometimes placed
             where = TARGET + self.rng.normal(0, 0.001, 3) if self.rng.uniform() < 0.5 else None
             return TaskStatus(Status.UNKNOWN, 0.0, "fake", target_position=where)
-        elif kind == "no_status":
-            return None
-        elif kind == "nan_confidence":
-            return SimpleNamespace(status=status, confidence=np.nan, relative_position=rel)
+        elif kind == "no_confidence":
+            return TaskStatus(status, 0.0, "fake", relative_position=rel)
         elif kind in ("boxes", "bad_boxes"):
             self.box_calls += 1
             return self._with_boxes(rel, bad=kind == "bad_boxes")
         # the target where this relative position puts it (as corrupted as the position)
         target = centre_of(self.robot.end_effector_pose()) - rel
-        return SimpleNamespace(
-            status=status, confidence=0.8, relative_position=rel, target_position=target
-        )
+        return TaskStatus(status, 0.8, "fake", relative_position=rel, target_position=target)
 
     def _with_boxes(self, rel: np.ndarray, bad: bool):
         """An in-progress status with the target's image poses and detector boxes (what
-        ``guide.target_point = "box"`` reads); ``bad``: the boxes corrupted one way."""
+        ``guide.target_point = "box"`` reads); ``bad``: the boxes wrong one way (as far as
+        a ``Detection`` can be: finite, ordered, scored in [0, 1])."""
         poses, dets = {}, {}
         for cam in CAMS:
             u, v = cam.project(TARGET[None])[0] + self.rng.normal(0, 1.0, 2)
-            poses[cam.name] = SimpleNamespace(x=u, y=v, theta=0.0)
-            box = [u - 20, v - 10, u + 20, v + 10]
+            poses[cam.name] = Pose2D(u, v, 0.0)
+            box = np.array([u - 20, v - 10, u + 20, v + 10])
             score = 0.9
             how = str(self.rng.choice(BAD_BOXES)) if bad else "ok"
-            if how == "nan":
-                box[int(self.rng.integers(4))] = np.nan
-            elif how == "inf":
-                box = [np.inf, -np.inf, np.inf, np.inf]
-            elif how == "huge":
-                box = list(np.asarray(box) + 10.0 ** self.rng.uniform(3, 12))
+            if how == "huge":
+                box = box + 10.0 ** self.rng.uniform(3, 12)
             elif how == "jump":
-                box = list(np.asarray(box) + self.rng.uniform(-400, 400, 2).repeat(2)[[0, 2, 1, 3]])
-            elif how == "shape":
-                box = box[:3]
-            elif how == "score":
-                score = np.nan if self.rng.uniform() < 0.5 else "high"
+                box = box + self.rng.uniform(-400, 400, 2).repeat(2)[[0, 2, 1, 3]]
+            elif how == "far":  # off the image, on the other side of the world
+                box = box - 10.0 ** self.rng.uniform(3, 12)
+            elif how == "flat":  # a box of no area
+                box = np.array([u, v, u, v])
+            elif how == "unscored":
+                score = 0.0
             dets[cam.name] = [
-                SimpleNamespace(label="target", score=score, box=box),
-                SimpleNamespace(label="object", score=0.99, box=[0, 0, 5, 5]),
+                Detection("fake", "target", box, score),
+                Detection("fake", "object", [0, 0, 5, 5], 0.99),
             ]
-            if how == "no_fields":
-                dets[cam.name] = [SimpleNamespace(label="target"), 7, None]
-        if bad and self.rng.uniform() < 0.2:
-            dets = ["not", "a", "mapping"]
+            if how == "no_target":
+                dets[cam.name] = dets[cam.name][1:]
+            elif how == "none":
+                dets[cam.name] = []
         target = centre_of(self.robot.end_effector_pose()) - rel
-        return SimpleNamespace(
-            status=Status.IN_PROGRESS, confidence=0.8, relative_position=rel,
-            target_position=target, target_pose=poses, detections=dets,
+        return TaskStatus(
+            Status.IN_PROGRESS, 0.8, "fake", target_pose=poses, relative_position=rel,
+            target_position=target, detections=dets,
         )  # fmt: skip
 
     def _swapped(self, rel: np.ndarray) -> np.ndarray:
@@ -287,8 +272,8 @@ def test_no_adversarial_observation_gets_a_command_past_the_limits(
 @pytest.mark.parametrize("seed", range(8))
 def test_corrupted_target_boxes_get_no_command_past_the_limits(seed):
     """The target placed from detector boxes (``target_point = "box"``, cameras given):
-    NaN, infinite, huge, jumping, misshapen and unscored boxes, and detections that are
-    not a mapping, in every observation."""
+    huge, jumping, far, flat and unscored boxes, and cameras with no target box or none at
+    all, in every observation."""
     rng = np.random.default_rng(seed)
     robot = StrictRobot(_start(rng, ["none", "box_low", "box_side", "joint"][seed % 4]))
     goal = goal_tool_pose()
@@ -304,6 +289,71 @@ def test_corrupted_target_boxes_get_no_command_past_the_limits(seed):
     assert est.box_calls == est.calls > 0
     assert result.safety["checked"] == len(robot.commands) + result.safety["refused"]
     ROBOT_LIMITS["observations with target boxes read"] += est.box_calls
+
+
+# ------------------------------------------------------------------------------ not a status
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: TaskStatus(Status.IN_PROGRESS, 0.8, "f", relative_position=[np.nan, 0.0, 0.0]),
+        lambda: TaskStatus(Status.IN_PROGRESS, 0.8, "f", target_position=[0.0, -np.inf, 0.0]),
+        lambda: TaskStatus(Status.IN_PROGRESS, 0.8, "f", relative_position=[0.1, 0.2]),
+        lambda: TaskStatus(Status.IN_PROGRESS, 0.8, "f", target_position="north"),
+        lambda: TaskStatus(Status.IN_PROGRESS, np.nan, "f"),
+        lambda: TaskStatus(Status.IN_PROGRESS, "high", "f"),
+        lambda: TaskStatus("moving", 0.8, "f"),
+        lambda: Detection("f", "target", [np.nan, 0.0, 1.0, 1.0], 0.9),
+        lambda: Detection("f", "target", [np.inf, -np.inf, np.inf, np.inf], 0.9),
+        lambda: Detection("f", "target", [0.0, 0.0, 1.0], 0.9),
+        lambda: Detection("f", "target", [0.0, 0.0, 1.0, 1.0], np.nan),
+        lambda: Detection("f", "target", [0.0, 0.0, 1.0, 1.0], "high"),
+    ],
+    ids=[
+        "nan", "inf", "shape", "type", "nan_confidence", "text_confidence", "status",
+        "nan_box", "inf_box", "box_shape", "nan_score", "text_score",
+    ],
+)  # fmt: skip
+def test_a_task_status_cannot_carry_numbers_the_loop_could_not_use(make):
+    """The lies a duck-typed status could tell (NaN, inf, wrong shapes and types, a status
+    that is none of the enum's): the constructors refuse them (InputError, a ValueError),
+    so they never reach the loop."""
+    with pytest.raises(ValueError):
+        make()
+
+
+@pytest.mark.parametrize(
+    "answer",
+    [
+        None,
+        SimpleNamespace(
+            status=Status.IN_PROGRESS, confidence=0.8, relative_position=[0.1, 0.0, 0.1]
+        ),
+        {"status": "in_progress", "confidence": 0.8},
+    ],
+    ids=["none", "namespace", "dict"],
+)
+def test_an_answer_that_is_not_a_task_status_stops_the_loop_before_another_command(answer):
+    rng = np.random.default_rng(0)
+    robot = StrictRobot(_start(rng, "none"))
+
+    class GoesWrong(Adversary):  # three true answers, then ``answer``
+        def assess(self, frames, task=None):
+            if self.calls < 3:
+                return super().assess(frames, task)
+            self.calls += 1
+            self.commands_before = len(self.robot.commands)
+            return answer
+
+    est = GoesWrong(robot, ["ok"], rng)
+    ctrl = GuidanceController(
+        robot, est, PROMP, dict, "fake", cfg=CFG, goal_prior=goal_tool_pose(),
+        centre_in_tool=CENTRE_IN_TOOL, rng=0,
+    )  # fmt: skip
+    with pytest.raises(TypeError, match="GoesWrong.assess returned .*not a taskverify.types"):
+        ctrl.run()
+    assert est.calls == 4
+    assert len(robot.commands) == est.commands_before > 0  # it moved, then nothing more
+    assert robot.violations == []
 
 
 # ------------------------------------------------------------------------------ raw commands

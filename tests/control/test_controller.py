@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -115,9 +114,7 @@ def test_relative_of_accepts_only_finite_in_progress_positions():
     assert relative_of(TaskStatus(Status.UNKNOWN, 0.0, "t")) is None
     assert relative_of(TaskStatus(Status.SUCCESS, 0.9, "t")) is None
     assert relative_of(TaskStatus(Status.IN_PROGRESS, 0.5, "t")) is None
-    nan = SimpleNamespace(status="in_progress", relative_position=[np.nan, 0.0, 0.0])
-    assert relative_of(nan) is None
-    assert relative_of(SimpleNamespace(status="in_progress", relative_position=[1, 2])) is None
+    # NaN and wrong shapes cannot be in a status (test_adversarial.py); held and target can
     # the robot's own object centre against the cameras' target
     seen = TaskStatus(Status.IN_PROGRESS, 0.5, "t", relative_position=[9.0, 9.0, 9.0])
     assert relative_of(seen, held=[1.0, 1.0, 1.0]) is None  # no target position
@@ -132,8 +129,13 @@ def test_relative_of_accepts_only_finite_in_progress_positions():
     assert relative_of(unseen) is None  # from the cameras alone it is unusable
     lost = TaskStatus(Status.UNKNOWN, 0.0, "t")  # no target: hold
     assert relative_of(lost, held=[1.5, 2.0, 3.5]) is None
-    nan = SimpleNamespace(status="unknown", target_position=[np.nan, 0.0, 0.0])
-    assert relative_of(nan, held=[1.5, 2.0, 3.5]) is None
+    # the controller's own target, when given, replaces the status's; a non-finite one counts
+    # as none
+    np.testing.assert_allclose(
+        relative_of(unseen, held=[1.5, 2.0, 3.5], target=[1.5, 2.0, 3.0]), [0.0, 0.0, 0.5]
+    )
+    assert relative_of(unseen, held=[1.5, 2.0, 3.5], target=[np.nan, 0.0, 0.0]) is None
+    assert relative_of(unseen, held=[1.5, 2.0, 3.5], target=[1.0, 2.0]) is None
 
 
 def test_the_robot_object_source_ignores_a_biased_object_estimate():

@@ -87,12 +87,18 @@ def test_safe_robot_counts_and_never_moves_on_refusal():
 
 
 def test_a_robot_without_ik_preview_is_not_accepted():
-    class Blind:
+    class Blind(PointRobot):  # every other method of the protocol
+        preview_ik = None
+
+    with pytest.raises(TypeError, match=r"Blind is not a .*Robot: it lacks preview_ik \("):
+        SafeRobot(Blind(HERE))
+
+    class Bare:
         def end_effector_pose(self):
             return HERE
 
-    with pytest.raises(SafetyError, match="preview_ik"):
-        SafeRobot(Blind())
+    with pytest.raises(TypeError, match="lacks move_to, joint_positions, joint_limits, preview_ik"):
+        SafeRobot(Bare())
 
 
 def test_limits_are_validated():

@@ -39,8 +39,8 @@ from taskverify.control.recalibration import CameraCheck, image_xy, triangulated
 from taskverify.control.safety import SafeRobot, SafetyLimits
 from taskverify.errors import InputError, SafetyError
 from taskverify.motion import ProMP
-from taskverify.types import Pose3D, Status
-from taskverify.world.protocols import MoveResult, Robot
+from taskverify.types import Pose3D, Status, TaskStatus
+from taskverify.world.protocols import Estimator, MoveResult, Robot, missing_members
 
 OBJECT_SOURCES = ("vision", "robot")  # where the held object's position comes from
 SEARCH_JAM_M = 0.01  # an object stopped this far above the goal estimate has jammed
@@ -142,37 +142,36 @@ def search_offsets(radius: float, pitch: float) -> np.ndarray:
 
 
 def relative_of(
-    status: Any, success_too: bool = False, held=None, target=None
+    status: TaskStatus, success_too: bool = False, held=None, target=None
 ) -> np.ndarray | None:
     """The status's relative position (3,) metres when it is usable, else None.
 
-    Usable: the status is ``in_progress`` (or, with ``success_too``, ``success``), and the
-    relative position is three finite numbers. Works on any object with ``status`` and
-    ``relative_position``. With ``held`` (the object's centre (3,) as the robot knows it
-    from its joints) the answer is ``held - target_position`` instead: the cameras place
-    only the target (``object_source = "robot"``), so an ``unknown`` status whose target
-    position is known is usable too (the held object alone was not seen); one without a
-    finite target position is not. ``target`` (3,), when given, replaces the status's
-    target position (the controller's own triangulation with corrected cameras).
+    Usable: the status is ``Status.IN_PROGRESS`` (or, with ``success_too``,
+    ``Status.SUCCESS``), and it has a relative position. With ``held`` (the object's centre
+    (3,) as the robot knows it from its joints) the answer is ``held - target_position``
+    instead: the cameras place only the target (``object_source = "robot"``), so a
+    ``Status.UNKNOWN`` status whose target position is known is usable too (the held object
+    alone was not seen); one without a target position is not. ``target`` (3,), when
+    given, replaces the status's target position (the controller's own triangulation with
+    corrected cameras); it and ``held`` must be three finite numbers to count.
     """
-    usable = (Status.IN_PROGRESS, "in_progress") + (
-        (Status.SUCCESS, "success") if success_too else ()
-    )
+    usable = (Status.IN_PROGRESS, Status.SUCCESS) if success_too else (Status.IN_PROGRESS,)
     if held is not None:  # the object's own image may be missing: the arm knows where it is
-        usable += (Status.UNKNOWN, "unknown")
-    if str(getattr(status, "status", "unknown")) not in usable:
+        usable += (Status.UNKNOWN,)
+    if status.status not in usable:
         return None
     if held is None:
-        return _finite3(getattr(status, "relative_position", None))
-    target = _finite3(target if target is not None else getattr(status, "target_position", None))
+        return _finite3(status.relative_position)
+    target = _finite3(target if target is not None else status.target_position)
     held = _finite3(held)
     return None if target is None or held is None else held - target
 
 
 def _best_target_centre(detections) -> np.ndarray | None:
     """The centre (2,) of the highest-scoring finite ``target`` box among ``detections``
-    (objects with ``label``, ``score`` and ``box`` (x0, y0, x1, y1)); None when there is
-    none. Malformed entries are skipped, so a faulty estimator cannot stop the loop."""
+    (:class:`~taskverify.types.Detection`, or objects with its ``label``, ``score`` and
+    ``box`` (x0, y0, x1, y1)); None when there is none. Malformed entries are skipped:
+    :class:`~taskverify.types.TaskStatus` does not check what its ``detections`` hold."""
     best, best_score = None, -np.inf
     try:
         items = list(detections)
@@ -180,7 +179,7 @@ def _best_target_centre(detections) -> np.ndarray | None:
         return None
     for d in items:
         try:
-            if getattr(d, "label", None) != "target":
+            if d.label != "target":
                 continue
             score = float(d.score)
             b = np.asarray(d.box, dtype=float).reshape(-1)
@@ -204,16 +203,6 @@ def _finite3(value) -> np.ndarray | None:
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         return None
     return arr
-
-
-def _confidence(status: Any) -> float:
-    """The status's confidence as a number in [0, 1]; 0 for anything else (an estimator
-    that answers nonsense must not stop the loop)."""
-    try:
-        c = float(getattr(status, "confidence", 0.0) or 0.0)
-    except (TypeError, ValueError, OverflowError):
-        return 0.0
-    return min(1.0, max(0.0, c)) if math.isfinite(c) else 0.0
 
 
 # ------------------------------------------------------------------------------ records
@@ -358,8 +347,12 @@ class GuidanceController:
     robot : Robot
         The arm; its tool is the held object's part frame. Wrapped in a
         :class:`~taskverify.control.safety.SafeRobot` unless it is one.
-    estimator : object with ``assess(frames, task=...) -> TaskStatus``
-        E.g. :class:`~taskverify.status.TaskStatusEstimator`.
+    estimator : Estimator or None
+        Anything with the :class:`~taskverify.world.protocols.Estimator` protocol's
+        ``assess(frames, task=...) -> TaskStatus``, e.g.
+        :class:`~taskverify.status.TaskStatusEstimator`. Each answer must be a
+        :class:`~taskverify.types.TaskStatus`: the loop reads its fields by name. None
+        only for :meth:`run_open_loop`, which looks at nothing; :meth:`run` needs one.
     promp : ProMP
         The task's ProMP of the object's centre relative to the target's (3-D, metres).
     frames : callable () -> dict camera name -> (H, W, 3) uint8
@@ -397,12 +390,17 @@ class GuidanceController:
     InputError
         ``cfg.dk`` outside (0, 1], an unknown ``cfg.object_source``, or a ProMP that is not
         fitted or not 3-D.
+    TypeError
+        ``robot`` is not a :class:`~taskverify.world.protocols.Robot` or ``estimator`` not
+        an :class:`~taskverify.world.protocols.Estimator` (the message names what each
+        lacks); while running, an answer of the estimator that is not a ``TaskStatus``
+        (the loop stops there, before any further command).
     """
 
     def __init__(
         self,
         robot: Robot,
-        estimator,
+        estimator: Estimator | None,
         promp: ProMP,
         frames: Callable[[], Mapping[str, np.ndarray]],
         task: str,
@@ -420,6 +418,11 @@ class GuidanceController:
         check_guide_config(self.cfg, limits=limits is None)
         if promp.n_dims != 3 or not promp.is_fitted:
             raise InputError(None, f"needs a fitted 3-D ProMP, got {promp!r}", "promp")
+        if estimator is not None and not isinstance(estimator, Estimator):
+            raise TypeError(
+                f"{type(estimator).__name__} is not a taskverify.world.protocols.Estimator: "
+                f"it lacks {', '.join(missing_members(estimator, Estimator))}"
+            )
         limits = limits or SafetyLimits.from_config(self.cfg)
         self.robot = robot if isinstance(robot, SafeRobot) else SafeRobot(robot, limits)
         self.estimator = estimator
@@ -451,7 +454,14 @@ class GuidanceController:
         -------
         GuidanceResult
             ``SUCCESS`` when the estimator verified success, else ``FAILURE``.
+
+        Raises
+        ------
+        InputError
+            The controller was made without an estimator.
         """
+        if self.estimator is None:
+            raise InputError(None, "the closed loop needs an estimator", "estimator")
         self._reset()
         self._first_observation()
         plan = self._plan() if self.fresh else None
@@ -491,7 +501,7 @@ class GuidanceController:
         plan = self.promp.condition(0.0, rel0, self.cfg.observation_variance).condition(
             1.0, self.r_goal, self.cfg.goal_variance
         )
-        self.records.append(StepRecord(0, "start", "unknown", 0.0, "none", 0.0))
+        self.records.append(StepRecord(0, "start", str(Status.UNKNOWN), 0.0, "none", 0.0))
         k = 0.0
         while k < 1.0 - 1e-9 and self.step < self.cfg.max_steps:
             k = min(1.0, k + self.cfg.dk)
@@ -560,13 +570,22 @@ class GuidanceController:
         self._t0 = self._step_t0 = time.perf_counter()
 
     # ------------------------------------------------------------------ observing
-    def _assess(self):
+    def _assess(self) -> TaskStatus:
+        """Grab one frame per camera and ask the estimator; refuse an answer that is not a
+        :class:`~taskverify.types.TaskStatus` (TypeError), whose constructor is what
+        guarantees the numbers the loop reads (finite, of the right shapes, in range)."""
         frames = self.frames()
         if self.check is not None and self.reference_views and not self.registered:
             # The first view: is a camera turned from its calibration? (CameraCheck.register)
             self.check.register(frames, self.reference_views)
             self.registered = True
-        return self.estimator.assess(frames, task=self.task)
+        status = self.estimator.assess(frames, task=self.task)
+        if not isinstance(status, TaskStatus):
+            raise TypeError(
+                f"{type(self.estimator).__name__}.assess returned {type(status).__name__}, "
+                "not a taskverify.types.TaskStatus"
+            )
+        return status
 
     def _first_observation(self) -> None:
         """Observe until the object and target are seen (holding in place); k = 0 there."""
@@ -617,7 +636,7 @@ class GuidanceController:
           approach (k = 1: the object sits on the target).
         """
         status = self._assess()
-        claimed = str(getattr(status, "status", "")) == Status.SUCCESS
+        claimed = status.status == Status.SUCCESS
         # A success claimed before the plan has brought the object to its goal, or while the
         # arm is still far from where it believes the goal is, is not believed (the hovering
         # object looks much like the finished task); its poses, if any, are used as an
@@ -635,19 +654,19 @@ class GuidanceController:
             else None
         )
         target = None
-        tpose = getattr(status, "target_pose", None)
+        tpose = status.target_pose
         boxes = held is not None and self.cfg.target_point == "box" and bool(self.cameras)
         if boxes:
             tpose = self._box_centres(status, tpose)
         if self.check is not None and held is not None:
             # On the approach only; a claim not believed carries the object's poses too.
-            if self.k < 1.0 and (early or str(getattr(status, "status", "")) == Status.IN_PROGRESS):
-                self.check.add(held, getattr(status, "object_pose", None))
+            if self.k < 1.0 and (early or status.status == Status.IN_PROGRESS):
+                self.check.add(held, status.object_pose)
             target = self.check.target_position(tpose)  # None while no camera is corrected
         if boxes and (self.check is None or not self.check.corrected):
             target = triangulated_target(self.cameras, {}, tpose)
         if held is not None and target is None and self.cfg.one_camera_target:
-            if boxes or _finite3(getattr(status, "target_position", None)) is None:
+            if boxes or status.target_position is None:
                 target = self._target_at_prior_height(tpose)
         rel = relative_of(status, success_too=early, held=held, target=target)
         # An early claim without poses is no reason to stop: the plan stands (the robot
@@ -685,7 +704,7 @@ class GuidanceController:
             seen = "early_success"
         self.records.append(self._record(action, status, rel, res, seen))
 
-    def _box_centres(self, status, regressed=None) -> dict[str, Any]:
+    def _box_centres(self, status: TaskStatus, regressed=None) -> dict[str, Any]:
         """``target_point = "box"``: the target's image position per camera from the
         detector's best target box (its centre), remembered over the trial (median): the
         target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``
@@ -695,8 +714,7 @@ class GuidanceController:
         A camera that has never had a target box keeps its ``regressed`` pose (the status's
         ``target_pose``), so an estimator without detections is steered as with
         ``"regression"``."""
-        detections = getattr(status, "detections", None)
-        for cam, dets in detections.items() if isinstance(detections, Mapping) else ():
+        for cam, dets in status.detections.items():
             centre = _best_target_centre(dets)
             if centre is not None and cam in self.cameras:
                 self.target_boxes.setdefault(cam, []).append(centre)
@@ -1102,14 +1120,16 @@ class GuidanceController:
         self.last_command = None
 
     # ------------------------------------------------------------------ results
-    def _record(self, action, status, rel, res: MoveResult | None, seen: str) -> StepRecord:
+    def _record(
+        self, action, status: TaskStatus, rel, res: MoveResult | None, seen: str
+    ) -> StepRecord:
         moved = action in ("plan", "settle", "random") or (action == "search" and self.probes)
         probes, self.probes = (self.probes, 0) if action == "search" else (0, self.probes)
         return StepRecord(
             step=self.step,
             action="refused" if moved and res is None else action,
-            status=str(getattr(status, "status", "unknown")),
-            confidence=_confidence(status),
+            status=str(status.status),
+            confidence=float(status.confidence),
             observation=seen,
             phase=None if self.rel is None else float(self.k),
             command=self.last_command,
@@ -1126,7 +1146,7 @@ class GuidanceController:
             StepRecord(
                 self.step,
                 action if res is not None else "refused",
-                "unknown",
+                str(Status.UNKNOWN),
                 0.0,
                 "none",
                 k,

@@ -31,7 +31,8 @@ def centre_in_world(geometry, pose: Pose3D) -> np.ndarray:
 
 
 class OracleEstimator:
-    """Task status from the simulator's ground truth (see the module docstring).
+    """Task status from the simulator's ground truth (see the module docstring): an
+    :class:`~taskverify.world.protocols.Estimator`, as the trained one is.
 
     Parameters
     ----------

@@ -9,9 +9,9 @@ A :class:`SafeRobot` wraps any :class:`~taskverify.world.protocols.Robot` and ch
    stays inside;
 3. **step length**: the command is at most ``max_step_m`` from the current tool position and
    turns the tool by at most ``max_rotation_rad``;
-4. **joint limits**: an inverse-kinematics *preview* (``robot.preview_ik(pose)``, which
-   solves without moving) has a solution, and every joint of it is at least
-   ``joint_margin_rad`` inside the robot's limits.
+4. **joint limits**: an inverse-kinematics *preview* (``robot.preview_ik(pose)``, part of
+   the ``Robot`` protocol: it solves without moving) has a solution, and every joint of it
+   is at least ``joint_margin_rad`` inside the robot's limits.
 
 A refused command raises :class:`~taskverify.errors.SafetyError` and the arm does not move;
 the guidance loop then holds and observes again. The wrapper counts the commands it checked
@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 from taskverify.config import GuideConfig
 from taskverify.errors import InputError, SafetyError
 from taskverify.types import Pose3D
-from taskverify.world.protocols import MoveResult, Robot
+from taskverify.world.protocols import MoveResult, Robot, missing_members
 
 REASONS = ("finite", "workspace", "step", "rotation", "unreachable", "joint_limits")
 
@@ -167,10 +167,17 @@ class SafeRobot:
     Parameters
     ----------
     robot : Robot
-        The arm. It must offer ``preview_ik(pose) -> joints (n,) | None`` (solve inverse
-        kinematics without moving), or the joint-limit check could not run before a move.
+        The arm: every method of the :class:`~taskverify.world.protocols.Robot` protocol,
+        ``preview_ik`` included (without it the joint-limit check could not run before a
+        move).
     limits : SafetyLimits, optional
         Default: ``SafetyLimits()``.
+
+    Raises
+    ------
+    TypeError
+        ``robot`` lacks a method of the protocol (named in the message): refused here,
+        before any command, rather than at the first move.
 
     Attributes
     ----------
@@ -181,10 +188,17 @@ class SafeRobot:
     """
 
     def __init__(self, robot: Robot, limits: SafetyLimits | None = None):
-        if not callable(getattr(robot, "preview_ik", None)):
-            raise SafetyError(
-                f"{type(robot).__name__} has no preview_ik(pose): the joint-limit check "
-                "cannot run before a move"
+        if not isinstance(robot, Robot):
+            missing = missing_members(robot, Robot)
+            why = (
+                " (preview_ik(pose) -> joints or None: what the joint-limit check runs "
+                "before every move)"
+                if "preview_ik" in missing
+                else ""
+            )
+            raise TypeError(
+                f"{type(robot).__name__} is not a taskverify.world.protocols.Robot: it lacks "
+                f"{', '.join(missing)}{why}"
             )
         self.robot = robot
         self.limits = limits or SafetyLimits()
@@ -231,3 +245,7 @@ class SafeRobot:
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return self.robot.joint_limits()
+
+    def preview_ik(self, pose: Pose3D) -> np.ndarray | None:
+        """The wrapped arm's preview (no check: nothing moves)."""
+        return self.robot.preview_ik(pose)

@@ -1,4 +1,5 @@
-"""The ``World`` and ``Robot`` protocols: what the recorder and the guidance loop use.
+"""The ``World``, ``Robot`` and ``Estimator`` protocols: what the recorder and the guidance
+loop use.
 
 The PyBullet simulation (:class:`taskverify.world.sim.PyBulletWorld`) is one
 implementation; a user's calibrated cameras and arm are another. Nothing here imports the
@@ -7,18 +8,27 @@ simulator.
 A world owns calibrated cameras and renders (or grabs) one RGB frame per camera; where it
 knows the ground truth (the simulator) it also reports it and whether the task has
 succeeded. A robot moves its tool, which is the held object's part frame (the object is
-rigidly attached to the end effector), and may be stopped by contact.
+rigidly attached to the end effector), may be stopped by contact, and previews its inverse
+kinematics without moving (what the safety layer checks before a command runs). An
+estimator turns one frame per camera into a :class:`~taskverify.types.TaskStatus`
+(:class:`taskverify.status.TaskStatusEstimator` is the trained one): the guidance loop asks
+nothing else of it.
+
+The protocols are ``runtime_checkable``: ``isinstance(obj, Robot)`` says whether ``obj``
+has every method (not whether their signatures match); :func:`missing_members` names the
+ones it lacks, for an error message.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from taskverify.geometry.camera import PinholeCamera
-from taskverify.types import Pose3D
+from taskverify.types import Pose3D, TaskStatus
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,49 @@ class Robot(Protocol):
         """Lower and upper joint limits, radians, each of shape (n_joints,)."""
         ...
 
+    def preview_ik(self, pose: Pose3D) -> np.ndarray | None:
+        """Solve inverse kinematics for the tool at ``pose`` without moving the arm.
+
+        The safety layer (:class:`~taskverify.control.safety.SafeRobot`) checks the
+        solution against :meth:`joint_limits` before it lets a command run, so the solver
+        should be the one :meth:`move_to` uses, started from the current joints.
+
+        Returns
+        -------
+        array, shape (n_joints,), radians, or None
+            The joint angles that put the tool at ``pose``; None when the pose is
+            unreachable (no solution within the solver's tolerance).
+        """
+        ...
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """What the guidance loop asks of a task status estimator: the status of one scene.
+
+    :class:`taskverify.status.TaskStatusEstimator` (the trained model) and
+    :class:`taskverify.control.oracle.OracleEstimator` (the simulator's ground truth)
+    implement it; so can a user's own estimator.
+    """
+
+    def assess(self, frames: Mapping[str, np.ndarray], task: str | None = None) -> TaskStatus:
+        """The status of the scene seen in ``frames``.
+
+        Parameters
+        ----------
+        frames : mapping camera name -> array (H, W, 3) uint8 RGB
+            One frame per camera.
+        task : str, optional
+            The task to assess.
+
+        Returns
+        -------
+        TaskStatus
+            Always a :class:`~taskverify.types.TaskStatus` (its constructor validates the
+            numbers); the loop reads its fields by name and refuses anything else.
+        """
+        ...
+
 
 @runtime_checkable
 class World(Protocol):
@@ -108,3 +161,26 @@ class World(Protocol):
     def __enter__(self) -> World: ...
 
     def __exit__(self, exc_type, exc, tb) -> None: ...
+
+
+def missing_members(obj: Any, protocol: type) -> list[str]:
+    """The public members of ``protocol`` that ``obj`` lacks: absent, or a method set to
+    None (as ``isinstance`` with a ``runtime_checkable`` protocol judges them).
+
+    Parameters
+    ----------
+    obj : object
+    protocol : a Protocol class of this module
+
+    Returns
+    -------
+    list of str
+        In the protocol's order; empty when ``isinstance(obj, protocol)`` holds.
+    """
+    missing = []
+    for name, member in vars(protocol).items():
+        if name.startswith("_"):
+            continue
+        if not hasattr(obj, name) or (callable(member) and getattr(obj, name) is None):
+            missing.append(name)
+    return missing

@@ -201,6 +201,42 @@ def decode_rate(videos: list[Path]) -> dict:
     return {"videos": len(videos), "frames": n, "seconds": dt, "frames_per_s": n / dt}
 
 
+def import_repeats(mine: Path, files: Path, task: str, repeats: int = 3) -> dict:
+    """``import`` of every exported episode again, ``repeats`` times, each into a fresh
+    scratch workspace with ``mine``'s cameras.json (in this process): frame sets per
+    second of each repeat (the best is the least disturbed by other work)."""
+    from taskverify.cli.main import main as cli
+    from taskverify.dataset import Episode
+
+    rates = []
+    for r in range(repeats):
+        ws = files.parent / "import-timing" / f"ws{r}"
+        shutil.rmtree(ws, ignore_errors=True)
+        (ws / "recordings" / task).mkdir(parents=True)
+        shutil.copy(mine / "recordings" / task / "cameras.json", ws / "recordings" / task)
+        n, secs = 0, 0.0
+        for kind in ("demo", "success", "eval"):
+            for ep_files in sorted((files / kind).iterdir()):
+                ep = Episode.load(mine / "recordings" / task / kind / ep_files.name)
+                argv = ["import", str(ws), "--task", task, "--kind", kind, "--instance",
+                        ep.instance, "--name", ep_files.name]  # fmt: skip
+                for cam in ep.cameras:
+                    src = ep_files / cam
+                    if not src.is_dir():
+                        src = next(ep_files.glob(f"{cam}.*"))
+                    argv += ["--camera", f"{cam}={src}"]
+                t0 = time.perf_counter()
+                with contextlib.redirect_stdout(io.StringIO()):
+                    rc = cli(argv)
+                secs += time.perf_counter() - t0
+                if rc != 0:
+                    raise SystemExit(f"taskverify {' '.join(argv)} failed (exit {rc})")
+                n += len(ep)
+        rates.append(n / secs)
+        shutil.rmtree(ws)
+    return {"frame_sets": n, "frame_sets_per_s": rates, "best": max(rates)}
+
+
 def _padded(box, w: int, h: int) -> str:
     x0, y0, x1, y1 = box
     x0, y0 = max(0.0, x0 - PAD_PX), max(0.0, y0 - PAD_PX)
@@ -409,27 +445,91 @@ def train_seeds(run: Runner, ws: Path, label: str, seeds: list[int], sets: list[
     return times
 
 
-def evaluate_seeds(run: Runner, ws: Path, label: str, seeds: list[int]) -> tuple[dict, dict]:
+def evaluate_seeds(
+    run: Runner, ws: Path, label: str, seeds: list[int], models_in: Path | None = None
+) -> tuple[dict, dict]:
     """``evaluate --model`` per seed (its metrics.json kept as ``metrics-seedS.json``),
-    then once with every seed's model (``over_models``: mean and spread)."""
+    then once with every seed's model (``over_models``: mean and spread). The models are
+    ``models_in/models-seedS`` (default ``ws``'s own)."""
     per, times = {}, {}
+    models_in = models_in or ws
     ev = ws / "evaluation"
     for s in seeds:
         keep = ev / f"metrics-seed{s}.json"
         if not keep.is_file():
             (ev / "metrics.json").unlink(missing_ok=True)
             times[s] = run.sub(f"evaluate-{label}-seed{s}", "evaluate", str(ws), "--model",
-                               str(ws / f"models-seed{s}"))  # fmt: skip
+                               str(models_in / f"models-seed{s}"))  # fmt: skip
             shutil.copy(ev / "metrics.json", keep)
         per[s] = json.loads(keep.read_text())
-    models = [a for s in seeds for a in ("--model", str(ws / f"models-seed{s}"))]
+    models = [a for s in seeds for a in ("--model", str(models_in / f"models-seed{s}"))]
     last = ev / "metrics.json"
     over = json.loads(last.read_text()).get("over_models", {}) if last.is_file() else {}
-    if over.get("models") != [str(ws / f"models-seed{s}") for s in seeds]:
+    if over.get("models") != [str(models_in / f"models-seed{s}") for s in seeds]:
         last.unlink(missing_ok=True)
         times["all"] = run.sub(f"evaluate-{label}-all", "evaluate", str(ws), *models)
         over = json.loads(last.read_text()).get("over_models", {})
     return {"per_seed": per, "over_models": over}, times
+
+
+def test_set(run: Runner, out: Path, native: Path, mine: Path, task: str, codec: str,
+             seeds: list[int], seed: int, episodes: int) -> dict:  # fmt: skip
+    """Both workspaces' models on a separate, larger evaluation recording that no choice
+    looked at: ``record`` (seed ``seed``, ``episodes`` per instance, condition ``same``,
+    evaluation episodes only) into ``OUT/native_test``; the same episodes exported and
+    brought into ``OUT/mine_test`` (``MINE``'s calibrated cameras) with ``import`` and
+    ``label``. ``NATIVE``'s models are evaluated on the first, ``MINE``'s on the second,
+    and both are also scored against the native truth (per segment)."""
+    nt, mt = out / "native_test", out / "mine_test"
+    run.sub("record-native-test", "record", str(nt), "--task", task, "--seed", str(seed),
+            "--episodes", str(episodes), "--condition", "same",
+            "--set", "record.demos_per_instance=0", "--set", "record.success_captures=0",
+            "--set", "record.background_episodes=0")  # fmt: skip
+    rec = mt / "recordings" / task
+    if not (rec / "cameras.json").is_file():
+        rec.mkdir(parents=True, exist_ok=True)
+        shutil.copy(mine / "workspace.json", mt / "workspace.json")
+        if (mine / "tasks").is_dir():
+            shutil.copytree(mine / "tasks", mt / "tasks", dirs_exist_ok=True)
+        for name in ("cameras.json", "calibration.json"):
+            if (mine / "recordings" / task / name).is_file():
+                shutil.copy(mine / "recordings" / task / name, rec / name)
+    built = build_mine(run, nt, mt, out / "files_test", task, codec)
+    evals = {
+        "native": evaluate_seeds(run, nt, "native-test", seeds, native)[0],
+        "mine": evaluate_seeds(run, mt, "mine-test", seeds, mine)[0],
+    }
+    ev = {k: over_seeds([tables(evals[k]["per_seed"][s], task) for s in seeds]) for k in evals}
+    scored = score_with_native_truth(mt, nt, task, [mine / f"models-seed{s}" for s in seeds])
+    scored_native = score_with_native_truth(
+        nt, nt, task, [native / f"models-seed{s}" for s in seeds]
+    )
+    frames = ev["native"]["all"].get("frames")
+    return {
+        "seed": seed,
+        "episodes_per_instance": episodes,
+        "frames": frames["values"][0] if frames else None,
+        "evaluation": {**ev, "difference": difference(ev)},
+        "over_models": {k: evals[k]["over_models"] for k in evals},
+        "mine_scored_with_native_truth": scored,
+        "native_scored_same_way": scored_native,
+        "eval_labels": built["labels"],
+    }
+
+
+def difference(ev: dict) -> dict:
+    """Per split and number: ``MINE``'s mean over the seeds less ``NATIVE``'s."""
+    return {
+        split: {
+            k: (
+                None
+                if ev["native"][split].get(k) is None or ev["mine"][split].get(k) is None
+                else ev["mine"][split][k]["mean"] - ev["native"][split][k]["mean"]
+            )
+            for k in ev["native"][split]
+        }
+        for split in SPLITS
+    }
 
 
 def tables(metrics: dict, task: str) -> dict:
@@ -554,7 +654,16 @@ def markdown(doc: dict) -> list[str]:
         f"{imp['seconds']:.1f} s: {_f(imp.get('frame_sets_per_s'), 1)} frame sets/s "
         f"({_f(imp.get('camera_frames_per_s'), 1)} camera-frames/s; a folder of images and "
         f"a {imp['codec']} video per set); the videos read alone "
-        f"{imp['video_decode']['frames_per_s']:.0f} frames/s.",
+        f"{imp['video_decode']['frames_per_s']:.0f} frames/s."
+        + (
+            f" Again at the end, {len(imp['repeated']['frame_sets_per_s'])} times: "
+            + ", ".join(f"{v:.1f}" for v in imp["repeated"]["frame_sets_per_s"])
+            + " frame sets/s; the videos alone "
+            + ", ".join(f"{d['frames_per_s']:.0f}" for d in imp["repeated"]["video_decode"])
+            + " frames/s."
+            if imp.get("repeated")
+            else ""
+        ),
         "",
         "| extraction (extraction seed 0) | native | mine | mine / native |",
         "|---|---|---|---|",
@@ -581,9 +690,47 @@ def markdown(doc: dict) -> list[str]:
                 f"{_f(ex['over_extract_seeds']['mine'].get(key))} | "
                 f"{'–' if r is None else f'{r:.3f}'} |"
             )
+    lines += evaluation_tables(doc, "evaluation")
+    test = doc.get("test_set")
+    if test:
+        lines += [
+            "",
+            f"**Separate test recording** (seed {test['seed']}, {test['episodes_per_instance']} "
+            f"evaluation episodes per instance, {test['frames']} frames; NATIVE's models on "
+            "its native episodes, MINE's on the same episodes brought in with import and "
+            "label):",
+        ]
+        lines += evaluation_tables(test, "test set")
+    acc = doc["acceptance"]
     lines += [
         "",
-        "| evaluation (mean ± std over seeds) | split | native | mine | mine - native |",
+        "Acceptance: extraction within 10 % (seed 0) "
+        + ", ".join(
+            f"{k} {'yes' if v else 'no'}" for k, v in acc["extraction_within_10pct"].items()
+        )
+        + "; (means over the extraction seeds) "
+        + ", ".join(
+            f"{k} {'yes' if v else 'no'}"
+            for k, v in acc.get("extraction_means_within_10pct", {}).items()
+        )
+        + f"; success F1 (all) within 0.05: {'yes' if acc['f1_within_0.05'] else 'no'} "
+        f"({acc['f1_difference']:+.3f})"
+        + "".join(
+            f"; on the test recording, judged by the {src}: "
+            f"{'yes' if acc['test_f1_within_0.05'][src] else 'no'} ({_f(d)})"
+            for src, d in acc.get("test_f1_difference", {}).items()
+        )
+        + ".",
+    ]
+    return lines
+
+
+def evaluation_tables(doc: dict, name: str) -> list[str]:
+    """The evaluation table of ``doc`` (the main run's or the test set's) and, where it has
+    them, the scores against the native truth and the per-segment table."""
+    lines = [
+        "",
+        f"| {name} (mean ± std over seeds) | split | native | mine | mine - native |",
         "|---|---|---|---|---|",
     ]
     ev = doc["evaluation"]
@@ -622,21 +769,6 @@ def markdown(doc: dict) -> list[str]:
             nat = doc["native_scored_same_way"][src]["segments_all"]
             for seg, m in st[src]["segments_all"].items():
                 lines.append(f"| {src} | {seg} | {m['frames']} | {_f(nat.get(seg))} | {_f(m)} |")
-    acc = doc["acceptance"]
-    lines += [
-        "",
-        "Acceptance: extraction within 10 % (seed 0) "
-        + ", ".join(
-            f"{k} {'yes' if v else 'no'}" for k, v in acc["extraction_within_10pct"].items()
-        )
-        + "; (means over the extraction seeds) "
-        + ", ".join(
-            f"{k} {'yes' if v else 'no'}"
-            for k, v in acc.get("extraction_means_within_10pct", {}).items()
-        )
-        + f"; success F1 (all) within 0.05: {'yes' if acc['f1_within_0.05'] else 'no'} "
-        f"({acc['f1_difference']:+.3f}).",
-    ]
     return lines
 
 
@@ -669,6 +801,15 @@ def main() -> int:
         default="0,1,2",
         help="extraction seeds (extract.seed) the accuracy is measured over (default 0,1,2; "
         "0 is the extraction the models are trained on, the others run in copies)",
+    )
+    ap.add_argument(
+        "--test-seed", type=int, default=202, help="seed of the separate test recording"
+    )
+    ap.add_argument(
+        "--test-episodes",
+        type=int,
+        default=5,
+        help="evaluation episodes per instance of the separate test recording (default 5; 0: none)",
     )
     ap.add_argument(
         "--no-backgrounds",
@@ -778,21 +919,19 @@ def main() -> int:
         label: over_seeds([tables(evals[label]["per_seed"][s], task) for s in seeds])
         for label in ("native", "mine")
     }
-    diff = {
-        split: {
-            k: (
-                None
-                if ev["native"][split].get(k) is None or ev["mine"][split].get(k) is None
-                else ev["mine"][split][k]["mean"] - ev["native"][split][k]["mean"]
-            )
-            for k in ev["native"][split]
-        }
-        for split in SPLITS
-    }
+    diff = difference(ev)
+    built["import"]["repeated"] = stage("import again", import_repeats, mine, files, task)
+    built["import"]["repeated"]["video_decode"] = [decode_rate(sorted(files.glob("*/*/*.avi")) or
+                                                   sorted(files.glob("*/*/*.mp4")))
+                                                   for _ in range(3)]  # fmt: skip
     scored = stage("score with native truth", score_with_native_truth, mine, native, task,
                    [mine / f"models-seed{s}" for s in seeds])  # fmt: skip
     scored_native = stage("score native the same way", score_with_native_truth, native, native,
                           task, [native / f"models-seed{s}" for s in seeds])  # fmt: skip
+    test = None
+    if args.test_episodes:
+        test = stage("test set", test_set, run, out, native, mine, task, args.codec, seeds,
+                     args.test_seed, args.test_episodes)  # fmt: skip
 
     # the library scoring reproduces the CLI's numbers where both exist (native truth)
     scoring_matches = all(
@@ -806,6 +945,14 @@ def main() -> int:
         and ev["native"][split].get(f"success_f1_{src}")
     )
     f1d = diff["all"]["success_f1"]
+    test_f1d = (
+        {
+            src: test["evaluation"]["difference"]["all"].get(f"success_f1_{src}")
+            for src in ("detector", "verifier")
+        }
+        if test
+        else {}
+    )
     doc = {
         "task": task,
         "profile": "quick",
@@ -833,6 +980,7 @@ def main() -> int:
         "over_models": {k: evals[k]["over_models"] for k in evals},
         "mine_scored_with_native_truth": scored,
         "native_scored_same_way": scored_native,
+        "test_set": test,
         "acceptance": {
             # mine's error at most 1.1 x native's: extraction seed 0, and the seeds' means
             "extraction_within_10pct": {
@@ -848,6 +996,11 @@ def main() -> int:
             },
             "f1_difference": f1d,
             "f1_within_0.05": f1d is not None and abs(f1d) <= 0.05,
+            # the same on the separate test recording, per success source
+            "test_f1_difference": test_f1d,
+            "test_f1_within_0.05": {
+                k: v is not None and abs(v) <= 0.05 for k, v in test_f1d.items()
+            },
         },
         "wall_s": wall_times(out, wall),
         "train_s": train_times(out),

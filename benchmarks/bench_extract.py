@@ -29,13 +29,9 @@ import numpy as np
 from taskverify.config import Config
 from taskverify.dataset import Workspace, find_episodes
 from taskverify.extraction import compute_features, estimate_pose, learn_model
-from taskverify.extraction.pipeline import (
-    PartsTracker,
-    _label_masks,
-    feature_params,
-    model_params,
-    search_params,
-)
+from taskverify.extraction.demos import PartsTracker
+from taskverify.extraction.labels import label_masks
+from taskverify.extraction.settings import feature_params, model_params, search_params
 from taskverify.tasks import load_task
 
 
@@ -51,7 +47,7 @@ def bench_episode(ep, order: int, cfg, frames: int | None, baseline: bool) -> di
     for cam in ep.cameras:
         rng = np.random.default_rng(0)
         images = [ep.image(i, cam) for i in range(n)]
-        masks = _label_masks(ep, cam, 0)
+        masks = label_masks(ep, cam, 0)
         f0 = compute_features(images[0], fp)
         models = {
             r: learn_model(images[0], masks[r], order, mp, fp, rng, features=f0)

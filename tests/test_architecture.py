@@ -21,6 +21,7 @@ LAYERS = [
     {"status"},
     {"control"},
     {"evaluation"},
+    {"stages"},
     {"pipeline", "cli", "__init__"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}

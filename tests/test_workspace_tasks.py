@@ -106,7 +106,7 @@ def _two_task_workspace(root: Path) -> Workspace:
 
 
 STAGES = {  # verb -> (module the CLI imports the stage from, the stage's name there)
-    "extract": ("taskverify.extraction", "extract_tasks"),
+    "extract": ("taskverify.stages.extract", "run"),
     "synth": ("taskverify.synth", "synth_stage"),
     "train": ("taskverify.status.pipeline", "train_stage"),
 }
@@ -116,13 +116,16 @@ def _stub_stage(monkeypatch, verb: str) -> list:
     """Replace ``verb``'s stage by one that records the specs it is given."""
     import importlib
 
+    from taskverify.stages.base import StageSummary
+
     module, name = STAGES[verb]
     seen: list = []
 
     def stage(ws, specs, *args, **kwargs):
         seen.append([s.name for s in specs])
         if verb == "extract":
-            return [{"skipped": True, "folder": ws.extraction(s.name)} for s in specs]
+            details = {s.name: {"skipped": True, "folder": ws.extraction(s.name)} for s in specs}
+            return StageSummary(verb, (), (), 0.0, "up to date", True, details)
         return {"skipped": True}
 
     monkeypatch.setattr(importlib.import_module(module), name, stage)

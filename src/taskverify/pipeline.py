@@ -66,7 +66,7 @@ def _record(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -
 
 
 def _extract(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
-    from taskverify.extraction import extract_tasks
+    from taskverify.stages.extract import extract_tasks
 
     parts, work = [], False
     for spec, r in zip(specs, extract_tasks(ws, specs, cfg, workers=2), strict=True):

@@ -11,7 +11,7 @@ import pytest
 
 from taskverify.cli.main import main
 from taskverify.dataset import Episode, EpisodeWriter, write_image
-from taskverify.extraction.pipeline import _label_masks
+from taskverify.extraction.labels import label_masks
 from tests.extraction.synthetic import ASYMMETRIC, RECTANGLE, background, draw_part
 
 
@@ -53,7 +53,7 @@ def test_boxes_give_the_masks_extraction_reads(episode, capsys):
     assert "preview" in capsys.readouterr().out
     ep = Episode.load(ep_dir)
     for cam, parts in truth.items():
-        got = _label_masks(ep, cam)  # as extraction reads it
+        got = label_masks(ep, cam)  # as extraction reads it
         for role in ("object", "target"):
             assert _iou(got[role], parts[role]) > 0.8, (cam, role)
         assert (ep_dir / cam / "000000_annotation.png").is_file()
@@ -64,7 +64,7 @@ def test_a_mask_file_is_taken_as_it_is(episode, tmp_path):
     m = tmp_path / "object.png"
     write_image(m, truth["base"]["object"].astype(np.uint8) * 255)
     assert main(["annotate", str(ep_dir), "--camera", "base", "--object", str(m)]) == 0
-    got = _label_masks(Episode.load(ep_dir), "base")
+    got = label_masks(Episode.load(ep_dir), "base")
     np.testing.assert_array_equal(got["object"], truth["base"]["object"])
     assert not got["target"].any()
 

@@ -13,8 +13,8 @@ from taskverify.cli.main import main
 from taskverify.config import Config, config_hash
 from taskverify.dataset import Episode, Workspace, read_cameras, read_json
 from taskverify.errors import InputError
-from taskverify.extraction import extract_task
 from taskverify.geometry import triangulate
+from taskverify.stages.extract import extract_task
 
 from .synthetic import make_recording
 
@@ -201,7 +201,7 @@ def test_cli_extract(tmp_path, capsys):
 
 
 def test_tasks_in_parallel_processes_match_one_after_another(tmp_path):
-    from taskverify.extraction import extract_tasks
+    from taskverify.stages.extract import extract_tasks
 
     for root in (tmp_path / "serial", tmp_path / "parallel"):
         make_recording(root, "insertion", frames=3, success=1)
@@ -242,7 +242,7 @@ def _leaves(doc, path=""):
 
 
 def test_an_input_error_in_a_worker_process_reaches_the_caller_intact(tmp_path):
-    from taskverify.extraction import extract_tasks
+    from taskverify.stages.extract import extract_tasks
 
     make_recording(tmp_path, "insertion", frames=3, success=0)
     make_recording(tmp_path, "plier_strip", order=1, frames=3, success=0, seed=1)
@@ -260,7 +260,7 @@ def test_worker_processes_exit_on_their_own_and_leak_no_semaphore(tmp_path):
     # the pool's terminate() left it to the resource tracker's "leaked semaphore" warning
     script = tmp_path / "run.py"
     script.write_text(
-        "from taskverify.extraction.pipeline import in_processes\n"
+        "from taskverify.stages.extract import in_processes\n"
         "def work(i):\n"
         "    from tqdm import tqdm\n"
         "    tqdm(total=1, disable=True).close()\n"

@@ -91,7 +91,7 @@ def test_a_strips_hull_middle_is_near_its_centre():
 
 def test_a_target_keeps_its_mask_centroids_and_the_object_gets_its_hulls():
     from taskverify.config import ExtractConfig
-    from taskverify.extraction.pipeline import labelled_centres
+    from taskverify.extraction.labels import labelled_centres
 
     cams = {c.name: c for c in CAMS}
     masks, _, _ = _strip_on_supports(0.3)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from taskverify.cli.common import add_config_args, config_from_args, int_in
 from taskverify.dataset import Workspace
@@ -40,7 +41,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.extraction import extract_tasks
+    from taskverify.stages import extract
 
     cfg = config_from_args(args)
     ws = Workspace(args.dir)
@@ -49,7 +50,9 @@ def run(args: argparse.Namespace) -> int:
     if ws.manifest_path.exists():
         ws.check()
     specs = ws.task_specs([args.task] if args.task else None)
-    for spec, res in zip(specs, extract_tasks(ws, specs, cfg, max(1, args.workers)), strict=True):
+    summary = extract.run(ws, specs, cfg, sys.stderr.isatty(), workers=max(1, args.workers))
+    for spec in specs:
+        res = summary.details[spec.name]
         state = "up to date" if res["skipped"] else "done"
         print(f"extract {spec.name}: {state} -> {res['folder']}")
         if res.get("accuracy"):

@@ -3,15 +3,19 @@ probabilistic appearance-based pose estimation (PAPE) and tracking in the image 
 triangulated 3-D trajectories of the object relative to the target, and the location of
 the completed task in the success captures.
 
-Entry points: :func:`extract_task` (one task), :func:`extract_tasks` (tasks in parallel
-processes; ``taskverify extract DIR [--task NAME] [--workers N]``).
+The stage that runs it over a workspace is :mod:`taskverify.stages.extract`
+(``taskverify extract DIR [--task NAME] [--workers N]``).
 
-Pieces, in the order the method uses them: :mod:`.features` (edge, gradient and colour
-densities of an image), :mod:`.model` (the appearance model from an image and a mask, or
-a box refined by GrabCut: :func:`mask_from_box`), :mod:`.pose` (Hough proposals, kernel
-correlation score, annealed refinement, modes, covariance), :mod:`.tracking` (particle
-filter), :mod:`.trajectory` (triangulation, outliers, yaw, phase), :mod:`.pipeline`,
-:mod:`.accuracy` (the only reader of ground truth).
+Pieces, in the order the method uses them: :mod:`.labels` (the user's annotation: label
+masks, labelled centres), :mod:`.features` (edge, gradient and colour densities of an
+image), :mod:`.model` (the appearance model from an image and a mask, or a box refined by
+GrabCut: :func:`mask_from_box`), :mod:`.pose` (Hough proposals, kernel correlation score,
+annealed refinement, modes, covariance), :mod:`.tracking` (particle filter),
+:mod:`.trajectory` (triangulation, outliers, yaw, phase), :mod:`.demos` (a demonstration
+tracked in every camera and triangulated), :mod:`.success` (the completed assembly in the
+success captures), :mod:`.cutouts` (the parts cut out for synthesis), :mod:`.settings`
+(the config as each piece's parameters), :mod:`.accuracy` (the only reader of ground
+truth).
 
 What the user gives
 -------------------
@@ -60,7 +64,7 @@ All files are written atomically; ``DIR/extraction/done-<task>.json`` records th
 
     ``x, y`` (pixels) is where the part's labelled centre lands (the image of its visual
     hull's centroid for the held object, the centroid of its model-view mask for the target;
-    :func:`.pipeline.labelled_centres`); ``theta`` radians as in :mod:`taskverify.types`;
+    :func:`.labels.labelled_centres`); ``theta`` radians as in :mod:`taskverify.types`;
     ``scale`` relative to the model view; ``score`` the detection score normalised by the
     model's self-match (1 is perfect); ``lost`` when ``score < lost_score`` (the pose is
     then not to be trusted).
@@ -81,6 +85,7 @@ All files are written atomically; ``DIR/extraction/done-<task>.json`` records th
     "lost_fraction", "frames_per_s", ...}}``; see :func:`.accuracy.task_accuracy`.
 """
 
+from taskverify.extraction.demos import extract_demo
 from taskverify.extraction.features import FeatureParams, ImageFeatures, compute_features
 from taskverify.extraction.model import (
     AppearanceModel,
@@ -88,12 +93,6 @@ from taskverify.extraction.model import (
     learn_model,
     mask_from_box,
     principal_axis,
-)
-from taskverify.extraction.pipeline import (
-    extract_demo,
-    extract_success,
-    extract_task,
-    extract_tasks,
 )
 from taskverify.extraction.pose import (
     Mode,
@@ -103,6 +102,7 @@ from taskverify.extraction.pose import (
     hough_proposals,
     score_poses,
 )
+from taskverify.extraction.success import extract_success
 from taskverify.extraction.tracking import PoseTracker, TrackParams, track_sequence
 
 __all__ = [
@@ -119,8 +119,6 @@ __all__ = [
     "estimate_pose",
     "extract_demo",
     "extract_success",
-    "extract_task",
-    "extract_tasks",
     "hough_proposals",
     "learn_model",
     "mask_from_box",

@@ -1,0 +1,1 @@
+"""The stages, one shape for all (see base.py)."""

@@ -64,7 +64,7 @@ def seed_model(ws: Path, out: Path, seed: int, retrain: str) -> Path:
     """A model folder for ``seed``: ``ws``'s, with the verifier (or everything) retrained."""
     from taskverify.config import Config
     from taskverify.dataset import Workspace
-    from taskverify.status.pipeline import train_success_verifier
+    from taskverify.models.verifier_training import train_success_verifier
     from taskverify.tasks import load_task
 
     folder = out / f"models_seed{seed}"

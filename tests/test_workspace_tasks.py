@@ -108,7 +108,7 @@ def _two_task_workspace(root: Path) -> Workspace:
 STAGES = {  # verb -> (module the CLI imports the stage from, the stage's name there)
     "extract": ("taskverify.stages.extract", "run"),
     "synth": ("taskverify.synth", "synth_stage"),
-    "train": ("taskverify.status.pipeline", "train_stage"),
+    "train": ("taskverify.stages.train", "run"),
 }
 
 
@@ -123,10 +123,12 @@ def _stub_stage(monkeypatch, verb: str) -> list:
 
     def stage(ws, specs, *args, **kwargs):
         seen.append([s.name for s in specs])
+        if verb == "synth":
+            return {"skipped": True}
+        details = {"skipped": True}
         if verb == "extract":
             details = {s.name: {"skipped": True, "folder": ws.extraction(s.name)} for s in specs}
-            return StageSummary(verb, (), (), 0.0, "up to date", True, details)
-        return {"skipped": True}
+        return StageSummary(verb, (), (), 0.0, "up to date", True, details)
 
     monkeypatch.setattr(importlib.import_module(module), name, stage)
     return seen

@@ -96,17 +96,9 @@ def _synth(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) ->
 
 
 def _train(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:
-    from taskverify.status.pipeline import train_stage
+    from taskverify.stages import train
 
-    s = train_stage(ws, specs, cfg, progress=progress)
-    return (
-        "up to date"
-        if s.get("skipped")
-        else (
-            f"detector {s['detector_s']:.0f} s, regressor {s['regressor_s']:.0f} s, "
-            f"verifier {s['verifier_s']:.0f} s"
-        )
-    )
+    return train.run(ws, specs, cfg, progress).text
 
 
 def _evaluate(ws: Workspace, specs: list[TaskSpec], cfg: Config, progress: bool) -> str:

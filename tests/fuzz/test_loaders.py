@@ -315,7 +315,7 @@ TRAJ = {
 @given(doc=st.one_of(mutated(TRAJ, max_edits=4), json_values))
 def test_trajectories_json(doc, scratch):
     """The extraction's trajectories, as ``train`` reads them for the ProMP."""
-    from taskverify.status.pipeline import relative_trajectories
+    from taskverify.status.promp_fit import relative_trajectories
 
     p = scratch / "trajectories.json"
     p.write_text(dumps(doc))

@@ -9,7 +9,7 @@ import pytest
 from taskverify.dataset import EpisodeWriter, Workspace
 from taskverify.errors import InputError
 from taskverify.models.bundle import read_manifest
-from taskverify.status import pipeline
+from taskverify.status import hidden_object
 from taskverify.tasks import load_task
 
 
@@ -42,7 +42,7 @@ def test_success_object_scores_are_medians_over_the_captures(tmp_path, monkeypat
     import taskverify.models
 
     monkeypatch.setattr(taskverify.models, "detect", fake_detect)
-    scores = pipeline.success_object_scores(object(), ws, specs, batch=3)
+    scores = hidden_object.success_object_scores(object(), ws, specs, batch=3)
     assert scores == {"insertion": pytest.approx(0.25)}  # median of 0.1, 0.2, 0.3, 0.4
 
 

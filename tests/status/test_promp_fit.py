@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from taskverify.dataset import Workspace
-from taskverify.status.pipeline import covering, fit_task_promp
+from taskverify.status.promp_fit import covering, fit_task_promp
 from taskverify.tasks import load_task
 
 

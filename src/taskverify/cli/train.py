@@ -35,7 +35,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.status.pipeline import train_stage
+    from taskverify.stages import train
 
     cfg = config_from_args(args)
     ws = Workspace(Path(args.dir))
@@ -48,12 +48,9 @@ def run(args: argparse.Namespace) -> int:
         f"{t.verifier_steps} steps, for {', '.join(s.name for s in specs)} "
         f"({cfg.profile_name} profile; done work is skipped)"
     )
-    stats = train_stage(ws, specs, cfg, progress=sys.stderr.isatty())
-    if stats.get("skipped"):
+    summary = train.run(ws, specs, cfg, sys.stderr.isatty())
+    if summary.up_to_date:
         print(f"train: up to date in {ws.models}")
     else:
-        print(
-            f"train: detector {stats['detector_s']:.0f} s, regressor "
-            f"{stats['regressor_s']:.0f} s, verifier {stats['verifier_s']:.0f} s -> {ws.models}"
-        )
+        print(f"train: {summary.text} -> {ws.models}")  # the seconds of each network
     return 0

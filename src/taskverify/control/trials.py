@@ -346,7 +346,7 @@ def load_promp(ws: Workspace, spec: TaskSpec, oracle: bool) -> tuple[ProMP, str]
         raise InputError(path, f"missing: run `taskverify train {ws.root}` first")
     traj = ws.extraction(spec.name) / "trajectories.json"
     if traj.is_file():
-        from taskverify.status.pipeline import fit_task_promp
+        from taskverify.status.promp_fit import fit_task_promp
 
         return fit_task_promp(ws, spec), "extraction"
     from taskverify.control.oracle import truth_promp

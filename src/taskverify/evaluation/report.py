@@ -291,7 +291,7 @@ def trajectory_figure(ws: Workspace, task: str, path: Path) -> bool:
     import matplotlib.pyplot as plt
 
     from taskverify.motion import ProMP
-    from taskverify.status.pipeline import relative_trajectories
+    from taskverify.status.promp_fit import relative_trajectories
 
     traj_path = ws.extraction(task) / "trajectories.json"
     promp_path = ws.models / "promp" / f"{task}.npz"

@@ -41,12 +41,12 @@ def breakdown(spec, repeats: int = 10) -> dict[str, float]:
         cams = w.render_cameras
         t = time.perf_counter()
         for _ in range(repeats):
-            raw = {n: w._render_raw(c) for n, c in cams.items()}
+            raw = {n: w.renderer.raw(c) for n, c in cams.items()}
         out["render (both cameras)"] = (time.perf_counter() - t) / repeats
         rng = np.random.default_rng(0)
         t = time.perf_counter()
         for _ in range(repeats):
-            imgs = {n: apply_sensor(r[0], w._sensor_styles[n], rng) for n, r in raw.items()}
+            imgs = {n: apply_sensor(r[0], w.renderer.sensor_styles[n], rng) for n, r in raw.items()}
         out["sensor model"] = (time.perf_counter() - t) / repeats
         t = time.perf_counter()
         for _ in range(repeats):

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from taskverify.types import Pose3D
+from taskverify.world.contact import PENETRATION
 from taskverify.world.protocols import Robot
 from taskverify.world.robot import IK_POSITION_TOL, pose_error
-from taskverify.world.sim import PENETRATION, PyBulletWorld
+from taskverify.world.sim import PyBulletWorld
 
 from .conftest import small_spec
 

@@ -22,7 +22,7 @@ LAYERS = [
     {"control"},
     {"evaluation"},
     {"stages"},
-    {"pipeline", "cli", "__init__"},
+    {"cli", "__init__"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 

@@ -236,8 +236,9 @@ def test_record_killed_at_a_random_moment_resumes_to_the_same_recordings(tmp_pat
 SYNTH_DRIVER = PAUSE + textwrap.dedent(
     """
     import dataclasses, sys
-    from taskverify.config import SynthConfig
+    from taskverify.config import Config, SynthConfig
     from taskverify.dataset import Workspace
+    from taskverify.stages import synth as stage
     from taskverify.synth import SynthGenerator, writer
     from taskverify.synth.toy import toy_sources
     from taskverify.tasks import category_names, load_task
@@ -256,7 +257,8 @@ SYNTH_DRIVER = PAUSE + textwrap.dedent(
         ws = Workspace(folder)
         ws.create(seed=0)
         specs = [load_task("insertion"), load_task("toolbox")]
-        return writer.synth_stage(ws, specs, cfg, seed=seed, count=count, workers=1)
+        config = Config(seed=seed, synth=cfg)
+        return dict(stage.run(ws, specs, config, False, count=count, workers=1).details)
 
     if __name__ == "__main__":
         print(synth(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]))

@@ -107,7 +107,7 @@ def _two_task_workspace(root: Path) -> Workspace:
 
 STAGES = {  # verb -> (module the CLI imports the stage from, the stage's name there)
     "extract": ("taskverify.stages.extract", "run"),
-    "synth": ("taskverify.synth", "synth_stage"),
+    "synth": ("taskverify.stages.synth", "run"),
     "train": ("taskverify.stages.train", "run"),
 }
 
@@ -123,8 +123,6 @@ def _stub_stage(monkeypatch, verb: str) -> list:
 
     def stage(ws, specs, *args, **kwargs):
         seen.append([s.name for s in specs])
-        if verb == "synth":
-            return {"skipped": True}
         details = {"skipped": True}
         if verb == "extract":
             details = {s.name: {"skipped": True, "folder": ws.extraction(s.name)} for s in specs}

@@ -73,7 +73,7 @@ class ExtractConfig:
     cutout_min_score: float = 0.75  # a tracked frame gives a cut-out above this score
     # the held object's labelled centre: "hull", the image of its visual hull's centroid
     # (one 3-D point for every camera), or "mask", each mask's own centroid; see
-    # extraction.pipeline.labelled_centres and docs/method.md
+    # extraction.labels.labelled_centres and docs/method.md
     labelled_centre: str = "hull"
 
 

@@ -58,15 +58,18 @@ def demo_config(args: argparse.Namespace) -> Config:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.pipeline import STAGES, run_pipeline
+    from taskverify.stages import STAGES
+    from taskverify.stages.demo import run_demo
     from taskverify.tasks import BUILTIN_TASKS
 
     cfg = demo_config(args)
-    stages = STAGES if args.stages is None else tuple(s.strip() for s in args.stages.split(","))
+    stages = (
+        tuple(STAGES) if args.stages is None else tuple(s.strip() for s in args.stages.split(","))
+    )
     for s in stages:
         if s not in STAGES:
             raise InputError("--stages", f"unknown stage {s!r}; stages are {', '.join(STAGES)}")
-    timing = run_pipeline(Path(args.out), cfg, args.tasks or BUILTIN_TASKS, stages)
+    timing = run_demo(Path(args.out), cfg, args.tasks or BUILTIN_TASKS, stages)
     total = sum(timing.values())
     print(
         f"demo ({cfg.profile_name} profile) finished in {total:.0f} s: "

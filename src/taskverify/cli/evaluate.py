@@ -88,25 +88,19 @@ def estimator_options(args: argparse.Namespace, cfg: Config) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.evaluation import evaluate_workspace
-    from taskverify.status import TaskStatusEstimator
+    from taskverify.stages import evaluate
 
     ws = Workspace(Path(args.dir))
     cfg = evaluation_config(args, ws.check())
     specs = ws.task_specs(args.tasks)
-    folders = [Path(m) for m in (args.models or [ws.models])]
-    kw = estimator_options(args, cfg)
-    estimators = [
-        TaskStatusEstimator.load(f, **kw) for f in folders
-    ]  # every folder loads before any evaluation is written
-    doc = evaluate_workspace(
+    doc = evaluate.run(
         ws,
         specs,
-        estimators=estimators,
-        models=folders,
-        progress=sys.stderr.isatty(),
-        profile=cfg.profile_name,
-    )
+        cfg,
+        sys.stderr.isatty(),
+        models=args.models,
+        estimator_options=estimator_options(args, cfg),
+    ).details
     for spec in specs:
         f1 = doc["success_f1"].get(spec.name, {})
         pe = doc["position_error_px"].get(spec.name, {}).get("all", {})

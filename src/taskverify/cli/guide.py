@@ -67,19 +67,26 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.control.trials import run_guidance
+    from taskverify.control.trials import check_guide_config, default_guided_tasks
+    from taskverify.dataset import Workspace
+    from taskverify.stages import guide
 
     cfg = config_from_args(args)
-    run_guidance(
-        Path(args.dir),
-        args.tasks,
+    check_guide_config(cfg.guide, "--set")  # the loop's settings before the tasks are read
+    ws = Workspace(Path(args.dir))
+    if ws.manifest_path.exists():
+        ws.check()  # a workspace of another version is refused before its tasks are read
+    specs = [ws.task_spec(t) for t in args.tasks] if args.tasks else default_guided_tasks(ws)
+    guide.run(
+        ws,
+        specs,
         cfg,
+        sys.stderr.isatty(),
         conditions=args.conditions,
         trials=args.trials,
-        modes=("open",) if args.open_loop else ("closed", "open"),
+        open_loop_only=args.open_loop,
         oracle=args.oracle,
         pixel_noise=args.pixel_noise,
-        progress=sys.stderr.isatty(),
         log=print,
     )
     return 0

@@ -12,6 +12,7 @@ DIR/calibration/TASK/truth.json, to try taskverify calibrate on.
 from __future__ import annotations
 
 import argparse
+import sys
 
 from taskverify.cli.common import add_config_args, float_in, int_in
 
@@ -68,7 +69,8 @@ def _record(args: argparse.Namespace) -> int:
     from taskverify.cli.common import config_from_args
     from taskverify.dataset import Workspace
     from taskverify.errors import InputError
-    from taskverify.world.record import check_backgrounds, check_recordable, record_task
+    from taskverify.stages import record
+    from taskverify.world.record import check_backgrounds, check_recordable
     from taskverify.world.scene import check_condition  # the simulator is imported lazily
 
     cfg = config_from_args(args)
@@ -76,18 +78,25 @@ def _record(args: argparse.Namespace) -> int:
     spec = ws.task_spec(args.task)  # the workspace's copy of a task it keeps
     condition = check_condition(args.condition or cfg.record.condition)
     backgrounds = check_backgrounds(args.backgrounds) if args.backgrounds else ()
-    rec = cfg.record
     if args.episodes is not None:
         if args.episodes < 0:
             raise InputError("--episodes", f"expected a number >= 0, got {args.episodes}")
-        rec = dataclasses.replace(rec, eval_episodes_per_instance=int(args.episodes))
+        rec = dataclasses.replace(cfg.record, eval_episodes_per_instance=int(args.episodes))
+        cfg = dataclasses.replace(cfg, record=rec)
     check_recordable(spec, condition, backgrounds)
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError(ws.root, "workspace path exists and is not a folder")
     ws.create(profile=cfg.profile_name, seed=cfg.seed)
-    s = record_task(
-        ws, spec, rec, condition=condition, backgrounds=backgrounds, seed=cfg.seed, announce=print
+    summary = record.run(
+        ws,
+        [spec],
+        cfg,
+        sys.stderr.isatty(),
+        condition=condition,
+        backgrounds=backgrounds,
+        log=print,
     )
+    s = summary.details[spec.name]
     if s.recorded == 0:
         print(
             f"record {s.task} ({s.condition}): all {s.episodes} episodes already recorded "

@@ -18,9 +18,10 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from taskverify.evaluation.report import write_report
+    from taskverify.config import Config
+    from taskverify.stages import report
 
     ws = Workspace(Path(args.dir))
     ws.check()
-    print(f"report: {write_report(ws)}")
+    print(f"report: {report.run(ws, (), Config(), False).text}")  # every task evaluated
     return 0

@@ -62,7 +62,7 @@ BYTES_PER_PIXEL = 0.5
 
 def run(args: argparse.Namespace) -> int:
     from taskverify.errors import InputError
-    from taskverify.synth import synth_stage
+    from taskverify.stages import synth
 
     cfg = config_from_args(args)
     if args.count is not None and args.count < 1:
@@ -82,18 +82,18 @@ def run(args: argparse.Namespace) -> int:
         f"synth: {count} images of {w} x {h} for {', '.join(s.name for s in specs)}, "
         f"about {need / 1e6:.0f} MB"
     )
-    stats = synth_stage(
+    summary = synth.run(
         ws,
         specs,
-        cfg.synth,
-        seed=cfg.seed,
+        cfg,
+        sys.stderr.isatty(),
         count=args.count,
         backgrounds=args.backgrounds,
         preview=args.preview,
         workers=max(1, args.workers),
-        progress=sys.stderr.isatty(),
     )
-    if stats.get("skipped"):
+    stats = summary.details
+    if summary.up_to_date:
         print(f"synth: up to date in {ws.synth}")
     else:
         steady = stats.get("steady_images_per_s")

@@ -41,6 +41,7 @@ def run(
     InputError
         No synthetic dataset, or extraction outputs the ProMP fit cannot use.
     """
+    started = time.perf_counter()  # imports included
     from taskverify.dataset import read_cameras
     from taskverify.models import class_symmetry_orders, train_detector, train_regressor
     from taskverify.models.bundle import write_bundle
@@ -50,7 +51,6 @@ def run(
     from taskverify.tasks import category_names
 
     ws, cfg = workspace, config
-    started = time.perf_counter()
     coco = ws.synth / "annotations.json"
     if not coco.is_file():
         raise InputError(coco, f"missing: run `taskverify synth {ws.root}` first")

@@ -3,7 +3,7 @@
 from taskverify.synth.compose import BLENDS, Cutout, mask_box, paste, paste_matrix
 from taskverify.synth.generator import Sample, SynthGenerator
 from taskverify.synth.sources import PoseTrack, TaskSources, load_task_sources
-from taskverify.synth.writer import build_generator, generate_dataset, preview_sheet, synth_stage
+from taskverify.synth.writer import build_generator, generate_dataset, preview_sheet
 
 __all__ = [
     "BLENDS",
@@ -19,5 +19,4 @@ __all__ = [
     "paste",
     "paste_matrix",
     "preview_sheet",
-    "synth_stage",
 ]

@@ -20,13 +20,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from taskverify.config import SynthConfig, config_hash
+from taskverify.config import SynthConfig
 from taskverify.dataset import Workspace, write_coco, write_image
 from taskverify.dataset.coco import coco_bbox
 from taskverify.synth.backgrounds import load_background_folder
 from taskverify.synth.generator import Sample, SynthGenerator
 from taskverify.synth.sources import (
-    check_demonstration_episodes,
     load_scene_backgrounds,
     load_task_sources,
 )
@@ -269,92 +268,3 @@ def preview_sheet(gen: SynthGenerator, n: int, columns: int = 4, start: int = 0)
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.hstack(tiles[r : r + columns]) for r in range(0, len(tiles), columns)]
     return np.vstack(rows)
-
-
-def synth_stage(
-    ws: Workspace,
-    specs: Sequence[TaskSpec],
-    cfg: SynthConfig,
-    seed: int = 0,
-    count: int | None = None,
-    backgrounds: str | None = None,
-    preview: int = 0,
-    workers: int = 2,
-    progress: bool = False,
-) -> dict:
-    """The ``synth`` stage: ``DIR/synth/`` from the workspace's extraction outputs.
-
-    Skipped when done with the same config, count, seed, tasks, backgrounds and
-    extraction outputs; otherwise the old dataset's marker and labels are removed first,
-    so an interrupted run never leaves old labels over new images.
-
-    Parameters
-    ----------
-    ws : Workspace
-    specs : sequence of TaskSpec
-    cfg : SynthConfig
-    seed : int
-    count : int, optional
-        Composites to write (default ``cfg.count``).
-    backgrounds : path, optional
-        A folder of the user's background images.
-    preview : int
-        Samples drawn into ``DIR/synth/preview.png`` (0: none).
-    workers : int
-    progress : bool
-
-    Returns
-    -------
-    dict
-        ``{"skipped": True}``, or :func:`generate_dataset`'s stats.
-
-    Raises
-    ------
-    InputError
-        As :func:`build_generator`.
-    """
-    count = cfg.count if count is None else count
-    bg_key = None if backgrounds is None else str(Path(backgrounds).resolve())
-    key = config_hash(
-        cfg, count, seed, [s.name for s in specs], bg_key, [_extraction_stamp(ws, s) for s in specs]
-    )
-    if cfg.demonstration_frames:  # read after the old labels go: checked before
-        for spec in specs:
-            check_demonstration_episodes(ws, spec)
-    gen = build_generator(ws, specs, cfg, seed, backgrounds)
-    if preview:
-        write_image(ws.synth / "preview.png", preview_sheet(gen, preview))
-    if ws.is_done("synth", key):
-        return {"skipped": True}
-    # An older dataset is about to be overwritten image by image: its marker and labels go
-    # first, so an interrupted run never leaves old labels over new images (a re-run redoes
-    # the whole dataset, and train refuses to start without annotations.json).
-    (ws.synth / "done.json").unlink(missing_ok=True)
-    (ws.synth / "annotations.json").unlink(missing_ok=True)
-    extra = _demonstration_frames(ws, specs, gen) if cfg.demonstration_frames else ()
-    stats = generate_dataset(gen, ws.synth, count, workers, cfg.image_format, progress, extra)
-    ws.mark_done("synth", key, **stats)
-    return stats
-
-
-def _demonstration_frames(ws: Workspace, specs, gen: SynthGenerator):
-    """``(file name, Sample)`` of every labelled demonstration frame of ``specs``."""
-    from taskverify.synth.real import real_samples
-
-    by_task = {s.spec.name: s for s in gen.sources}
-    k = 0
-    for spec in specs:
-        for _, _, _, sample in real_samples(ws, spec, by_task[spec.name], gen.categories):
-            yield f"demo_{k:06d}.jpg", sample
-            k += 1
-
-
-def _extraction_stamp(ws: Workspace, spec: TaskSpec) -> str:
-    """Content hash of the extraction outputs synthesis reads, so new ones redo synthesis."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for name in ("trajectories.json", "cutouts.json"):
-        p = ws.extraction(spec.name) / name
-        h.update(p.read_bytes() if p.exists() else b"")
-    return h.hexdigest()[:16]

@@ -1,4 +1,4 @@
-"""extract_task end to end on a tiny synthetic recording (two planar parts, two cameras),
+"""The extract stage (``taskverify.stages.extract``) end to end on a tiny synthetic recording
 and the ``taskverify extract`` verb."""
 
 import json

@@ -1,5 +1,5 @@
-"""The extract stage (``taskverify.stages.extract``) end to end on a tiny synthetic recording
-and the ``taskverify extract`` verb."""
+"""The extract stage (``taskverify.stages.extract``) end to end on a tiny synthetic
+recording (two planar parts, two cameras), and the ``taskverify extract`` verb."""
 
 import json
 import subprocess

@@ -7,13 +7,10 @@ import pytest
 
 from taskverify.errors import InputError
 from taskverify.extraction import compute_features, estimate_pose, learn_model
-from taskverify.extraction.pose import (
-    TWO_PI,
-    SearchParams,
-    _pairings_in_range,
-    score_poses,
-    systematic_resample,
-)
+from taskverify.extraction.annealing import systematic_resample
+from taskverify.extraction.hough import _pairings_in_range
+from taskverify.extraction.pose import SearchParams
+from taskverify.extraction.scoring import TWO_PI, score_poses
 from taskverify.geometry.angles import angular_distance
 
 from .synthetic import ASYMMETRIC, RECTANGLE, background, scene, transform

@@ -9,13 +9,14 @@ The stage that runs it over a workspace is :mod:`taskverify.stages.extract`
 Pieces, in the order the method uses them: :mod:`.labels` (the user's annotation: label
 masks, labelled centres), :mod:`.features` (edge, gradient and colour densities of an
 image), :mod:`.model` (the appearance model from an image and a mask, or a box refined by
-GrabCut: :func:`mask_from_box`), :mod:`.pose` (Hough proposals, kernel correlation score,
-annealed refinement, modes, covariance), :mod:`.tracking` (particle filter),
-:mod:`.trajectory` (triangulation, outliers, yaw, phase), :mod:`.demos` (a demonstration
-tracked in every camera and triangulated), :mod:`.success` (the completed assembly in the
-success captures), :mod:`.cutouts` (the parts cut out for synthesis), :mod:`.settings`
-(the config as each piece's parameters), :mod:`.accuracy` (the only reader of ground
-truth).
+GrabCut: :func:`mask_from_box`), :mod:`.pose` (the search in one image: modes, the
+estimate) with its steps :mod:`.hough` (proposals), :mod:`.scoring` (pose geometry, kernel
+correlation score) and :mod:`.annealing` (refinement, covariance), :mod:`.tracking`
+(particle filter), :mod:`.trajectory` (triangulation, outliers, yaw, phase),
+:mod:`.demos` (a demonstration tracked in every camera and triangulated), :mod:`.success`
+(the completed assembly in the success captures), :mod:`.cutouts` (the parts cut out for
+synthesis), :mod:`.settings` (the config as each piece's parameters), :mod:`.accuracy`
+(the only reader of ground truth).
 
 What the user gives
 -------------------
@@ -87,6 +88,7 @@ All files are written atomically; ``DIR/extraction/done-<task>.json`` records th
 
 from taskverify.extraction.demos import extract_demo
 from taskverify.extraction.features import FeatureParams, ImageFeatures, compute_features
+from taskverify.extraction.hough import hough_proposals
 from taskverify.extraction.model import (
     AppearanceModel,
     ModelParams,
@@ -94,14 +96,8 @@ from taskverify.extraction.model import (
     mask_from_box,
     principal_axis,
 )
-from taskverify.extraction.pose import (
-    Mode,
-    PoseEstimate,
-    SearchParams,
-    estimate_pose,
-    hough_proposals,
-    score_poses,
-)
+from taskverify.extraction.pose import Mode, PoseEstimate, SearchParams, estimate_pose
+from taskverify.extraction.scoring import score_poses
 from taskverify.extraction.success import extract_success
 from taskverify.extraction.tracking import PoseTracker, TrackParams, track_sequence
 

@@ -4,7 +4,7 @@ Each frame the particles are **diffused** (constant-velocity prediction plus Gau
 motion noise), part of them is **re-seeded** from fresh Hough proposals near the
 prediction, so the filter recovers from a wrong turn without a restart, then all are
 **re-weighted** by the kernel-correlation score (with the motion model as a prior) and
-refined by the annealing schedule of :func:`taskverify.extraction.pose.anneal`. A frame
+refined by the annealing schedule of :func:`taskverify.extraction.annealing.anneal`. A frame
 whose best score falls below ``lost_score`` (or, where the motion model expected the part,
 below ``continue_factor * lost_score``) is flagged ``lost``: its pose is not trusted, and
 from the next frame on the whole image is searched
@@ -18,22 +18,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taskverify.extraction.features import ImageFeatures
-from taskverify.extraction.model import AppearanceModel
-from taskverify.extraction.pose import (
+from taskverify.extraction.annealing import (
     MotionPrior,
-    PoseEstimate,
-    SearchParams,
     anneal,
-    estimate_pose,
-    hough_proposals,
-    identity_pose,
-    make_estimate,
     perturb,
-    score_poses,
     shape_penalty,
     systematic_resample,
 )
+from taskverify.extraction.features import ImageFeatures
+from taskverify.extraction.hough import hough_proposals
+from taskverify.extraction.model import AppearanceModel
+from taskverify.extraction.pose import PoseEstimate, SearchParams, estimate_pose, make_estimate
+from taskverify.extraction.scoring import identity_pose, score_poses
 
 
 @dataclass(frozen=True)
@@ -58,7 +54,7 @@ class TrackParams:
     search_log_scale : float
         ... and at the predicted scale times ``exp(-this, 0, +this)``.
     prior_weight : float
-        Weight of the motion prior (:class:`~taskverify.extraction.pose.MotionPrior`,
+        Weight of the motion prior (:class:`~taskverify.extraction.annealing.MotionPrior`,
         with ``motion`` as its standard deviations): the score a pose one standard
         deviation from the prediction gives up.
     continue_factor : float

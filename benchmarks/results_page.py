@@ -127,7 +127,7 @@ def readme_block(metrics: dict, verdicts: dict, about: dict) -> list[str]:
 
 def results_page(metrics: dict, verdicts: dict, about: dict) -> list[str]:
     """docs/results.md, whole."""
-    from taskverify.evaluation.report import tables
+    from taskverify.evaluation.tables import tables
 
     demo, bench = about["demo"], about["verdicts"]
     lines = [

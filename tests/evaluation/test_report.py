@@ -4,9 +4,10 @@ import json
 
 import numpy as np
 
-from taskverify.control.controller import PLAN_PHASES
+from taskverify.control.guidance import PLAN_PHASES
 from taskverify.dataset import Workspace, read_image, write_image
-from taskverify.evaluation.report import plan_updates_figure, tables, trial_strip
+from taskverify.evaluation.figures import plan_updates_figure, trial_strip
+from taskverify.evaluation.tables import tables
 
 
 def test_trial_strip_picks_evenly_spaced_steps(tmp_path):
@@ -85,7 +86,7 @@ def test_plan_figure_leaves_out_a_malformed_record(tmp_path):
 
 
 def test_the_judgment_tables_give_precision_recall_and_the_segments():
-    from taskverify.evaluation.report import verdict_tables
+    from taskverify.evaluation.tables import verdict_tables
 
     metrics = {
         "success_f1": {"plier_strip": {"all": 0.6}},

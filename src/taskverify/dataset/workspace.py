@@ -31,15 +31,9 @@ from typing import Any
 
 from taskverify.dataset.io import read_json, write_json, write_text
 from taskverify.errors import InputError
-from taskverify.tasks.spec import (
-    BUILTIN_TASKS,
-    NAME_PATTERN,
-    TaskSpec,
-    builtin_task_names,
-    builtin_task_path,
-    load_task,
-    parse_task,
-)
+from taskverify.tasks.builtin import BUILTIN_TASKS, builtin_task_names, builtin_task_path
+from taskverify.tasks.loading import load_task, parse_task
+from taskverify.tasks.spec import NAME_PATTERN, TaskSpec
 
 WORKSPACE_VERSION = 1
 STAGES = ("recordings", "extraction", "synth", "models", "evaluation", "guidance", "report")

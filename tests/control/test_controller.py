@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from taskverify.config import GuideConfig
 from taskverify.control import GuidanceController, SafetyLimits, clip_step, fuse_goal
-from taskverify.control.controller import (
+from taskverify.control.guidance import (
     nearest_symmetric,
     relative_of,
     search_offsets,
@@ -184,7 +184,7 @@ def test_a_perfect_estimator_guides_the_fake_robot_to_success(seed):
 
 
 def test_each_step_records_the_plan_through_its_observation():
-    from taskverify.control.controller import PLAN_PHASES
+    from taskverify.control.guidance import PLAN_PHASES
 
     rng = np.random.default_rng(0)
     robot = PointRobot(start_pose(rng), floor_z=FLOOR)
@@ -369,12 +369,12 @@ def test_with_the_visual_goal_set_aside_the_plan_keeps_to_its_way(bias):
         est = ScriptedEstimator(robot, bias_m=bias)
         ctl = _controller(robot, est, prior, cfg=dataclasses.replace(CFG, max_steps=30))
         if not shift:
-            ctl._set_offset = lambda offset: None
+            ctl.goal.set_offset = lambda state, offset: None
         res = ctl.run()
         pts = np.array([cmd.position for _, cmd in robot.commands])
         way = g.position - pts[0]
         off = np.linalg.norm(np.cross(pts - pts[0], way), axis=1) / np.linalg.norm(way)
-        out[shift] = (res.status, is_done(robot), float(off.max()), ctl.offset)
+        out[shift] = (res.status, is_done(robot), float(off.max()), ctl.state.offset)
     assert out[True][:2] == (Status.SUCCESS, True)
     assert out[True][2] < 0.035 < out[False][2], out
     # the shift is the cameras' error (less the prior's 4 mm), not zero
@@ -409,8 +409,8 @@ def test_the_search_goes_on_around_the_prior_where_the_cameras_misled_it():
     assert result.status == Status.SUCCESS and is_done(robot)
     first = len(search_offsets(0.006, cfg.search_pitch_m)) * len(cfg.search_yaws_rad)
     assert sum(r.probes for r in result.records) > first  # it got past the first grid
-    goal = ctl.goal_estimate[:2]
-    pts = ctl.search_points
+    goal = ctl.state.goal_estimate[:2]
+    pts = ctl.state.search_points
     later = pts[len(search_offsets(0.006, cfg.search_pitch_m)) :]
     assert len(later) and np.all(np.linalg.norm(later - goal, axis=1) > 0.006)
     assert np.linalg.norm(later - prior.position[:2], axis=1).max() > 0.007  # its own radius

@@ -462,7 +462,7 @@ def test_a_camera_without_target_boxes_keeps_the_regression():
 
 
 def test_the_best_target_box_skips_malformed_detections():
-    from taskverify.control.controller import _best_target_centre
+    from taskverify.control.guidance import best_target_centre as _best_target_centre
 
     def d(label="target", score=0.5, box=(0, 0, 10, 20)):
         return SimpleNamespace(label=label, score=score, box=box)

@@ -1,6 +1,6 @@
 """Closed-loop guidance: the ProMP-planned, estimator-observed loop and its safety limits.
 
-* :class:`GuidanceController` (``controller``): the paper's loop (II-B, III-C), talking only
+* :class:`GuidanceController` (``guidance``): the paper's loop (II-B, III-C), talking only
   to a :class:`~taskverify.world.protocols.Robot` and an estimator's ``assess``;
 * :class:`SafeRobot`, :class:`SafetyLimits` (``safety``): workspace, step-length and
   joint-limit checks before every command;
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from taskverify.control.controller import (
+from taskverify.control.guidance import (
     GuidanceController,
     GuidanceResult,
     StepRecord,

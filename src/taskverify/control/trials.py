@@ -42,7 +42,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from taskverify.config import Config, config_hash
-from taskverify.control.controller import GuidanceController, check_guide_config
+from taskverify.control.guidance import GuidanceController, check_guide_config
 from taskverify.control.recalibration import ViewFeatures
 from taskverify.dataset import Workspace, atomic_path, find_episodes, write_image
 from taskverify.errors import InputError
@@ -444,7 +444,7 @@ def run_guidance(
 
         # The target rests during a trial: remember where it was seen (reset per trial).
         # The loop judges a success claim against where the arm itself is (its height above
-        # the goal estimate, its distance from it; GuidanceController._far_claim), which the
+        # the goal estimate, its distance from it; ClaimGate.far), which the
         # estimator's approach gate can only guess from the cameras; with both, guidance did
         # no better (docs/results.md), so the loop does without the gate.
         estimator = TaskStatusEstimator.load(

@@ -170,7 +170,7 @@ def _stream(est, args: argparse.Namespace, task: str | None, sizes, cams, undist
 
     from taskverify.dataset import atomic_path, write_image
     from taskverify.dataset.frames import FrameSource, paired_frames
-    from taskverify.evaluation.report import overlay
+    from taskverify.evaluation.figures import overlay
 
     sources = {}
     for cam, path in camera_items(args.camera).items():

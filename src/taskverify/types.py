@@ -32,7 +32,15 @@ from taskverify.errors import InputError
 
 IMAGE_WIDTH = 400
 IMAGE_HEIGHT = 320
-CLASS_ROLES = ("object", "target", "success")
+
+
+class Role(enum.StrEnum):
+    """What a detector class is to its task (a task spec's ``[classes]``): the part that is
+    moved, the part it goes to, or the finished task seen as one."""
+
+    OBJECT = "object"
+    TARGET = "target"
+    SUCCESS = "success"
 
 
 # --------------------------------------------------------------------------- validators
@@ -185,23 +193,27 @@ class Pose3D:
 class Detection:
     """One detector output in one image.
 
-    ``label`` is the class role (``object``, ``target`` or ``success``) of ``task``; ``box``
-    is xyxy in pixels; ``score`` in [0, 1]; ``pose`` the regressed image-plane pose if any.
+    ``label`` is the class's :class:`Role` in ``task`` (a string of one is taken and stored
+    as the Role); ``box`` is xyxy in pixels; ``score`` in [0, 1]; ``pose`` the regressed
+    image-plane pose if any.
     """
 
     task: str
-    label: str
+    label: Role
     box: np.ndarray
     score: float
     pose: Pose2D | None = None
 
     def __post_init__(self) -> None:
-        if self.label not in CLASS_ROLES:
+        try:
+            role = Role(self.label)
+        except ValueError:
             raise InputError(
                 None,
-                f"label must be one of {CLASS_ROLES}, got {self.label!r}",
+                f"label must be one of {tuple(r.value for r in Role)}, got {self.label!r}",
                 field="Detection.label",
-            )
+            ) from None
+        object.__setattr__(self, "label", role)
         object.__setattr__(self, "box", check_box(self.box, "Detection.box"))
         object.__setattr__(self, "score", check_probability(self.score, "Detection.score"))
 
@@ -213,7 +225,7 @@ class Detection:
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
             "task": self.task,
-            "label": self.label,
+            "label": self.label.value,
             "box": [float(v) for v in self.box],
             "score": float(self.score),
         }

@@ -4,19 +4,24 @@
 
     MODEL_DIR/onnx/detector.onnx     the whole Faster R-CNN: resize, backbone, RPN, NMS,
                                      RoI pooling, box head and post-processing
-    MODEL_DIR/onnx/regressor.onnx    crop (RoI-align) + pose network -> raw outputs (u, v, c, s)
+    MODEL_DIR/onnx/regressor.onnx    crop (RoI-align) of boxes in a batch of images + pose
+                                     network -> raw outputs (u, v, c, s)
     MODEL_DIR/onnx/export.json       format, version, opset, and the SHA-256 of the weights
                                      each graph was exported from
 
-:func:`load_onnx` returns callables with the interfaces of :func:`~.detector.detect` and
-:func:`~.regressor.predict_poses`, run by onnxruntime; the pose decoding (box-relative
-offsets to pixels, the angle from its vector, the symmetry wrap) is the same PyTorch code as
-the default path, on the graph's outputs. A graph whose weights file has changed since the
-export (a retrain) is refused rather than silently run.
+:func:`load_onnx` returns the two graphs run by onnxruntime, each with the two ways in of
+the PyTorch path: called, they check their input as :func:`~.detector.detect` and
+:func:`~.regressor.predict_poses` do; :meth:`OnnxDetector.detect_frames` and
+:meth:`OnnxRegressor.poses` take the float frames of :func:`onnx_frames`, made once per
+frame and shared, and trust them (the status estimator checked them). The pose decoding
+(box-relative offsets to pixels, the angle from its vector, the symmetry wrap) is the same
+PyTorch code as the default path, on the graph's outputs. A graph whose weights file has
+changed since the export (a retrain) is refused rather than silently run.
 
 The export uses PyTorch's TorchScript-based ONNX exporter (``dynamo=False``), which
 torchvision's detection models support (its own ONNX tests use it); the detector graph takes
-one image of any size, the regressor any number of boxes.
+one image of any size, the regressor a batch of images of one size and any number of boxes
+in them (all the cameras of an assessment in one run).
 """
 
 from __future__ import annotations
@@ -36,11 +41,11 @@ from torch import nn
 
 from taskverify.dataset.io import atomic_path, error_line, read_json, write_json
 from taskverify.errors import InputError
-from taskverify.types import check_image, is_finite_number
+from taskverify.types import Detection, Role, check_image, is_finite_number
 
 ONNX_DIR = "onnx"
 FORMAT = "taskverify-onnx"
-VERSION = 1
+VERSION = 2  # 2: regressor.onnx takes a batch of images
 OPSET = 17
 DETECTOR_FILE = "detector.onnx"
 REGRESSOR_FILE = "regressor.onnx"
@@ -73,14 +78,26 @@ def file_sha256(path: Path) -> str:
 
 
 class _RegressorGraph(nn.Module):
-    """What ``regressor.onnx`` computes: the crops and the network, not the decoding."""
+    """What ``regressor.onnx`` computes: the crops and the network, not the decoding.
+
+    Inputs: images (B, 3, H, W) float in [0, 1], boxes (N, 4) xyxy pixels, index (N,) the
+    image of each box, labels (N,) 1-based; output (N, 4) raw ``(u, v, c, s)``.
+    """
 
     def __init__(self, model: nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, image: torch.Tensor, boxes: torch.Tensor, labels: torch.Tensor):
-        crops, _ = self.model.crops(image, boxes)
+    def forward(
+        self,
+        images: torch.Tensor,
+        boxes: torch.Tensor,
+        index: torch.Tensor,
+        labels: torch.Tensor,
+    ):
+        from taskverify.models.regressor import crop_frames
+
+        crops = crop_frames(images, self.model.windows(boxes), index, self.model.crop)
         return self.model(crops, labels)
 
 
@@ -145,19 +162,22 @@ def export_onnx(model_dir: str | os.PathLike, opset: int = OPSET) -> Path:
             },
         )
     boxes = torch.tensor([[10.0, 20.0, 90.0, 120.0], [150.0, 60.0, 260.0, 200.0]])
+    index = torch.tensor([0, 1], dtype=torch.int64)
     labels = torch.tensor([1, 2], dtype=torch.int64)
+    images = torch.stack([image, image.flip(-1)])
     with _quiet(), torch.no_grad(), atomic_path(out / REGRESSOR_FILE) as tmp:
         torch.onnx.export(
             _RegressorGraph(reg).eval(),
-            (image, boxes, labels),
+            (images, boxes, index, labels),
             str(tmp),
             opset_version=opset,
             dynamo=False,
-            input_names=["image", "boxes", "labels"],
+            input_names=["images", "boxes", "index", "labels"],
             output_names=["raw"],
             dynamic_axes={
-                "image": {1: "height", 2: "width"},
+                "images": {0: "batch", 2: "height", 3: "width"},
                 "boxes": {0: "n"},
+                "index": {0: "n"},
                 "labels": {0: "n"},
                 "raw": {0: "n"},
             },
@@ -198,7 +218,12 @@ def read_export(model_dir: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(path, f"not a taskverify ONNX export (format {FORMAT!r} expected)")
     if meta.get("version") != VERSION:
-        raise InputError(path, f"unsupported version {meta.get('version')!r}", "version")
+        raise InputError(
+            path,
+            f"unsupported version {meta.get('version')!r} (this taskverify writes {VERSION}); "
+            "run `taskverify export MODEL_DIR --onnx` again",
+            "version",
+        )
     for kind in ("detector", "regressor"):
         part = meta.get(kind)
         if not isinstance(part, dict) or not isinstance(part.get("weights_sha256"), str):
@@ -253,7 +278,7 @@ def has_current_export(model_dir: str | os.PathLike) -> bool:
 # Input and output names of the graphs :func:`export_onnx` writes, per file name.
 GRAPH_SIGNATURES = {
     DETECTOR_FILE: (["image"], ["boxes", "labels", "scores"]),
-    REGRESSOR_FILE: (["image", "boxes", "labels"], ["raw"]),
+    REGRESSOR_FILE: (["images", "boxes", "index", "labels"], ["raw"]),
 }
 
 
@@ -298,8 +323,19 @@ class _Checked:
             raise InputError(self.path, f"the ONNX graph failed ({error_line(exc)[:200]})") from exc
 
 
+def onnx_frames(images: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """uint8 (H, W, 3) RGB arrays -> contiguous float32 (3, H, W) arrays in [0, 1]: the one
+    input of each frame that both graphs take. The images are trusted (checked by the
+    caller)."""
+    return [
+        np.ascontiguousarray(im.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
+        for im in images
+    ]
+
+
 class OnnxDetector:
-    """``detector.onnx`` in onnxruntime, called like :func:`~.detector.detect`."""
+    """``detector.onnx`` in onnxruntime: called like :func:`~.detector.detect`, or on
+    prepared frames like :func:`~.detector.detect_frames` (:meth:`detect_frames`)."""
 
     def __init__(self, session, class_names: Sequence[str]):
         self.session = session
@@ -308,12 +344,30 @@ class OnnxDetector:
     def __call__(
         self, images: Sequence[np.ndarray], score_threshold: float = 0.05
     ) -> list[list[dict[str, Any]]]:
+        """Detection dicts of :func:`~.detector.detect` for checked uint8 RGB ``images``."""
         from taskverify.models.detector import detection_dicts
 
-        results = []
-        for i, im in enumerate(images):
-            im = check_image(im, f"images[{i}]")
-            x = np.ascontiguousarray(im.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
+        frames = onnx_frames([check_image(im, f"images[{i}]") for i, im in enumerate(images)])
+        return [
+            detection_dicts(self.class_names, *out, score_threshold) for out in self._run(frames)
+        ]
+
+    def detect_frames(
+        self,
+        frames: Sequence[np.ndarray],
+        roles: Sequence[tuple[str, Role]],
+        score_threshold: float = 0.05,
+    ) -> list[list[Detection]]:
+        """Typed detections per frame of :func:`onnx_frames`' ``frames`` (trusted), as
+        :func:`~.detector.detect_frames`; ``roles`` gives every label's task and role."""
+        from taskverify.models.detector import typed_detections
+
+        return [typed_detections(roles, *out, score_threshold) for out in self._run(frames)]
+
+    def _run(self, frames: Sequence[np.ndarray]):
+        """The graph's boxes (N, 4), labels (N,) and scores (N,) per frame; an InputError
+        naming the graph when they are not of those shapes."""
+        for x in frames:
             boxes, labels, scores = self.session.run(None, {"image": x})
             n = len(boxes) if np.ndim(boxes) == 2 else -1
             if np.shape(boxes) != (n, 4) or np.shape(labels) != (n,) or np.shape(scores) != (n,):
@@ -322,14 +376,12 @@ class OnnxDetector:
                     f"the graph returned boxes {np.shape(boxes)}, labels {np.shape(labels)}, "
                     f"scores {np.shape(scores)}; expected (N, 4), (N,), (N,)",
                 )
-            results.append(
-                detection_dicts(self.class_names, boxes, labels, scores, score_threshold)
-            )
-        return results
+            yield boxes, labels, scores
 
 
 class OnnxRegressor:
-    """``regressor.onnx`` in onnxruntime, called like :func:`~.regressor.predict_poses`."""
+    """``regressor.onnx`` in onnxruntime: called like :func:`~.regressor.predict_poses`, or
+    on prepared frames like :func:`~.regressor.regress_frames` (:meth:`poses`)."""
 
     def __init__(self, session, class_names: Sequence[str], meta: dict[str, Any]):
         self.session = session
@@ -338,21 +390,54 @@ class OnnxRegressor:
         self.square_crop, self.crop_context = meta["square_crop"], float(meta["crop_context"])
 
     def __call__(self, image: np.ndarray, boxes: np.ndarray, labels) -> np.ndarray:
-        from taskverify.models.regressor import check_pose_inputs, crop_windows, finish_poses
+        """Poses (N, 3) of ``boxes`` in a checked uint8 RGB ``image``; ``labels`` 1-based
+        ints or class names."""
+        from taskverify.models.regressor import check_pose_inputs
 
         image, boxes, lab = check_pose_inputs(self.class_names, image, boxes, labels)
+        return self.poses(onnx_frames([image]), np.zeros(len(boxes), np.int64), boxes, lab)
+
+    def poses(
+        self,
+        frames: Sequence[np.ndarray],
+        index: np.ndarray,
+        boxes: np.ndarray,
+        labels: Sequence[int],
+    ) -> np.ndarray:
+        """Poses (N, 3) ``x, y, theta`` of ``boxes`` (N, 4) float32, box i in
+        ``frames[index[i]]`` (:func:`onnx_frames`; trusted), with labels 1-based (trusted).
+
+        One run of the graph for the frames of each size (an assessment's cameras share
+        one), in the order of ``boxes``.
+        """
+        from taskverify.models.regressor import crop_windows, finish_poses
+
         if len(boxes) == 0:
             return np.zeros((0, 3))
-        x = np.ascontiguousarray(image.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
-        (raw,) = self.session.run(
-            None, {"image": x, "boxes": boxes, "labels": np.asarray(lab, np.int64)}
-        )
-        if np.shape(raw) != (len(boxes), 4):
-            raise InputError(
-                getattr(self.session, "path", REGRESSOR_FILE),
-                f"the graph returned {np.shape(raw)} for {len(boxes)} boxes; expected (N, 4)",
+        index = np.asarray(index, np.int64)
+        lab = np.asarray(labels, np.int64)
+        raw = np.empty((len(boxes), 4), np.float32)
+        used = [int(i) for i in np.unique(index)]
+        for shape in dict.fromkeys(frames[i].shape for i in used):
+            group = [i for i in used if frames[i].shape == shape]
+            rows = np.flatnonzero(np.isin(index, group))
+            local = np.searchsorted(group, index[rows])  # index into the stacked group
+            (out,) = self.session.run(
+                None,
+                {
+                    "images": np.stack([frames[i] for i in group]),
+                    "boxes": boxes[rows],
+                    "index": local,
+                    "labels": lab[rows],
+                },
             )
-        lab_t = torch.as_tensor(lab, dtype=torch.int64)
+            if np.shape(out) != (len(rows), 4):
+                raise InputError(
+                    getattr(self.session, "path", REGRESSOR_FILE),
+                    f"the graph returned {np.shape(out)} for {len(rows)} boxes; expected (N, 4)",
+                )
+            raw[rows] = out
+        lab_t = torch.from_numpy(lab)
         win = crop_windows(torch.from_numpy(boxes), self.square_crop, self.crop_context)
         return finish_poses(win, torch.from_numpy(raw), self.orders[lab_t - 1])
 

@@ -14,7 +14,13 @@ optional class-agnostic box predictor.
   (96 7x7/2, pool, 256 5x5/2, pool, 384, 384, 256 3x3), stride 16.
 
 Class list: label 0 is the background and label ``k`` is ``class_names[k - 1]``, a name
-``"task/class"`` (see :func:`detector_class_names`).
+``"task/class"`` (see :func:`detector_class_names`); :func:`class_roles` gives each label's
+task and :class:`~taskverify.types.Role`, which the status estimator's detections carry.
+
+Two ways in: :func:`detect` checks its images and returns dicts (for tools and training);
+:func:`detect_frames` takes the float tensors of :func:`frame_tensors`, which the pose
+regressor shares, trusts them (the estimator checked the frames) and returns
+:class:`~taskverify.types.Detection` objects.
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ from torchvision.ops import Conv2dNormActivation, MultiScaleRoIAlign, roi_pool
 
 from taskverify.config import TrainConfig
 from taskverify.errors import InputError
-from taskverify.types import IMAGE_HEIGHT, check_image
+from taskverify.types import IMAGE_HEIGHT, Detection, Role, check_image
 
 BACKBONES = ("small", "zf")
 
@@ -64,6 +70,40 @@ def detector_class_names(specs: Iterable[Any]) -> list[str]:
     if len(set(names)) != len(names):
         raise InputError(None, f"duplicate detector classes {names}", "tasks")
     return names
+
+
+def class_roles(class_names: Sequence[str], specs: Iterable[Any]) -> list[tuple[str, Role]]:
+    """What each detector label is: entry k - 1 is label k's task and role.
+
+    Parameters
+    ----------
+    class_names : sequence of str
+        The detector's classes ``"task/class"`` (label k is ``class_names[k - 1]``).
+    specs : iterable of TaskSpec
+        The tasks the classes are of.
+
+    Returns
+    -------
+    list of (task name, Role)
+        A merged task's shared class (object and target are one class, the toolbox) is its
+        ``Role.OBJECT``: which of two such parts is the target is decided per camera.
+
+    Raises
+    ------
+    InputError
+        A class of no task in ``specs``.
+    """
+    roles: dict[str, tuple[str, Role]] = {}
+    for spec in specs:
+        for role in Role:
+            merged = spec.merged and role is Role.TARGET
+            roles.setdefault(
+                f"{spec.name}/{spec.classes[role]}", (spec.name, Role.OBJECT if merged else role)
+            )
+    missing = [c for c in class_names if c not in roles]
+    if missing:
+        raise InputError(None, f"detector classes {missing} are of none of the tasks", "tasks")
+    return [roles[c] for c in class_names]
 
 
 # ----------------------------------------------------------------------------- backbones
@@ -444,13 +484,46 @@ def build_detector(
     return model
 
 
+def frame_tensors(
+    images: Sequence[np.ndarray], device: torch.device | str = "cpu"
+) -> list[torch.Tensor]:
+    """uint8 (H, W, 3) RGB arrays -> float (3, H, W) tensors in [0, 1] on ``device``.
+
+    The one tensor of each frame that the detector (:func:`detect_frames`) and the pose
+    regressor (:func:`~taskverify.models.regressor.regress_frames`) both take. The images
+    are trusted (checked by the caller, :func:`images_to_tensors` checks).
+    """
+    return [
+        torch.from_numpy(np.ascontiguousarray(im)).to(device).permute(2, 0, 1) / 255.0
+        for im in images
+    ]
+
+
 def images_to_tensors(images: Sequence[np.ndarray], device: torch.device | str = "cpu"):
-    """uint8 (H, W, 3) RGB arrays -> list of float (3, H, W) tensors in [0, 1]."""
-    out = []
-    for i, im in enumerate(images):
-        im = check_image(im, f"images[{i}]")
-        out.append(torch.from_numpy(np.ascontiguousarray(im)).to(device).permute(2, 0, 1) / 255.0)
-    return out
+    """:func:`frame_tensors` of ``images`` once each is checked to be uint8 (H, W, 3) RGB."""
+    return frame_tensors([check_image(im, f"images[{i}]") for i, im in enumerate(images)], device)
+
+
+def _outputs(
+    model: FasterRCNN, frames: Sequence[torch.Tensor], batch_size: int
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The detector's boxes (N, 4), labels (N,) and scores (N,) per frame, best first."""
+    was_training = model.training
+    model.eval()
+    results = []
+    try:
+        for start in range(0, len(frames), batch_size):
+            for out in model(list(frames[start : start + batch_size])):
+                results.append(
+                    (
+                        out["boxes"].cpu().numpy(),
+                        out["labels"].cpu().numpy(),
+                        out["scores"].cpu().numpy(),
+                    )
+                )
+    finally:
+        model.train(was_training)
+    return results
 
 
 @torch.no_grad()
@@ -467,6 +540,7 @@ def detect(
     model : FasterRCNN
         From :func:`build_detector` or :func:`taskverify.models.load_detector`.
     images : sequence of arrays, shape (H, W, 3), uint8 RGB
+        Checked (an InputError names the first that is not).
     score_threshold : float
         Detections scoring below are dropped.
     batch_size : int
@@ -478,26 +552,66 @@ def detect(
     (1-based int), ``box`` (array (4,), xyxy pixels of the input image) and ``score``
     (float in [0, 1]).
     """
-    was_training = model.training
-    model.eval()
     device = next(model.parameters()).device
     results: list[list[dict[str, Any]]] = []
-    try:
-        for start in range(0, len(images), batch_size):
-            batch = images_to_tensors(images[start : start + batch_size], device)
-            for out in model(batch):
-                results.append(
-                    detection_dicts(
-                        model.class_names,
-                        out["boxes"].cpu().numpy(),
-                        out["labels"].cpu().numpy(),
-                        out["scores"].cpu().numpy(),
-                        score_threshold,
-                    )
-                )
-    finally:
-        model.train(was_training)
+    for start in range(0, len(images), batch_size):
+        batch = images_to_tensors(images[start : start + batch_size], device)
+        for out in _outputs(model, batch, batch_size):
+            results.append(detection_dicts(model.class_names, *out, score_threshold))
     return results
+
+
+@torch.no_grad()
+def detect_frames(
+    model: FasterRCNN,
+    frames: Sequence[torch.Tensor],
+    roles: Sequence[tuple[str, Role]],
+    score_threshold: float = 0.05,
+    batch_size: int = 8,
+) -> list[list[Detection]]:
+    """Run the detector on frame tensors; typed detections.
+
+    Parameters
+    ----------
+    model : FasterRCNN
+    frames : sequence of tensors (3, H, W) float in [0, 1]
+        As :func:`frame_tensors` makes them; trusted.
+    roles : sequence of (task, Role)
+        Every label's (:func:`class_roles`).
+    score_threshold : float
+    batch_size : int
+
+    Returns
+    -------
+    list (one per frame) of lists of Detection, best score first (:func:`typed_detections`).
+    """
+    return [
+        typed_detections(roles, *out, score_threshold)
+        for out in _outputs(model, frames, batch_size)
+    ]
+
+
+def typed_detections(
+    roles: Sequence[tuple[str, Role]],
+    boxes: np.ndarray,
+    labels: np.ndarray,
+    scores: np.ndarray,
+    score_threshold: float,
+) -> list[Detection]:
+    """One frame's detector outputs as :class:`~taskverify.types.Detection` objects (those
+    scoring >= ``score_threshold``, the score clipped to [0, 1]), in the order given.
+
+    ``labels`` are 1-based; ``roles[k - 1]`` is label k's task and role (:func:`class_roles`).
+    """
+    dets = []
+    for box, label, score in zip(boxes, labels, scores, strict=True):
+        if score < score_threshold:
+            continue
+        task, role = roles[int(label) - 1]
+        dets.append(
+            Detection(task, role, np.asarray(box, np.float64), float(np.clip(score, 0.0, 1.0)))
+        )
+    return dets
 
 
 def detection_dicts(

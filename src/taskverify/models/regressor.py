@@ -165,7 +165,7 @@ def crop_windows(boxes: torch.Tensor, square: bool = True, context: float = 0.1)
 
 
 def crop_boxes(image: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Tensor:
-    """Crop and resize boxes of one image with bilinear RoI-align.
+    """Crop and resize boxes of one image with bilinear RoI-align (:func:`crop_frames`).
 
     Parameters
     ----------
@@ -178,9 +178,32 @@ def crop_boxes(image: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Ten
     -------
     tensor, shape (N, 3, size, size)
     """
+    index = torch.zeros(len(boxes), dtype=torch.int64, device=boxes.device)
+    return crop_frames(image[None], boxes, index, size)
+
+
+def crop_frames(
+    images: torch.Tensor, boxes: torch.Tensor, index: torch.Tensor, size: int
+) -> torch.Tensor:
+    """Crop and resize boxes of a batch of images with bilinear RoI-align.
+
+    Parameters
+    ----------
+    images : tensor, shape (B, 3, H, W), float
+    boxes : tensor, shape (N, 4), xyxy pixels (pixel centres at integers)
+    index : tensor, shape (N,), int
+        The image of each box.
+    size : int
+        Output side, pixels.
+
+    Returns
+    -------
+    tensor, shape (N, 3, size, size)
+    """
+    rois = torch.cat([index[:, None].to(images.dtype), boxes.to(images.dtype)], dim=1)
     return roi_align(
-        image[None],
-        [boxes.to(image.dtype)],
+        images,
+        rois,
         output_size=size,
         spatial_scale=1.0,
         sampling_ratio=-1,  # adaptive: about one sample per input pixel (antialiased)
@@ -427,6 +450,7 @@ def predict_poses(
     ----------
     model : PoseRegressor
     image : array, shape (H, W, 3), uint8 RGB
+        Checked (an InputError says what is wrong).
     boxes : array, shape (N, 4), xyxy pixels (e.g. detections)
     labels : sequence of N ints (1-based) or class names ``"task/class"``
 
@@ -435,17 +459,56 @@ def predict_poses(
     array, shape (N, 3): x, y (pixels, full image) and theta (radians, wrapped to the
     class's symmetry period).
     """
+    from taskverify.models.detector import frame_tensors
+
     image, boxes, lab = check_pose_inputs(model.class_names, image, boxes, labels)
+    frames = frame_tensors([image], model.orders.device)
+    return regress_frames(model, frames, np.zeros(len(boxes), np.int64), boxes, lab)
+
+
+@torch.no_grad()
+def regress_frames(
+    model: PoseRegressor,
+    frames: Sequence[torch.Tensor],
+    index: np.ndarray,
+    boxes: np.ndarray,
+    labels: Sequence[int],
+) -> np.ndarray:
+    """Regress the poses of boxes in several frames with one forward pass.
+
+    The boxes of every frame are cropped from their frame, and all crops go through the
+    network together (one batch for all the cameras of an assessment).
+
+    Parameters
+    ----------
+    model : PoseRegressor
+    frames : sequence of tensors (3, H, W) float in [0, 1] on the model's device
+        As :func:`~taskverify.models.detector.frame_tensors` makes them (the tensors the
+        detector took); trusted.
+    index : array (N,) int
+        The frame of each box.
+    boxes : array (N, 4) float32, xyxy pixels
+    labels : sequence of N ints, 1-based, in ``1..len(model.class_names)`` (trusted)
+
+    Returns
+    -------
+    array, shape (N, 3): x, y (pixels, full image) and theta (radians, wrapped to the
+    class's symmetry period), in the order of ``boxes``.
+    """
     if len(boxes) == 0:
         return np.zeros((0, 3))
     was_training = model.training
     model.eval()
     try:
         device = model.orders.device
-        img = torch.from_numpy(np.ascontiguousarray(image)).to(device).permute(2, 0, 1) / 255.0
-        box_t = torch.from_numpy(boxes).to(device)
-        lab_t = torch.tensor(lab, dtype=torch.int64, device=device)
-        crops, win = model.crops(img, box_t)
+        win = model.windows(torch.from_numpy(boxes).to(device))
+        index = np.asarray(index)
+        dtype = frames[int(index[0])].dtype
+        crops = torch.empty(len(boxes), 3, model.crop, model.crop, device=device, dtype=dtype)
+        for i in np.unique(index):
+            rows = torch.from_numpy(np.flatnonzero(index == i)).to(device)
+            crops[rows] = crop_boxes(frames[int(i)], win[rows], model.crop)
+        lab_t = torch.as_tensor(np.asarray(labels, np.int64), device=device)
         return finish_poses(win, model(crops, lab_t), model.label_orders(lab_t))
     finally:
         model.train(was_training)

@@ -9,15 +9,17 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from taskverify.models.detector import class_roles
 from taskverify.status import TaskStatusEstimator
 from taskverify.tasks import load_task
-from taskverify.types import Status, TaskStatus
+from taskverify.types import Detection, Status, TaskStatus
 from tests.untrained import CAMS
 
 from .strategies import check_documented, fuzz_settings
 
 SPECS = {t: load_task(t) for t in ("insertion", "toolbox")}
 CLASSES = [f"{t}/{c}" for t, s in SPECS.items() for c in s.detector_classes]
+ROLES = dict(zip(CLASSES, class_roles(CLASSES, SPECS.values()), strict=True))
 W, H = 40, 32
 
 numbers = st.floats(allow_nan=True, allow_infinity=True, width=32) | st.floats(-50, 90)
@@ -61,10 +63,20 @@ frames_of = st.one_of(
 )
 def test_assess(frames, outputs, poses, task, as_dict):
     def detector(images):
-        # one list per image (a short answer is padded with nothing seen)
-        return [outputs[i] if i < len(outputs) else [] for i in range(len(images))]
+        # one list per image (a short answer is padded with nothing seen), typed as the
+        # detector types its own (typed_detections): the score clipped to [0, 1], a class
+        # it does not have none it reports
+        found = [outputs[i] if i < len(outputs) else [] for i in range(len(images))]
+        return [
+            [
+                Detection(*ROLES[d["class_name"]], d["box"], float(np.clip(d["score"], 0, 1)))
+                for d in ds
+                if d["class_name"] in ROLES
+            ]
+            for ds in found
+        ]
 
-    def regressor(image, boxes, classes):
+    def regressor(frames, index, boxes, labels):
         return np.tile(np.asarray(poses, float), (len(boxes), 1))
 
     est = TaskStatusEstimator(

@@ -9,7 +9,7 @@ from taskverify.geometry import PinholeCamera
 from taskverify.motion import ProMP
 from taskverify.status import TaskStatusEstimator
 from taskverify.tasks import load_task
-from taskverify.types import Status
+from taskverify.types import Detection, Role, Status
 
 CAMS = {
     "base": PinholeCamera.look_at("base", [1.0, -0.3, 0.6], [0.6, 0, 0.05]),
@@ -46,7 +46,20 @@ def scene_detections(cam, success=0.0, with_object=True, with_target=True, task=
     return out
 
 
-def box_center_regressor(image, boxes, classes):
+def typed(dets):
+    """The detector's typed detections of ``scene_detections``' dicts (a merged task's
+    shared class is its object, as :func:`taskverify.models.detector.class_roles` says)."""
+    out = []
+    for d in dets:
+        task, _, cls = d["class_name"].partition("/")
+        spec = load_task(task)
+        role = next(Role(r) for r, c in spec.classes.items() if c == cls)
+        out.append(Detection(task, role, d["box"], d["score"]))
+    return out
+
+
+def box_center_regressor(frames, index, boxes, labels):
+    assert len(index) == len(boxes) == len(labels) and set(index) <= set(range(len(frames)))
     b = np.asarray(boxes, float)
     return np.c_[(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.zeros(len(b))]
 
@@ -55,7 +68,7 @@ def make(per_cam, promps=None, threshold=0.7, hides_object=None, **kw):
     specs = {t: load_task(t) for t in ("insertion", "toolbox", "plier_strip")}
 
     def detector(images):
-        return [per_cam[c] for c in ("base", "side")][: len(images)]
+        return [typed(per_cam[c]) for c in ("base", "side")][: len(images)]
 
     return TaskStatusEstimator(
         detector,
@@ -304,7 +317,7 @@ def test_static_target_is_remembered_while_hidden_and_forgotten_on_reset():
     specs = {"insertion": load_task("insertion")}
 
     def detector(images):
-        return [current[c] for c in ("base", "side")][: len(images)]
+        return [typed(current[c]) for c in ("base", "side")][: len(images)]
 
     est = TaskStatusEstimator(
         detector, box_center_regressor, specs, {"insertion": CAMS}, static_target=True
@@ -326,7 +339,7 @@ def test_static_target_median_rejects_one_bad_target_detection():
     specs = {"insertion": load_task("insertion")}
 
     def detector(images):
-        return [current[c] for c in ("base", "side")][: len(images)]
+        return [typed(current[c]) for c in ("base", "side")][: len(images)]
 
     est = TaskStatusEstimator(
         detector, box_center_regressor, specs, {"insertion": CAMS}, static_target=True

@@ -13,7 +13,7 @@ departures from the paper described in ``docs/method.md``.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +25,7 @@ from taskverify.geometry import PinholeCamera, triangulate
 from taskverify.models.bundle import read_manifest
 from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, category_names, load_task
-from taskverify.types import Detection, Pose2D, Status, TaskStatus, check_image
+from taskverify.types import Detection, Pose2D, Role, Status, TaskStatus, check_image
 
 BACKENDS = ("auto", "torch", "onnx")
 SUCCESS_SOURCES = ("verifier", "detector")
@@ -35,15 +35,22 @@ APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' fina
 class TaskStatusEstimator:
     """Assess a task's status from one frame per camera.
 
+    A frame takes one way through :meth:`assess`: checked there, made into one float
+    tensor by ``prepare``, which the detector and the regressor both take (neither checks
+    it again); the detector's outputs are typed detections (task, role, box, score) from
+    the start, and the regressor sees every camera's boxes in one call.
+
     Parameters
     ----------
     detector : callable
-        ``detector(images) -> list (per image) of lists of dicts`` with ``class_name``
-        (``"task/class"``), ``box`` (xyxy, pixels) and ``score``, as
-        :func:`taskverify.models.detect` returns.
+        ``detector(frames) -> list (per frame) of lists of Detection``, best score first,
+        of every task's classes (:func:`taskverify.models.detector.detect_frames`);
+        ``frames`` is what ``prepare`` made.
     regressor : callable
-        ``regressor(image, boxes (N, 4), class_names) -> (N, 3)`` poses ``x, y`` (pixels),
-        ``theta`` (radians), as :func:`taskverify.models.predict_poses`.
+        ``regressor(frames, index (N,), boxes (N, 4) float32, labels (N,)) -> (N, 3)``
+        poses ``x, y`` (pixels), ``theta`` (radians) of box i in ``frames[index[i]]``, the
+        labels 1-based into ``class_names``
+        (:func:`taskverify.models.regressor.regress_frames`).
     specs : dict task name -> TaskSpec
     cameras : dict task name -> dict camera name -> PinholeCamera
     promps : dict task name -> ProMP of the relative position (3-D, metres), optional
@@ -67,6 +74,14 @@ class TaskStatusEstimator:
         The success verifier (:mod:`taskverify.models.verifier`): when given, it judges
         success from crops around the detected target, in place of the detector's success
         class and the hidden-object rule.
+    class_names : sequence of str, optional
+        The networks' classes ``"task/class"``, label k is ``class_names[k - 1]``;
+        default: those of ``specs`` in order (:func:`taskverify.tasks.category_names`).
+    prepare : callable, optional
+        ``prepare(images) -> frames``: the networks' input made from the checked uint8
+        (H, W, 3) frames, one float tensor (3, H, W) in [0, 1] per frame
+        (:func:`taskverify.models.detector.frame_tensors`); default: the images as they
+        are (for networks that take them so, such as test doubles).
     """
 
     def __init__(
@@ -82,10 +97,26 @@ class TaskStatusEstimator:
         hides_object: Mapping[str, bool] | None = None,
         approach_gate: bool = True,
         verifier=None,
+        class_names: Sequence[str] | None = None,
+        prepare: Callable[[list[np.ndarray]], Sequence[Any]] = list,
     ):
         self.detector = detector
         self.regressor = regressor
+        self.prepare = prepare
         self.specs = dict(specs)
+        names = category_names(list(self.specs.values())) if class_names is None else class_names
+        self.class_names = list(names)
+        index = {c: k + 1 for k, c in enumerate(self.class_names)}
+        missing = [c for c in category_names(list(self.specs.values())) if c not in index]
+        if missing:
+            raise InputError(None, f"no network class for {missing}", "class_names")
+        # the regressor's label of each task's roles (a merged task's object and target
+        # share theirs): the class names are looked up here, once
+        self._labels = {
+            (t, role): index[f"{t}/{spec.classes[role]}"]
+            for t, spec in self.specs.items()
+            for role in Role
+        }
         self.cameras = {t: dict(c) for t, c in cameras.items()}
         self.promps = dict(promps or {})
         self.success_threshold = float(success_threshold)
@@ -135,7 +166,7 @@ class TaskStatusEstimator:
         Returns
         -------
         TaskStatusEstimator
-            With ``class_names``, ``backend`` and ``model_dir`` set.
+            With ``backend`` and ``model_dir`` set.
 
         Raises
         ------
@@ -175,8 +206,11 @@ class TaskStatusEstimator:
             if (root / "promp" / f"{t}.npz").is_file()
         }
         thr = min(man["detection_threshold"], man["success_threshold"], 0.05)
+        from taskverify.models.detector import class_roles
+
+        roles = class_roles(names, specs.values())
         if backend == "onnx":
-            from taskverify.models.deploy import load_onnx
+            from taskverify.models.deploy import load_onnx, onnx_frames
 
             onnx_det, onnx_reg = load_onnx(root, meta=export)
             if onnx_det.class_names != list(names):
@@ -184,21 +218,26 @@ class TaskStatusEstimator:
                     root / "onnx", f"exported for classes {onnx_det.class_names}, not {names}"
                 )
 
-            def detector(images):
-                return onnx_det(images, score_threshold=thr)
+            def detector(frames):
+                return onnx_det.detect_frames(frames, roles, score_threshold=thr)
 
-            regressor = onnx_reg
+            regressor, prepare = onnx_reg.poses, onnx_frames
         else:
-            from taskverify.models import detect, load_detector, load_regressor, predict_poses
+            from taskverify.models import load_detector, load_regressor
+            from taskverify.models.detector import detect_frames, frame_tensors
+            from taskverify.models.regressor import regress_frames
 
             det = load_detector(root / "detector", names, device=device)
             reg = load_regressor(root / "regressor", names, device=device)
 
-            def detector(images):
-                return detect(det, images, score_threshold=thr)
+            def prepare(images):
+                return frame_tensors(images, device)
 
-            def regressor(image, boxes, classes):
-                return predict_poses(reg, image, boxes, classes)
+            def detector(frames):
+                return detect_frames(det, frames, roles, score_threshold=thr)
+
+            def regressor(frames, index, boxes, labels):
+                return regress_frames(reg, frames, index, boxes, labels)
 
         verifier = None
         source = success_source or man.get("success_source", "detector")
@@ -220,8 +259,9 @@ class TaskStatusEstimator:
             "hides_object": man["success_hides_object"],
             **overrides,
         }
-        est = cls(detector, regressor, specs, cams, promps, **kw)
-        est.class_names = names
+        est = cls(
+            detector, regressor, specs, cams, promps, class_names=names, prepare=prepare, **kw
+        )
         est.backend = backend
         est.model_dir = root
         return est
@@ -270,13 +310,14 @@ class TaskStatusEstimator:
           task with the verifier): a claim is not believed when the object is short of the
           learned goal (:meth:`short_of_goal`); the status is then ``in_progress``.
         """
-        names, images = self._check_frames(frames, task)
-        detections = dict(zip(names, self.detector(images), strict=True))
+        names, images = self._check_frames(frames, task)  # the one check of the frames
+        tensors = self.prepare(images)  # one per frame, for both networks
+        detections = dict(zip(names, self.detector(tensors), strict=True))
         task = task or self._most_likely_task(detections)
         spec = self.specs[task]
         per_cam = {c: self._task_detections(spec, d) for c, d in detections.items()}
         hides = self.hides_object.get(task, False) and not spec.merged  # the part is the target too
-        obj, tgt, conf = self._regress_poses(spec, per_cam, dict(zip(names, images, strict=True)))
+        obj, tgt, conf = self._regress_poses(spec, per_cam, tensors)
         if self.static_target:
             tgt = self._remembered_targets(tgt)
             obj = {c: p for c, p in obj.items() if c in tgt}
@@ -324,18 +365,20 @@ class TaskStatusEstimator:
         merged task's two best part detections, the lower one: the object is held above),
         else the best success detection; None when neither is seen."""
         if spec.merged:
-            parts = sorted((d for d in dets if d.label == "object"), key=lambda d: -d.score)
+            parts = sorted((d for d in dets if d.label is Role.OBJECT), key=lambda d: -d.score)
             if parts:
                 return max(parts[:2], key=lambda d: d.center[1]).box
         else:
-            tgts = [d for d in dets if d.label == "target"]
+            tgts = [d for d in dets if d.label is Role.TARGET]
             if tgts:
                 return max(tgts, key=lambda d: d.score).box
-        succ = [d for d in dets if d.label == "success" and d.score >= self.detection_threshold]
+        succ = [d for d in dets if d.label is Role.SUCCESS and d.score >= self.detection_threshold]
         return max(succ, key=lambda d: d.score).box if succ else None
 
     # ------------------------------------------------------------------ steps
     def _check_frames(self, frames, task) -> tuple[list[str], list[np.ndarray]]:
+        """The camera names and their images, each checked against its calibrated size:
+        the only check a frame gets on its way through :meth:`assess`."""
         if not isinstance(frames, Mapping) or not frames:
             raise InputError(None, "expected a dict camera name -> image", "frames")
         if task is not None and task not in self.specs:
@@ -356,33 +399,25 @@ class TaskStatusEstimator:
             names.append(name)
         return names, images
 
-    def _most_likely_task(self, detections) -> str:
+    def _most_likely_task(self, detections: Mapping[str, list[Detection]]) -> str:
+        """The task whose detections score most in sum (ties: the later name)."""
         scores = dict.fromkeys(self.specs, 0.0)
         for dets in detections.values():
             for d in dets:
-                t = d["class_name"].split("/")[0]
-                if t in scores:
-                    scores[t] += float(d["score"])
+                if d.task in scores:
+                    scores[d.task] += d.score
         return max(scores, key=lambda t: (scores[t], t))
 
-    def _task_detections(self, spec: TaskSpec, dets: list[dict]) -> list[Detection]:
-        roles = {f"{spec.name}/{c}": r for r, c in spec.classes.items()}
-        out = []
-        for d in dets:
-            cname = d["class_name"]
-            if cname not in roles:
-                continue
-            role = roles[cname]
-            if spec.merged and role == "target":
-                role = "object"  # decided per camera in _regress_poses
-            if role != "success" and d["score"] < self.detection_threshold:
-                continue
-            out.append(
-                Detection(
-                    spec.name, role, np.asarray(d["box"], float), float(np.clip(d["score"], 0, 1))
-                )
-            )
-        return out
+    def _task_detections(self, spec: TaskSpec, dets: list[Detection]) -> list[Detection]:
+        """``spec``'s detections of one camera, in the detector's order: the success class's
+        all, the object's and target's those of ``detection_threshold`` or more (a merged
+        task's parts come as objects from the detector, told apart in _regress_poses)."""
+        return [
+            d
+            for d in dets
+            if d.task == spec.name
+            and (d.label is Role.SUCCESS or d.score >= self.detection_threshold)
+        ]
 
     def _success_score(self, per_cam: dict[str, list[Detection]], hides_object: bool) -> float:
         """The detector's success score in [0, 1], fused over the cameras.
@@ -399,24 +434,36 @@ class TaskStatusEstimator:
         if not per_cam:
             return 0.0
 
-        def fused(label: str) -> float:
+        def fused(role: Role) -> float:
             best = [
-                max((d.score for d in ds if d.label == label), default=0.0)
+                max((d.score for d in ds if d.label is role), default=0.0)
                 for ds in per_cam.values()
             ]
             return float(np.mean(best))
 
-        success = fused("success")
-        return min(success, 1.0 - fused("object")) if hides_object else success
+        success = fused(Role.SUCCESS)
+        return min(success, 1.0 - fused(Role.OBJECT)) if hides_object else success
 
-    def _regress_poses(self, spec, per_cam, images):
+    def _regress_poses(
+        self, spec: TaskSpec, per_cam: dict[str, list[Detection]], frames: Sequence[Any]
+    ) -> tuple[dict[str, Pose2D], dict[str, Pose2D], float]:
         """Regress the object's and target's image poses in every camera that sees both.
 
         The best detection of each role is used; for a merged task (object and target share
         a class, the toolbox) of the two best part detections the one higher in the image
         (smaller y) is the object, held above its target. With ``static_target`` a camera
         that sees only one of them regresses it alone (the target's memory fills the gap).
-        The poses found are attached to the detections used (in place in ``per_cam``).
+        Every camera's boxes go to the regressor in one call; a camera whose poses are not
+        all finite gives none. The poses found are attached to the detections used (in
+        place in ``per_cam``).
+
+        Parameters
+        ----------
+        spec : TaskSpec
+        per_cam : dict camera name -> list of Detection
+            In the order of ``frames``.
+        frames : sequence
+            What ``prepare`` made of the frames, one per camera.
 
         Returns
         -------
@@ -424,50 +471,55 @@ class TaskStatusEstimator:
         confidence : float
             Mean over the cameras of the lower of the two detection scores (0 for none).
         """
-        obj_pose: dict[str, Pose2D] = {}
-        tgt_pose: dict[str, Pose2D] = {}
-        scores = []
-        for cam, dets in per_cam.items():
-            objs = sorted((d for d in dets if d.label == "object"), key=lambda d: -d.score)
-            tgts = sorted((d for d in dets if d.label == "target"), key=lambda d: -d.score)
+        asked: list[tuple[str, int, list[tuple[Detection, Role]]]] = []  # camera, frame, parts
+        for i, (cam, dets) in enumerate(per_cam.items()):
+            objs = sorted((d for d in dets if d.label is Role.OBJECT), key=lambda d: -d.score)
+            tgts = sorted((d for d in dets if d.label is Role.TARGET), key=lambda d: -d.score)
             if spec.merged:
                 pair = objs[:2]
                 if len(pair) < 2:
                     continue
                 pair.sort(key=lambda d: d.center[1])  # the held part is higher in the image
-                o, t = pair
-            else:
-                if self.static_target and bool(objs) != bool(tgts):
-                    # One of the two: regress it alone (the target's memory fills the gap).
-                    d, role = (objs[0], "object") if objs else (tgts[0], "target")
-                    pose = np.asarray(
-                        self.regressor(
-                            images[cam], d.box[None], [f"{spec.name}/{spec.classes[role]}"]
-                        ),
-                        float,
-                    )
-                    if np.all(np.isfinite(pose)):
-                        (obj_pose if role == "object" else tgt_pose)[cam] = Pose2D(*pose[0])
-                        scores.append(d.score)
-                    continue
-                if not objs or not tgts:
-                    continue
-                o, t = objs[0], tgts[0]
-            cls_o = f"{spec.name}/{spec.classes['object']}"
-            cls_t = f"{spec.name}/{spec.classes['target']}"
+                asked.append((cam, i, [(pair[0], Role.OBJECT), (pair[1], Role.TARGET)]))
+            elif self.static_target and bool(objs) != bool(tgts):
+                # One of the two: regress it alone (the target's memory fills the gap).
+                asked.append((cam, i, [(objs[0], Role.OBJECT) if objs else (tgts[0], Role.TARGET)]))
+            elif objs and tgts:
+                asked.append((cam, i, [(objs[0], Role.OBJECT), (tgts[0], Role.TARGET)]))
+        parts = [(i, d, role) for _, i, ps in asked for d, role in ps]
+        poses = np.zeros((0, 3))
+        if parts:
             poses = np.asarray(
-                self.regressor(images[cam], np.stack([o.box, t.box]), [cls_o, cls_t]), float
+                self.regressor(
+                    frames,
+                    np.array([i for i, _, _ in parts], np.int64),
+                    np.stack([d.box for _, d, _ in parts]).astype(np.float32),
+                    np.array([self._labels[(spec.name, role)] for _, _, role in parts], np.int64),
+                ),
+                float,
             )
-            if not np.all(np.isfinite(poses)):
+        obj_pose: dict[str, Pose2D] = {}
+        tgt_pose: dict[str, Pose2D] = {}
+        scores = []
+        row = 0
+        for cam, _, ps in asked:
+            mine, row = poses[row : row + len(ps)], row + len(ps)
+            if not np.all(np.isfinite(mine)):
                 continue
-            obj_pose[cam] = Pose2D(*poses[0])
-            tgt_pose[cam] = Pose2D(*poses[1])
+            if len(ps) == 1:
+                (d, role), pose = ps[0], Pose2D(*mine[0])
+                (obj_pose if role is Role.OBJECT else tgt_pose)[cam] = pose
+                scores.append(d.score)
+                continue
+            (o, _), (t, _) = ps
+            obj_pose[cam], tgt_pose[cam] = Pose2D(*mine[0]), Pose2D(*mine[1])
             scores.append(min(o.score, t.score))
-            for i, d in enumerate(dets):  # attach the poses to the detections used
+            dets = per_cam[cam]
+            for k, d in enumerate(dets):  # attach the poses to the detections used
                 if d is o:
-                    dets[i] = Detection(d.task, "object", d.box, d.score, obj_pose[cam])
+                    dets[k] = Detection(d.task, Role.OBJECT, d.box, d.score, obj_pose[cam])
                 elif d is t:
-                    dets[i] = Detection(d.task, "target", d.box, d.score, tgt_pose[cam])
+                    dets[k] = Detection(d.task, Role.TARGET, d.box, d.score, tgt_pose[cam])
         return obj_pose, tgt_pose, float(np.mean(scores)) if scores else 0.0
 
     def _remembered_targets(self, tgt: dict[str, Pose2D]) -> dict[str, Pose2D]:

@@ -10,7 +10,7 @@ For developing and testing the guidance loop without a trained model:
   ``unknown`` when fewer than two cameras see both parts.
 * :func:`truth_promp` fits the task's ProMP (relative position of the centres) to the true
   poses of scripted demonstrations (:func:`taskverify.world.episodes.demo_plan`, not
-  rendered), as :func:`taskverify.status.pipeline.fit_task_promp` does to extracted ones.
+  rendered), as :func:`taskverify.status.promp_fit.fit_task_promp` does to extracted ones.
 """
 
 from __future__ import annotations

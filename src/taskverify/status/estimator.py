@@ -65,7 +65,7 @@ class TaskStatusEstimator:
         :meth:`reset` forgets (a new trial).
     hides_object : dict task name -> bool, optional
         Tasks whose finished state hides the object (a peg in its hole), as ``train``
-        measures it (:func:`taskverify.status.pipeline.success_object_scores`); see
+        measures it (:func:`taskverify.status.hidden_object.success_object_scores`); see
         :meth:`_success_score`.
     approach_gate : bool
         Disbelieve a success claim whose object is short of the learned goal

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from taskverify.geometry.target_memory import TargetMemory
 from taskverify.motion import ProMP
 from taskverify.types import Pose3D
 
@@ -71,7 +72,7 @@ class TrialState:
         The camera check (``object_source = "robot"`` with cameras).
     registered : bool
         The first view was registered against the reference views.
-    target_boxes : dict camera name -> list of arrays (2,)
+    target_boxes : TargetMemory
         The detector's target-box centres per camera, pixels (``target_point = "box"``).
     goal_estimate : array (3,) or None
         The goal tool position the loop last believed in, metres.
@@ -110,7 +111,7 @@ class TrialState:
     entered: int = 0
     probes: int = 0
     registered: bool = False
-    target_boxes: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    target_boxes: TargetMemory = field(default_factory=TargetMemory)
     goal_estimate: np.ndarray | None = None
     start_rotation: Rotation | None = None
     goal_rotation: Rotation | None = None

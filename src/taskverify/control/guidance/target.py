@@ -158,25 +158,27 @@ class TargetLocator:
 
     def box_centres(self, state: TrialState, status: TaskStatus, regressed=None) -> dict:
         """``target_point = "box"``: the target's image position per camera from the
-        detector's best target box (its centre), remembered over the trial (median): the
-        target rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``
+        detector's best target box (its centre), remembered over the trial
+        (:class:`~taskverify.geometry.target_memory.TargetMemory`, the median): the target
+        rests, and the arm hides it near the end. Camera -> object with ``x``, ``y``
         (pixels). The default, as the box centres place the resting target better than the
         regressed poses (``docs/guide-your-arm.md``).
 
         A camera that has never had a target box keeps its ``regressed`` pose (the status's
         ``target_pose``), so an estimator without detections is steered as with
         ``"regression"``."""
+        memory = state.target_boxes
         for cam, dets in status.detections.items():
             centre = best_target_centre(dets)
             if centre is not None and cam in self.cameras:
-                state.target_boxes.setdefault(cam, []).append(centre)
+                memory.add(cam, centre)
         out = {
             cam: pose
             for cam, pose in dict(regressed or {}).items()
-            if cam not in state.target_boxes and image_xy(pose) is not None
+            if cam not in memory and image_xy(pose) is not None
         }
-        for cam, seen in state.target_boxes.items():
-            x, y = np.median(seen, axis=0)
+        for cam in memory.cameras:
+            x, y = memory.position(cam)
             out[cam] = SimpleNamespace(x=float(x), y=float(y))
         return out
 

@@ -22,6 +22,7 @@ import numpy as np
 from taskverify.dataset import read_cameras
 from taskverify.errors import InputError
 from taskverify.geometry import PinholeCamera, triangulate
+from taskverify.geometry.target_memory import TargetMemory
 from taskverify.models.bundle import read_manifest
 from taskverify.motion import ProMP
 from taskverify.tasks import TaskSpec, category_names, load_task
@@ -126,11 +127,11 @@ class TaskStatusEstimator:
         self.approach_gate = bool(approach_gate)
         self.verifier = verifier
         self._approach = {t: approach_axis(p) for t, p in self.promps.items()}
-        self._targets: dict[str, list[Pose2D]] = {}
+        self._targets = TargetMemory()
 
     def reset(self) -> None:
         """Forget the remembered target poses (``static_target``): a new scene."""
-        self._targets = {}
+        self._targets.reset()
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -525,12 +526,8 @@ class TaskStatusEstimator:
     def _remembered_targets(self, tgt: dict[str, Pose2D]) -> dict[str, Pose2D]:
         """Add this frame's target poses to the memory; the per-camera medians of it."""
         for cam, pose in tgt.items():
-            self._targets.setdefault(cam, []).append(pose)
-        out = {}
-        for cam, poses in self._targets.items():
-            xy = np.median([p.xy for p in poses], axis=0)
-            out[cam] = Pose2D(float(xy[0]), float(xy[1]), float(poses[-1].theta))
-        return out
+            self._targets.add(cam, pose.xy, pose.theta)
+        return self._targets.poses()
 
     def _position(self, task, poses: dict[str, Pose2D]) -> np.ndarray | None:
         """One part's centre (3,) in the world, triangulated from the cameras that see it

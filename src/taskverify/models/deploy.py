@@ -323,14 +323,23 @@ class _Checked:
             raise InputError(self.path, f"the ONNX graph failed ({error_line(exc)[:200]})") from exc
 
 
-def onnx_frames(images: Sequence[np.ndarray]) -> list[np.ndarray]:
-    """uint8 (H, W, 3) RGB arrays -> contiguous float32 (3, H, W) arrays in [0, 1]: the one
-    input of each frame that both graphs take. The images are trusted (checked by the
-    caller)."""
-    return [
-        np.ascontiguousarray(im.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
-        for im in images
-    ]
+def onnx_frames(images: Sequence[np.ndarray]) -> np.ndarray | list[np.ndarray]:
+    """uint8 (H, W, 3) RGB arrays -> float32 (3, H, W) arrays in [0, 1]: the one input of
+    each frame that both graphs take.
+
+    Frames of one size (the cameras of an assessment) come as one C-contiguous
+    (B, 3, H, W) array, which the regressor graph takes as it is and whose rows the
+    detector graph takes one by one; frames of several sizes as a list of C-contiguous
+    (3, H, W) arrays. The images are trusted (checked by the caller).
+    """
+    scale = np.float32(255)
+    if len({im.shape for im in images}) > 1:
+        return [np.ascontiguousarray(im.transpose(2, 0, 1), np.float32) / scale for im in images]
+    h, w = images[0].shape[:2] if len(images) else (0, 0)
+    batch = np.empty((len(images), 3, h, w), np.float32)
+    for i, im in enumerate(images):
+        np.divide(im.transpose(2, 0, 1), scale, out=batch[i], dtype=np.float32)
+    return batch
 
 
 class OnnxDetector:
@@ -354,7 +363,7 @@ class OnnxDetector:
 
     def detect_frames(
         self,
-        frames: Sequence[np.ndarray],
+        frames: np.ndarray | Sequence[np.ndarray],
         roles: Sequence[tuple[str, Role]],
         score_threshold: float = 0.05,
     ) -> list[list[Detection]]:
@@ -364,7 +373,7 @@ class OnnxDetector:
 
         return [typed_detections(roles, *out, score_threshold) for out in self._run(frames)]
 
-    def _run(self, frames: Sequence[np.ndarray]):
+    def _run(self, frames: np.ndarray | Sequence[np.ndarray]):
         """The graph's boxes (N, 4), labels (N,) and scores (N,) per frame; an InputError
         naming the graph when they are not of those shapes."""
         for x in frames:
@@ -399,7 +408,7 @@ class OnnxRegressor:
 
     def poses(
         self,
-        frames: Sequence[np.ndarray],
+        frames: np.ndarray | Sequence[np.ndarray],
         index: np.ndarray,
         boxes: np.ndarray,
         labels: Sequence[int],
@@ -408,7 +417,7 @@ class OnnxRegressor:
         ``frames[index[i]]`` (:func:`onnx_frames`; trusted), with labels 1-based (trusted).
 
         One run of the graph for the frames of each size (an assessment's cameras share
-        one), in the order of ``boxes``.
+        one, the batch :func:`onnx_frames` made), in the order of ``boxes``.
         """
         from taskverify.models.regressor import crop_windows, finish_poses
 
@@ -416,21 +425,20 @@ class OnnxRegressor:
             return np.zeros((0, 3))
         index = np.asarray(index, np.int64)
         lab = np.asarray(labels, np.int64)
+        if isinstance(frames, np.ndarray):  # one size, one batch already
+            groups = [(frames, np.arange(len(boxes)), index)]
+        else:
+            groups = []
+            used = [int(i) for i in np.unique(index)]
+            for shape in dict.fromkeys(frames[i].shape for i in used):
+                group = [i for i in used if frames[i].shape == shape]
+                rows = np.flatnonzero(np.isin(index, group))
+                local = np.searchsorted(group, index[rows])  # into the stacked group
+                groups.append((np.stack([frames[i] for i in group]), rows, local))
         raw = np.empty((len(boxes), 4), np.float32)
-        used = [int(i) for i in np.unique(index)]
-        for shape in dict.fromkeys(frames[i].shape for i in used):
-            group = [i for i in used if frames[i].shape == shape]
-            rows = np.flatnonzero(np.isin(index, group))
-            local = np.searchsorted(group, index[rows])  # index into the stacked group
-            (out,) = self.session.run(
-                None,
-                {
-                    "images": np.stack([frames[i] for i in group]),
-                    "boxes": boxes[rows],
-                    "index": local,
-                    "labels": lab[rows],
-                },
-            )
+        for images, rows, local in groups:
+            feed = {"images": images, "boxes": boxes[rows], "index": local, "labels": lab[rows]}
+            (out,) = self.session.run(None, feed)
             if np.shape(out) != (len(rows), 4):
                 raise InputError(
                     getattr(self.session, "path", REGRESSOR_FILE),

@@ -113,6 +113,8 @@ def check_quaternion(q: Any, name: str = "quaternion", tol: float = 1e-3) -> np.
 
 def check_probability(p: Any, name: str) -> float:
     """Return ``p`` as a float in [0, 1], or raise."""
+    if type(p) is float and 0.0 <= p <= 1.0:  # the common case, without an array's round trip
+        return p
     v = float(check_finite(p, name, ()))
     if not 0.0 <= v <= 1.0:
         raise InputError(None, f"must be in [0, 1], got {v}", field=name)

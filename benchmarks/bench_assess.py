@@ -5,8 +5,8 @@ For one 400 x 320 frame and for a pair (the two cameras of one assessment), time
 * ``assess``: :meth:`TaskStatusEstimator.assess` end to end (detector, pose regressor on
   the object and target boxes, triangulation, phase), with the PyTorch backend and with the
   onnxruntime backend (the graphs of ``taskverify export MODEL_DIR --onnx``);
-* ``networks``: the detector plus the regressor on the two best detections per frame,
-  without the estimator's bookkeeping, each backend;
+* ``networks``: the frames' tensors, the detector and one regressor call on the two best
+  detections of every frame, without the estimator's bookkeeping, each backend;
 * baseline: torchvision's ``fasterrcnn_mobilenet_v3_large_320_fpn(weights=None,
   weights_backbone=None)`` (its smallest Faster R-CNN), detection only, same frames,
   same process, same thread count.
@@ -92,11 +92,10 @@ def main() -> None:
 
     def networks(est):
         def run(batch):
-            for img, dets in zip(batch, est.detector(batch), strict=True):
-                top = dets[:2]
-                if top:
-                    boxes = np.stack([d["box"] for d in top])
-                    est.regressor(img, boxes, [d["class_name"] for d in top])
+            tensors = est.prepare(batch)
+            index, boxes, labels = top_boxes(est, est.detector(tensors))
+            if len(boxes):
+                est.regressor(tensors, index, boxes, labels)
 
         return run
 
@@ -133,20 +132,34 @@ def main() -> None:
     print(json.dumps(results))
 
 
+def top_boxes(est, detections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frame index (N,), boxes (N, 4) float32 and regressor labels (N,) of the two best
+    detections of every frame (``detections``: the estimator's detector's, per frame)."""
+    index, boxes, labels = [], [], []
+    for i, dets in enumerate(detections):
+        for d in dets[:2]:
+            cls = f"{d.task}/{est.specs[d.task].classes[d.label]}"
+            index.append(i)
+            boxes.append(d.box)
+            labels.append(est.class_names.index(cls) + 1)
+    return (
+        np.array(index, np.int64),
+        np.array(boxes, np.float32).reshape(-1, 4),
+        np.array(labels, np.int64),
+    )
+
+
 def mirror_ab(args, est, frames) -> dict[str, float]:
     """Seconds per frame pair of the PyTorch regressor with mirror averaging on and off."""
-    from taskverify.models import load_regressor, predict_poses
+    from taskverify.models import load_regressor
+    from taskverify.models.regressor import regress_frames
 
     reg = load_regressor(args.model / "regressor", est.class_names)
-    work = []
-    for img, dets in zip(frames, est.detector(frames), strict=True):
-        top = dets[:2]
-        if top:
-            work.append((img, np.stack([d["box"] for d in top]), [d["class_name"] for d in top]))
+    tensors = est.prepare(frames)
+    index, boxes, labels = top_boxes(est, est.detector(tensors))
 
     def run(_):
-        for img, boxes, classes in work:
-            predict_poses(reg, img, boxes, classes)
+        regress_frames(reg, tensors, index, boxes, labels)
 
     times = {True: [], False: []}
     for _ in range(5):  # alternate, so a slow spell of this shared machine hits both
@@ -154,12 +167,11 @@ def mirror_ab(args, est, frames) -> dict[str, float]:
             reg.mirror_average = on
             times[on].append(per_call(run, None, args.repeats))
     on, off = (float(np.median(times[k])) for k in (True, False))
-    boxes = sum(len(b) for _, b, _ in work)
     print(
-        f"regressor on {boxes} boxes of {len(work)} frames: mirror averaged {on * 1e3:.2f} ms, "
-        f"plain {off * 1e3:.2f} ms ({on / off:.2f}x)"
+        f"regressor on {len(boxes)} boxes of {len(set(index.tolist()))} frames: mirror averaged "
+        f"{on * 1e3:.2f} ms, plain {off * 1e3:.2f} ms ({on / off:.2f}x)"
     )
-    return {"mirror_s": on, "plain_s": off, "boxes": boxes}
+    return {"mirror_s": on, "plain_s": off, "boxes": len(boxes)}
 
 
 if __name__ == "__main__":

@@ -80,10 +80,6 @@ class CropSource:
     target_pose: tuple[float, float, float, float] | None = None  # x, y, theta, scale
     # cut-outs pasted first, (cut, x, y, rotation, scale): a composite on an empty scene
     pastes: tuple = ()
-    # the parts already in ``image`` whose colours the scene recolouring keeps, as
-    # (cut, x, y, rotation, scale) placements of their cut-outs; None where a part in the
-    # window has no known place (then the crop is never recoloured)
-    keep: tuple | None = None
 
 
 def _box_window(
@@ -180,13 +176,7 @@ def crop_sources(
                     continue
                 txy = (float(t["x"]), float(t["y"]))
                 pose = (txy[0], txy[1], float(t["theta"]), float(t.get("scale", 1.0)))
-                o = fr["views"][cam].get("object")
-                keep = [_placement(ct, t)]
-                if _tracked(o) and co is not None:
-                    keep.append(_placement(co, o))
-                elif phase > ALONE_PHASE:
-                    keep = None  # the object may be in the window, where is not known
-                common = {"camera": cam, "target_pose": pose, "keep": _keep(keep)}
+                common = {"camera": cam, "target_pose": pose}
                 if label is not None:
                     kind = "descent_done" if label else "descent"
                     out.append(CropSource(image, win, label, spec.name, inst, kind, txy, **common))
@@ -195,6 +185,7 @@ def crop_sources(
                     out.append(CropSource(image, win, 1, spec.name, inst, "hold", txy, **common))
                     continue
                 out.append(CropSource(image, win, 0, spec.name, inst, "approach", txy, **common))
+                o = fr["views"][cam].get("object")
                 if phase <= ALONE_PHASE and miss is not None and _clear_of(o, co, win, size):
                     out.append(CropSource(image, win, 0, spec.name, inst, "alone", txy, **common))
                     out.append(
@@ -268,7 +259,7 @@ def _composites(
             bg = bgs[k % len(bgs)]
             x, y, theta, scale = s.target_pose
             put = ((ct, x, y, theta - ct.theta, scale / max(ct.scale, 1e-6)),)
-            common = {"camera": cam, "target_pose": s.target_pose, "pastes": put, "keep": ()}
+            common = {"camera": cam, "target_pose": s.target_pose, "pastes": put}
             kind = "alone_composite"
             out.append(CropSource(bg, s.window, 0, spec.name, inst, kind, (x, y), **common))
             if miss is not None:
@@ -283,9 +274,7 @@ def _composites(
                 win = target_window(box, context)
                 put_s = ((c, x, y, 0.0, 1.0),)
                 kind = "capture_composite"
-                out.append(
-                    CropSource(bg, win, 1, spec.name, inst, kind, camera=cam, pastes=put_s, keep=())
-                )
+                out.append(CropSource(bg, win, 1, spec.name, inst, kind, camera=cam, pastes=put_s))
     return out
 
 
@@ -358,17 +347,6 @@ def _target_position(frames: list[dict], cams) -> np.ndarray | None:
     return np.median(p, axis=0) if len(p) else None
 
 
-def _placement(cut: Cutout, pose: dict) -> tuple:
-    """``cut`` placed at a tracked ``pose`` as the generator pastes it: (cut, x, y,
-    rotation, scale)."""
-    scale = float(pose.get("scale", 1.0)) / max(cut.scale, 1e-6)
-    return (cut, float(pose["x"]), float(pose["y"]), float(pose["theta"]) - cut.theta, scale)
-
-
-def _keep(parts: list | None) -> tuple | None:
-    return None if parts is None else tuple(parts)
-
-
 def _clear_of(o, co: Cutout | None, win, size) -> bool:
     """Whether the object (tracked pose ``o``) stays out of the window: the target alone."""
     if not _tracked(o) or co is None:
@@ -397,44 +375,6 @@ def _photometric(seed: int):
     )
 
 
-RECOLOUR_P = 0.5  # the share of crops whose scene (all but the parts) is recoloured
-
-
-def part_mask(shape: tuple[int, int], parts) -> np.ndarray:
-    """(H, W) uint8 mask, 255 where any of ``parts`` — (cut, x, y, rotation, scale)
-    placements — covers the image (its cut-out's alpha over one half)."""
-    import cv2
-
-    from taskverify.synth.compose import paste_matrix
-
-    out = np.zeros(shape, np.uint8)
-    for cut, x, y, rotation, scale in parts:
-        M = paste_matrix(cut, x, y, rotation, scale)
-        alpha = cv2.warpAffine(cut.rgba[..., 3], M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR)
-        out |= np.where(alpha > 127, 255, 0).astype(np.uint8)
-    return out
-
-
-def recolour_scene(crop_rgb: np.ndarray, keep: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """``crop_rgb`` (S, S, 3) uint8 with everything outside ``keep`` (S, S) uint8 recoloured:
-    one random hue turn, saturation and brightness for the scene (table, cloth, the hand
-    or gripper holding the part), the parts' own colours kept, the seam softened.
-
-    The parts' colours tell a peg from its hole; the scene's must not matter, and a whole-
-    crop hue turn also changes the parts' (``docs/experiments/verifier-hue-rotation.md``).
-    """
-    import cv2
-
-    hsv = cv2.cvtColor(crop_rgb, cv2.COLOR_RGB2HSV).astype(np.float32)
-    hsv[..., 0] = (hsv[..., 0] + rng.uniform(0, 180)) % 180
-    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.3, 1.6) + rng.uniform(0, 40), 0, 255)
-    hsv[..., 2] = np.clip(hsv[..., 2] * rng.uniform(0.6, 1.3), 0, 255)
-    scene = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB).astype(np.float32)
-    k = cv2.dilate(keep, np.ones((3, 3), np.uint8))
-    k = cv2.GaussianBlur(k.astype(np.float32) / 255.0, (0, 0), 1.0)[..., None]
-    return (k * crop_rgb + (1.0 - k) * scene).round().astype(np.uint8)
-
-
 class CropRenderer:
     """Draws augmented crops of :class:`CropSource` objects (module docstring).
 
@@ -444,17 +384,11 @@ class CropRenderer:
     size : int
         Crop side, pixels.
     seed : int
-    recolour : float
-        Probability of recolouring a crop's scene (:func:`recolour_scene`), where its
-        parts' places are known.
     """
 
-    def __init__(
-        self, spec_of: dict, size: int = CROP, seed: int = 0, recolour: float = RECOLOUR_P
-    ):
+    def __init__(self, spec_of: dict, size: int = CROP, seed: int = 0):
         self.spec_of = spec_of
         self.size = int(size)
-        self.recolour = float(recolour)
         self._aug = _photometric(seed)
 
     def render(self, s: CropSource, rng: np.random.Generator) -> np.ndarray:
@@ -462,28 +396,21 @@ class CropRenderer:
         image = s.image
         if s.pastes or s.miss is not None:
             image = image.copy()
-        pasted = []
         for cut, x, y, rotation, scale in s.pastes:
-            pasted.append(paste(image, cut, x, y, rotation, scale, "gaussian", rng))
+            paste(image, cut, x, y, rotation, scale, "gaussian", rng)
         if s.miss is not None and s.target_xy is not None:
-            pasted.append(self._place_miss(image, s, rng))
+            self._place_miss(image, s, rng)
         cx, cy, side = s.window
         jitter = rng.uniform(-0.08, 0.08, 2) * side
         window = (cx + jitter[0], cy + jitter[1], side * math.exp(rng.uniform(-0.15, 0.15)))
         out = crop(image, window, self.size)
-        if s.keep is not None and self.recolour > 0 and rng.random() < self.recolour:
-            keep = part_mask(image.shape[:2], s.keep)
-            for r in pasted:
-                keep[r.region] |= np.where(r.local, 255, 0).astype(np.uint8)
-            out = recolour_scene(out, crop(keep, window, self.size), rng)
         out = self._aug(image=out)["image"]
         if rng.random() < 0.5:
             out = out[:, ::-1]
         return np.ascontiguousarray(out)
 
-    def _place_miss(self, image: np.ndarray, s: CropSource, rng: np.random.Generator):
-        """Paste the object past a tolerance of where the demonstration finished; where it
-        landed (:class:`~taskverify.synth.compose.PasteResult`)."""
+    def _place_miss(self, image: np.ndarray, s: CropSource, rng: np.random.Generator) -> None:
+        """Paste the object past a tolerance of where the demonstration finished."""
         m = s.miss
         tol = self.spec_of[s.task].success
         lo, hi = NEAR_MISS_SCALE
@@ -503,4 +430,4 @@ class CropRenderer:
         x = s.target_xy[0] + m.offset[0] + delta[0]
         y = s.target_xy[1] + m.offset[1] + delta[1]
         scale = m.scale / max(m.cut.scale, 1e-6)
-        return paste(image, m.cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)
+        paste(image, m.cut, x, y, m.theta - m.cut.theta + turn, scale, "gaussian", rng)

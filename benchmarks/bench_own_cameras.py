@@ -26,8 +26,10 @@ carry only the labelled success flags, so its pose errors and per-segment number
 also given with ``MINE``'s models run on ``MINE``'s frames but scored against the native
 truth (the library's evaluator, not the CLI): ``mine_scored_with_native_truth``.
 
-Writes ``--json`` (default ``OUT/own_cameras.json``) and ``OUT/own_cameras.md``, and
-prints the table. Resumable: a re-run skips what is done. Run:
+Writes ``--json`` (default ``OUT/own_cameras.json``) and ``--md`` (default
+``OUT/own_cameras.md``), and prints the table; ``--render JSON`` only writes ``--md`` again
+from an earlier result file (the manual's page: ``--render docs/data/own_cameras.json --md
+docs/own-cameras-results.md``). Resumable: a re-run skips what is done. Run:
 ``python benchmarks/bench_own_cameras.py [--out runs/own_cameras] [--task insertion]
 [--seeds 0,1,2] [--json FILE] [--set SECTION.FIELD=VALUE ...]``: about an hour on two CPU
 cores at the quick profile (training six models is most of it).
@@ -374,7 +376,7 @@ def export_backgrounds(native: Path, task: str, dest: Path) -> Path | None:
 def accuracy_against_native(ws: Path, native: Path, task: str) -> dict:
     """``task_accuracy`` of ``ws``'s ``trajectories.json``, each entry paired with the
     native episode of its name (the truth) and the true cameras, as
-    ``extraction.pipeline.extract_task`` makes ``accuracy.json``."""
+    ``stages.extract.extract_task`` makes ``accuracy.json``."""
     from taskverify.dataset import Episode, read_cameras
     from taskverify.extraction.accuracy import task_accuracy
     from taskverify.tasks import load_task
@@ -630,6 +632,19 @@ def _f(v, digits=3) -> str:
     return f"{v:.{digits}f}"
 
 
+def page(lines: list[str]) -> str:
+    """The table as a page of the manual: a title, where it comes from, the table."""
+    head = [
+        "# Your own cameras against the simulator's own workspace",
+        "",
+        "Written by `python benchmarks/bench_own_cameras.py` (what it runs: its module "
+        "docstring); the numbers are in [data/own_cameras.json](data/own_cameras.json). "
+        "How to bring your cameras in: [own-cameras.md](own-cameras.md).",
+        "",
+    ]
+    return "\n".join(head + lines) + "\n"
+
+
 def markdown(doc: dict) -> list[str]:
     task = doc["task"]
     lines = [
@@ -816,7 +831,15 @@ def main() -> int:
         action="store_true",
         help="do not give MINE's synth the native empty-scene frames as --backgrounds",
     )
+    ap.add_argument("--md", type=Path, help="the table page (default OUT/own_cameras.md)")
+    ap.add_argument(
+        "--render", type=Path, metavar="JSON", help="only write --md again from this result file"
+    )
     args = ap.parse_args()
+    if args.render:
+        doc = json.loads(args.render.read_text())
+        (args.md or args.render.with_suffix(".md")).write_text(page(markdown(doc)))
+        return 0
     out: Path = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     task, sets = args.task, args.set
@@ -1010,7 +1033,7 @@ def main() -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1) + "\n")
     lines = markdown(doc)
-    (out / "own_cameras.md").write_text("\n".join(lines) + "\n")
+    (args.md or out / "own_cameras.md").write_text(page(lines))
     print("\n".join(lines))
     if mismatch:
         print(f"warning: native accuracy recomputed differs: {mismatch}", file=sys.stderr)

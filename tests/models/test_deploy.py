@@ -165,3 +165,79 @@ def test_export_verb(tmp_path, capsys):
     assert main(["export", str(tmp_path / "missing"), "--onnx"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "missing" in err[-1]
+
+
+def test_onnx_frames_of_one_size_are_one_batch():
+    from taskverify.models.deploy import onnx_frames
+
+    a, b = frames(4)
+    batch = onnx_frames([a, b])
+    assert batch.shape == (2, 3, 320, 400) and batch.dtype == np.float32
+    assert batch.flags.c_contiguous and batch[1].flags.c_contiguous
+    ref = np.ascontiguousarray(b.transpose(2, 0, 1), dtype=np.float32) / np.float32(255)
+    np.testing.assert_array_equal(batch[1], ref)
+    mixed = onnx_frames([a, frames(5, 1, 200, 160)[0]])
+    assert [x.shape for x in mixed] == [(3, 320, 400), (3, 160, 200)]
+    assert all(x.flags.c_contiguous for x in mixed)
+
+
+def test_the_onnx_regressor_takes_every_cameras_boxes_in_one_run(exported):
+    from taskverify.models import load_regressor
+    from taskverify.models.deploy import onnx_frames
+    from taskverify.models.detector import frame_tensors
+    from taskverify.models.regressor import regress_frames
+
+    _, reg = load_onnx(exported)
+    a, b = frames(6)
+    boxes = np.array([[40, 30, 140, 130], [200, 100, 260, 220], [10, 200, 390, 310]], np.float32)
+    index, labels = np.array([1, 0, 1]), np.array([1, 2, 4])
+    runs = []
+    real = reg.session.run
+    reg.session.run = lambda outputs, feeds: (
+        runs.append(len(feeds["boxes"])) or real(outputs, feeds)
+    )
+    batched = reg.poses(onnx_frames([a, b]), index, boxes, labels)
+    assert runs == [3]
+    each = np.concatenate(
+        [reg(b, boxes[:1], labels[:1]), reg(a, boxes[1:2], labels[1:2]), reg(b, boxes[2:], [4])]
+    )
+    np.testing.assert_allclose(batched, each, atol=1e-5)
+    # frames of two sizes: a run per size, the poses in the order of the boxes
+    c = frames(7, 1, 640, 480)[0]
+    mixed = reg.poses(onnx_frames([a, c]), index, boxes, labels)
+    np.testing.assert_allclose(mixed[1], batched[1], atol=1e-5)
+    np.testing.assert_allclose(mixed[[0, 2]], reg(c, boxes[[0, 2]], [1, 4]), atol=1e-5)
+    # and as the PyTorch path
+    torch_reg = load_regressor(exported / "regressor", reg.class_names)
+    ours = regress_frames(torch_reg, frame_tensors([a, b]), index, boxes, labels)
+    np.testing.assert_allclose(batched[:, :2], ours[:, :2], atol=1e-3)
+
+
+def test_the_onnx_detector_types_the_detections_it_names(exported):
+    from taskverify.models.deploy import onnx_frames
+    from taskverify.models.detector import class_roles
+    from taskverify.tasks import load_task
+
+    det, _ = load_onnx(exported)
+    roles = class_roles(det.class_names, [load_task("insertion"), load_task("plier_strip")])
+    imgs = frames(8)
+    named = det(imgs, score_threshold=0.1)
+    typed = det.detect_frames(onnx_frames(imgs), roles, score_threshold=0.1)
+    assert [len(d) for d in typed] == [len(d) for d in named] and len(typed[0]) > 0
+    for ds, ns in zip(typed, named, strict=True):
+        for d, n in zip(ds, ns, strict=True):
+            assert (d.task, d.score) == (n["task"], n["score"])
+            np.testing.assert_array_equal(d.box, n["box"])
+
+
+def test_an_export_of_another_version_is_refused_with_the_remedy(tmp_path):
+    import json
+
+    root = tmp_path / "model"
+    write_untrained_model(root, ("insertion",))
+    export_onnx(root)
+    meta = root / "onnx" / "export.json"
+    meta.write_text(json.dumps(json.loads(meta.read_text()) | {"version": 1}))
+    assert not has_current_export(root)
+    with pytest.raises(InputError, match=r"version 1 .*taskverify export MODEL_DIR --onnx"):
+        load_onnx(root)

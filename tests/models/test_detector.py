@@ -200,3 +200,47 @@ def test_detect_returns_named_boxes():
     assert model.training  # detect restores the mode it found
     with pytest.raises(InputError, match=r"images\[0\]: expected dtype uint8"):
         detect(model, [img.astype(np.float32)])
+
+
+def test_class_roles_say_each_labels_task_and_role():
+    from taskverify.models.detector import class_roles
+    from taskverify.types import Role
+
+    specs = [load_task("insertion"), load_task("toolbox")]
+    names = detector_class_names(specs)
+    roles = class_roles(names, specs)
+    assert roles[:3] == [
+        ("insertion", Role.OBJECT),
+        ("insertion", Role.TARGET),
+        ("insertion", Role.SUCCESS),
+    ]
+    # the toolbox's object and target are one class: its object (told apart per camera)
+    assert roles[3:] == [("toolbox", Role.OBJECT), ("toolbox", Role.SUCCESS)]
+    assert class_roles(names[::-1], specs) == roles[::-1]  # by name, not by position
+    with pytest.raises(InputError, match="none of the tasks"):
+        class_roles([*names, "welding/torch"], specs)
+
+
+def test_detect_frames_types_what_detect_names():
+    from types import SimpleNamespace
+
+    from taskverify.models.detector import class_roles, detect_frames, frame_tensors
+    from taskverify.types import Detection
+
+    torch.manual_seed(0)
+    model = build_detector(CLASSES, CFG)
+    spec = SimpleNamespace(
+        name="a", merged=False, classes={r: r for r in ("object", "target", "success")}
+    )
+    img, _ = _scene()
+    named = detect(model, [img, img[::-1].copy()], score_threshold=0.1)
+    typed = detect_frames(
+        model, frame_tensors([img, img[::-1].copy()]), class_roles(CLASSES, [spec]), 0.1
+    )
+    assert [len(d) for d in typed] == [len(d) for d in named] and len(typed[0]) > 0
+    for ds, ns in zip(typed, named, strict=True):
+        for d, n in zip(ds, ns, strict=True):
+            assert isinstance(d, Detection) and d.task == n["task"] == "a"
+            assert d.label == n["name"] and d.score == n["score"]
+            np.testing.assert_array_equal(d.box, n["box"])
+    assert model.training  # restores the mode it found, as detect does

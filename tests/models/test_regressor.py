@@ -214,3 +214,26 @@ def test_training_crops_are_mirrored_with_their_poses():
             assert math.cos(b[4]) == pytest.approx(-math.cos(a[4]))
             assert math.sin(b[4]) == pytest.approx(math.sin(a[4]))
     assert flipped >= 2
+
+
+def test_regress_frames_takes_every_frames_boxes_in_one_forward_as_predict_poses_does_each():
+    from taskverify.models.detector import frame_tensors
+    from taskverify.models.regressor import regress_frames
+
+    torch.manual_seed(0)
+    model = build_regressor(CLASSES, ORDERS, CFG)
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 256, (64, 80, 3), dtype=np.uint8)
+    b = rng.integers(0, 256, (48, 60, 3), dtype=np.uint8)  # frames need not share a size
+    boxes = np.array([[10, 12, 40, 50], [5, 5, 30, 20], [20, 8, 50, 40]], np.float32)
+    index, labels = np.array([1, 0, 0]), [3, 1, 2]
+    calls = []
+    model.register_forward_hook(lambda m, args, out: calls.append(len(args[0])))
+    poses = regress_frames(model, frame_tensors([a, b]), index, boxes, labels)
+    assert calls == [3]  # one forward for the boxes of both frames
+    each = np.concatenate(
+        [predict_poses(model, b, boxes[:1], labels[:1]), predict_poses(model, a, boxes[1:], [1, 2])]
+    )
+    np.testing.assert_allclose(poses, each, atol=1e-4)
+    empty = np.zeros((0, 4), np.float32)
+    assert regress_frames(model, frame_tensors([a]), np.zeros(0, int), empty, []).shape == (0, 3)

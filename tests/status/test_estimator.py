@@ -394,3 +394,53 @@ def test_an_undetected_target_is_unknown_never_a_confident_answer():
     s = make(per_cam, verifier=v).assess(frames())
     assert s.status is Status.UNKNOWN and s.success_probability is None and s.confidence == 0.0
     assert v.seen == [0]
+
+
+def test_a_frame_is_prepared_once_and_every_cameras_boxes_regressed_in_one_call():
+    specs = {"insertion": load_task("insertion")}
+    seen = {c: scene_detections(c) for c in CAMS}
+    prepared, detected, regressed = [], [], []
+
+    def prepare(images):
+        prepared.append(len(images))
+        return [("tensor", i) for i in range(len(images))]
+
+    def detector(tensors):
+        detected.append(tensors)
+        return [typed(seen[c]) for c in ("base", "side")]
+
+    def regressor(tensors, index, boxes, labels):
+        regressed.append((tensors, list(index), list(labels)))
+        return box_center_regressor(tensors, index, boxes, labels)
+
+    est = TaskStatusEstimator(detector, regressor, specs, {"insertion": CAMS}, prepare=prepare)
+    s = est.assess(frames())
+    assert s.status is Status.IN_PROGRESS
+    assert prepared == [2] and len(detected) == 1 and len(regressed) == 1
+    tensors, index, labels = regressed[0]
+    assert tensors is detected[0]  # the one tensor per frame, shared by both networks
+    assert index == [0, 0, 1, 1] and labels == [1, 2, 1, 2]  # object, target per camera
+    assert all(d.label in (Role.OBJECT, Role.TARGET) for d in s.detections["base"])
+    assert s.detections["base"][0].pose is not None
+
+
+def test_class_names_number_the_regressors_labels():
+    specs = {"insertion": load_task("insertion")}
+    names = ["other/x", "insertion/peg_in_hole", "insertion/hole", "insertion/peg"]
+    labels = []
+
+    def regressor(tensors, index, boxes, labels_):
+        labels.extend(labels_)
+        return box_center_regressor(tensors, index, boxes, labels_)
+
+    est = TaskStatusEstimator(
+        lambda t: [typed(scene_detections(c)) for c in ("base", "side")],
+        regressor,
+        specs,
+        {"insertion": CAMS},
+        class_names=names,
+    )
+    est.assess(frames())
+    assert labels == [4, 3, 4, 3]
+    with pytest.raises(InputError, match="no network class"):
+        TaskStatusEstimator(None, None, specs, {"insertion": CAMS}, class_names=names[:2])

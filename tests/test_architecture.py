@@ -90,3 +90,15 @@ def test_no_packages_import_each_other_in_a_circle():
 
     circles = sorted({tuple(sorted((a, b))) for a in g for b in g[a] if reaches(b, a)})
     assert not circles, f"packages in a circle: {circles}"
+
+
+MAX_LINES = 600  # a module longer than this is split along its seams (docs/design.md §2)
+
+
+def test_no_source_file_is_over_the_line_limit():
+    long = {
+        str(p.relative_to(SRC)): n
+        for p in sorted(SRC.rglob("*.py"))
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
+    }
+    assert not long, f"files over {MAX_LINES} lines: {long}"

@@ -4,11 +4,10 @@ import torch
 
 from taskverify.config import TrainConfig
 from taskverify.errors import InputError
+from taskverify.models.backbones import SmallBackbone, ZFBackbone
 from taskverify.models.detector import (
     FastTrainRoIAlign,
     RoIPool,
-    SmallBackbone,
-    ZFBackbone,
     anchor_sizes,
     build_detector,
     detect,

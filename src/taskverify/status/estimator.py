@@ -19,17 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from taskverify.dataset import read_cameras
 from taskverify.errors import InputError
 from taskverify.geometry import PinholeCamera, triangulate
 from taskverify.geometry.target_memory import TargetMemory
-from taskverify.models.bundle import read_manifest
 from taskverify.motion import ProMP
-from taskverify.tasks import TaskSpec, category_names, load_task
+from taskverify.status.loading import estimator_parts
+from taskverify.tasks import TaskSpec, category_names
 from taskverify.types import Detection, Pose2D, Role, Status, TaskStatus, check_image
 
-BACKENDS = ("auto", "torch", "onnx")
-SUCCESS_SOURCES = ("verifier", "detector")
 APPROACH_SPAN = 0.15  # phase span whose mean motion is the demonstrations' final approach
 
 
@@ -177,92 +174,8 @@ class TaskStatusEstimator:
             output for one of the tasks.
         """
         root = Path(model_dir)
-        man = read_manifest(root)
-        names = man["class_names"]
-        if backend not in BACKENDS:
-            raise InputError(None, f"unknown backend {backend!r}; known: {BACKENDS}", "backend")
-        export = None  # export.json, when the onnx backend is taken
-        if backend == "auto":
-            from taskverify.models.deploy import current_export
-
-            if str(device).split(":")[0] == "cpu":
-                export = current_export(root)
-            backend = "torch" if export is None else "onnx"
-        specs = {t: load_task(root / "tasks" / f"{t}.toml") for t in man["tasks"]}
-        for t, spec in specs.items():
-            if spec.name != t:
-                raise InputError(
-                    root / "tasks" / f"{t}.toml", f"holds task {spec.name!r}, not {t!r}"
-                )
-        if category_names(list(specs.values())) != list(names):
-            raise InputError(
-                root / "estimator.json",
-                f"class_names {names} are not those of its tasks' specs",
-                "class_names",
-            )
-        cams = {t: read_cameras(root / "cameras" / f"{t}.json") for t in man["tasks"]}
-        promps = {
-            t: ProMP.load(root / "promp" / f"{t}.npz")
-            for t in man["tasks"]
-            if (root / "promp" / f"{t}.npz").is_file()
-        }
-        thr = min(man["detection_threshold"], man["success_threshold"], 0.05)
-        from taskverify.models.detector import class_roles
-
-        roles = class_roles(names, specs.values())
-        if backend == "onnx":
-            from taskverify.models.deploy import load_onnx, onnx_frames
-
-            onnx_det, onnx_reg = load_onnx(root, meta=export)
-            if onnx_det.class_names != list(names):
-                raise InputError(
-                    root / "onnx", f"exported for classes {onnx_det.class_names}, not {names}"
-                )
-
-            def detector(frames):
-                return onnx_det.detect_frames(frames, roles, score_threshold=thr)
-
-            regressor, prepare = onnx_reg.poses, onnx_frames
-        else:
-            from taskverify.models import load_detector, load_regressor
-            from taskverify.models.detector import detect_frames, frame_tensors
-            from taskverify.models.regressor import regress_frames
-
-            det = load_detector(root / "detector", names, device=device)
-            reg = load_regressor(root / "regressor", names, device=device)
-
-            def prepare(images):
-                return frame_tensors(images, device)
-
-            def detector(frames):
-                return detect_frames(det, frames, roles, score_threshold=thr)
-
-            def regressor(frames, index, boxes, labels):
-                return regress_frames(reg, frames, index, boxes, labels)
-
-        verifier = None
-        source = success_source or man.get("success_source", "detector")
-        if source not in SUCCESS_SOURCES:
-            raise InputError(
-                None, f"unknown success source {source!r}; known: {SUCCESS_SOURCES}", "success"
-            )
-        if source == "verifier":
-            from taskverify.models.verifier import VerifierModel
-
-            verifier = VerifierModel.load(root / "verifier", device=device)
-            missing = [t for t in man["tasks"] if t not in verifier.tasks]
-            if missing:
-                raise InputError(root / "verifier", f"has no output for tasks {missing}")
-        kw = {
-            "verifier": verifier,
-            "success_threshold": man["success_threshold"],
-            "detection_threshold": man["detection_threshold"],
-            "hides_object": man["success_hides_object"],
-            **overrides,
-        }
-        est = cls(
-            detector, regressor, specs, cams, promps, class_names=names, prepare=prepare, **kw
-        )
+        parts, backend = estimator_parts(root, device, backend, success_source)
+        est = cls(**{**parts, **overrides})
         est.backend = backend
         est.model_dir = root
         return est
